@@ -1,0 +1,30 @@
+# Two set-up-and-go targets (README): `make demo` and `make test`.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export DAGSTER_HOME := $(CURDIR)/dagster_home
+export EGL_PLATFORM := surfaceless
+export MLFLOW_DISABLE_TELEMETRY := true
+export DO_NOT_TRACK := 1
+
+.PHONY: demo test install clean-artifacts
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/vlmimic demos --tasks put_block_on_plate,open_drawer --per-task 5 --env seen --seed 0 --out datasets/demos
+	$(BIN)/vlmimic run --videos datasets/demos
+	$(BIN)/vlmimic report --out datasets/report
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+clean-artifacts:
+	rm -rf datasets/artifacts/* datasets/mlflow datasets/report dagster_home/storage dagster_home/*.db dagster_home/history dagster_home/schedules

@@ -1,0 +1,14 @@
+# Embedded default instance: SQLite storage under dagster_home/, a bounded run queue, retries.
+storage:
+  sqlite:
+    base_dir: storage
+run_coordinator:
+  module: dagster.core.run_coordinator
+  class: QueuedRunCoordinator
+  config:
+    max_concurrent_runs: 2
+run_retries:
+  enabled: true
+  max_retries: 1
+telemetry:
+  enabled: false
