@@ -1,0 +1,123 @@
+"""The evaluation report: tables with the right k/n figures, valid plots, Wilson intervals."""
+
+import html
+import struct
+
+import pandas as pd
+import pytest
+
+from vlmimic_pipeline.evaluation.report import build_report, format_rate, wilson_interval
+
+# (task, env, variant) -> outcomes; every k/n below is distinct so a mix-up shows.
+OUTCOMES = {
+    ("open_drawer", "seen", "default"): [True] * 8 + [False] * 2,
+    ("open_drawer", "seen", "no_comparison"): [True] * 5 + [False] * 5,
+    ("pick_cube", "seen", "default"): [True] * 3 + [False] * 1,
+    ("pick_cube", "seen", "no_comparison"): [False] * 3,
+    ("open_drawer", "unseen", "default"): [True] * 6 + [False] * 4,
+    ("pick_cube", "unseen", "default"): [True] * 1 + [False] * 6,
+}
+FAILURE_REASONS = ["grasp_slipped", "ik_unreachable"]
+
+
+def make_episodes() -> pd.DataFrame:
+    rows = []
+    for (task, env, variant), outcomes in OUTCOMES.items():
+        for seed, success in enumerate(outcomes):
+            rows.append({
+                "task": task, "env": env, "variant": variant, "seed": seed, "success": success,
+                "failure_reason": "" if success else FAILURE_REASONS[seed % 2],
+                "planning_time_s": 0.2 + 0.1 * seed, "steps": 1000 + 10 * seed, "attempts": 1 + seed % 2,
+                "reasoner": "geometric", "perception": "privileged",
+            })
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out_dir = tmp_path_factory.mktemp("report")
+    context = {"videos_per_task": {"open_drawer": 3, "pick_cube": 2}, "dagster_run_id": "run<&>42",
+               "mlflow_run_ids": {"open_drawer/seen/default": "abc123"}}
+    paths = build_report(make_episodes(), out_dir, context=context)
+    return paths, paths["html"].read_text(), paths["markdown"].read_text()
+
+
+@pytest.mark.parametrize("successes, trials, low, high", [
+    (8, 10, 0.4902, 0.9433),   # textbook values
+    (0, 10, 0.0, 0.2775),
+    (10, 10, 0.7225, 1.0),
+    (1, 2, 0.0945, 0.9055),
+])
+def test_wilson_interval(successes, trials, low, high):
+    assert wilson_interval(successes, trials) == pytest.approx((low, high), abs=1e-4)
+
+
+def test_wilson_interval_without_trials_is_uninformative():
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+def test_format_rate():
+    assert format_rate(8, 10) == "8/10 (0.80)"
+
+
+@pytest.mark.parametrize("key", list(OUTCOMES))
+def test_html_and_markdown_carry_each_k_over_n(report, key):
+    _, html_text, markdown_text = report
+    outcomes = OUTCOMES[key]
+    figure = format_rate(sum(outcomes), len(outcomes))
+    assert figure in html_text and figure in markdown_text
+    assert key[0] in html_text
+
+
+@pytest.mark.parametrize("env, figure", [("seen", "11/14 (0.79)"), ("seen", "5/13 (0.38)"),
+                                         ("unseen", "7/17 (0.41)")])
+def test_overall_rows_pool_episodes(report, env, figure):
+    _, html_text, _ = report
+    section = html_text.split(f"Success rate — {env} environments")[1].split("<h2>")[0]
+    assert "overall" in section and figure in section
+
+
+def test_seen_and_unseen_tables_are_separate(report):
+    _, html_text, _ = report
+    unseen_section = html_text.split("Success rate — unseen environments")[1].split("<h2>")[0]
+    assert "8/10 (0.80)" not in unseen_section  # a seen-only figure
+
+
+@pytest.mark.parametrize("reason", FAILURE_REASONS)
+def test_failure_reasons_listed(report, reason):
+    assert reason in report[1] and reason in report[2]
+
+
+def test_context_in_header_and_escaped(report):
+    _, html_text, markdown_text = report
+    assert html.escape("run<&>42") in html_text and "run<&>42" not in html_text
+    assert "run<&>42" not in markdown_text  # Markdown renders raw HTML too
+    assert "abc123" in html_text and "abc123" in markdown_text
+    assert "not a VLM" in html_text and "privileged" in html_text
+    assert "open_drawer: 3" in html_text
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_plots_are_valid_pngs_referenced_by_both_documents(report):
+    paths, html_text, markdown_text = report
+    assert len(paths["plots"]) == 2
+    for plot in paths["plots"]:
+        data = plot.read_bytes()
+        width, height = png_size(data)
+        assert width >= 300 and height >= 200 and len(data) > 10_000
+        assert f'<img src="{plot.name}"' in html_text and f"]({plot.name})" in markdown_text
+        assert plot.parent == paths["html"].parent
+
+
+def test_empty_episode_table_still_reports(tmp_path):
+    paths = build_report(make_episodes().iloc[0:0], tmp_path)
+    assert paths["plots"] == [] and "No episodes" in paths["html"].read_text()
+
+
+def test_missing_columns_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="failure_reason"):
+        build_report(make_episodes().drop(columns="failure_reason"), tmp_path)

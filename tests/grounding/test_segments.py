@@ -1,0 +1,182 @@
+"""Interaction segments: contact markers on distance series and the γ filter on hand-made observations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.grounding.segments import (
+    SegmentConfig, cloud_distance, find_markers, hand_positions, parse_segments, path_length)
+from vlmimic_pipeline.perception.segmentation import FrameObservation
+
+EPS = 0.012
+FAR, NEAR = 0.05, 0.005
+
+
+# ---- find_markers ------------------------------------------------------------------------------
+@pytest.mark.parametrize("distances, min_frames, max_gap, expected", [
+    ([FAR, FAR, NEAR, NEAR, NEAR, FAR, FAR], 1, 0, [(2, 4)]),                    # opens, then closes
+    ([NEAR, NEAR, FAR], 1, 0, [(0, 1)]),                                         # contact from frame 0
+    ([FAR, NEAR, NEAR], 1, 0, [(1, 2)]),                                         # still open at the end
+    ([FAR, FAR, FAR], 1, 0, []),                                                 # never touches
+    ([FAR, EPS, FAR], 1, 0, []),                                                 # ε itself is not contact
+    ([FAR, NEAR, NEAR, FAR, NEAR, NEAR, FAR], 1, 0, [(1, 2), (4, 5)]),           # no bridging
+    ([FAR, NEAR, NEAR, FAR, NEAR, NEAR, FAR], 1, 1, [(1, 5)]),                   # one-frame gap bridged
+    ([FAR, NEAR, FAR, FAR, FAR, NEAR, FAR], 1, 2, [(1, 1), (5, 5)]),             # gap of 3 > max_gap
+    ([NEAR, FAR, FAR, NEAR, NEAR, NEAR], 2, 0, [(3, 5)]),                        # a 1-frame dip is dropped
+    ([FAR, NEAR, FAR, NEAR, FAR], 2, 1, [(1, 3)]),                               # bridged run is long enough
+    ([FAR, np.nan, NEAR, np.nan, FAR], 1, 0, [(2, 3)]),                          # unseen frames keep the last value
+    ([np.nan, NEAR, NEAR, FAR], 1, 0, [(0, 2)]),                                 # leading gaps take the first
+])
+def test_find_markers(distances, min_frames, max_gap, expected):
+    assert find_markers(np.array(distances), EPS, min_frames, max_gap) == expected
+
+
+# ---- helpers -----------------------------------------------------------------------------------
+def test_cloud_distance_is_the_closest_pair():
+    a = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    b = np.array([[0.0, 0.3, 0.0], [1.0, 0.1, 0.0], [5.0, 5.0, 5.0]])
+    assert cloud_distance(a, b) == pytest.approx(0.1)
+    assert cloud_distance(b, a) == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("empty_first", [True, False])
+def test_cloud_distance_of_an_empty_cloud_is_nan(empty_first):
+    clouds = (np.zeros((0, 3)), np.ones((4, 3)))
+    assert np.isnan(cloud_distance(*(clouds if empty_first else clouds[::-1])))
+
+
+@pytest.mark.parametrize("positions, expected", [
+    ([[0, 0, 0], [0.03, 0, 0], [0.03, 0.04, 0]], 0.07),
+    ([[0, 0, 0], None, [0.1, 0, 0]], 0.1),                     # unseen positions are skipped
+    ([[0, 0, 0], [np.nan, 0, 0], [0, 0, 0.2]], 0.2),           # and so are non-finite ones
+    ([[0.3, 0.2, 0.1]], 0.0),
+    ([], 0.0),
+])
+def test_path_length(positions, expected):
+    positions = [None if p is None else np.array(p, float) for p in positions]
+    assert path_length(positions) == pytest.approx(expected)
+
+
+# ---- parse_segments ----------------------------------------------------------------------------
+CONTACT_TCP_Z = 0.011          # the closed finger pads (aperture 0.01) then reach down to z = 0
+FREE_TCP_Z = 0.06
+APERTURE_M = 0.01
+FRAMES = 12
+
+
+def hand_x_and_contact(i: int) -> tuple[float, bool]:
+    """The scripted hand: approaches the block, carries it 10 cm (frames 2-6), travels, then rests on
+    the plate without moving (frames 9-10)."""
+    if i < 2:
+        return 0.1 - 0.04 * i, False
+    if i <= 6:
+        return 0.025 * (i - 2), True
+    if i < 9:
+        return 0.2 + 0.1 * (i - 7), False
+    if i <= 10:
+        return 0.5, True
+    return 0.4, False
+
+
+def hand_made_observation(use_recorded_poses: bool = True) -> VideoObservation:
+    """Block and plate are single points on the table; the hand is either a recorded TCP pose (the
+    gripper model's finger pads then give the distance) or one pixel point 5 mm from the object."""
+    frames, hand_poses = [], []
+    for i in range(FRAMES):
+        hand_x, contact = hand_x_and_contact(i)
+        block_x = hand_x if 2 <= i <= 6 else (0.0 if i < 2 else 0.1)
+        hand_pixels = np.array([[hand_x, 0.005, 0.0 if contact else 0.05]])
+        points = {"hand": hand_pixels, "block": np.array([[block_x, 0.0, 0.0]]), "plate": np.array([[0.5, 0.0, 0.0]])}
+        frames.append(FrameObservation(i, points, {"hand": 40, "block": 100, "plate": 100}))
+        tcp_z = CONTACT_TCP_Z if contact else FREE_TCP_Z
+        hand_poses.append(np.array([hand_x, 0.0, tcp_z, 0, 0, 0, 1.0]) if use_recorded_poses else None)
+    return VideoObservation(frames=frames, hand_poses=hand_poses, apertures=[APERTURE_M] * FRAMES,
+                            stamps_ns=np.arange(FRAMES, dtype=np.int64) * 100_000_000,
+                            labels={1: "hand", 2: "block", 3: "plate"}, privileged=True)
+
+
+@pytest.mark.parametrize("use_recorded_poses", [True, False])
+def test_parse_segments_keeps_the_carry_and_drops_the_touch(use_recorded_poses):
+    result = parse_segments(hand_made_observation(use_recorded_poses), SegmentConfig())
+    table = result.segments
+    assert table["object"].tolist() == ["block", "plate"]
+    assert table["segment"].tolist() == [0, 1]
+    assert table[["start_frame", "end_frame"]].values.tolist() == [[2, 6], [9, 10]]
+    assert table["hand_path_m"].tolist() == pytest.approx([0.10, 0.0], abs=1e-9)
+    assert table["kept"].tolist() == [True, False]
+    assert table["reason"][0] == ""
+    assert "< γ" in table["reason"][1]
+    assert result.kept["object"].tolist() == ["block"]
+    assert result.frames == FRAMES
+    assert result.perception == "privileged"
+
+
+@pytest.mark.parametrize("use_recorded_poses, contact_distance", [(True, 0.005), (False, 0.005)])
+def test_parse_segments_distance_table_has_a_row_per_frame_and_object(use_recorded_poses, contact_distance):
+    distances = parse_segments(hand_made_observation(use_recorded_poses), SegmentConfig()).distances
+    assert len(distances) == FRAMES * 2
+    assert set(distances["object"]) == {"block", "plate"}
+    block = distances[distances["object"] == "block"].set_index("frame")["distance_m"]
+    assert block[3] == pytest.approx(contact_distance, abs=1e-9)
+    assert block[0] > 0.02
+    assert distances["stamp_ns"].iloc[-1] == (FRAMES - 1) * 100_000_000
+
+
+@pytest.mark.parametrize("gamma, kept", [(0.05, [True, False]), (0.2, [False, False]), (0.0, [True, True])])
+def test_gamma_decides_which_segments_are_kept(gamma, kept):
+    result = parse_segments(hand_made_observation(), SegmentConfig(min_hand_path_m=gamma))
+    assert result.segments["kept"].tolist() == kept
+
+
+def test_a_larger_eps_turns_the_approach_into_contact():
+    # the pixel hand is 0.078 m from the block on frame 1 and 0.112 m on frame 0
+    result = parse_segments(hand_made_observation(use_recorded_poses=False), SegmentConfig(contact_threshold_m=0.1))
+    block = result.segments[result.segments["object"] == "block"]
+    assert block["start_frame"].tolist() == [1]
+
+
+def test_an_object_hidden_during_contact_stays_in_contact():
+    observation = hand_made_observation()
+    for i in (4, 5):      # the hand hides most of the block; its few visible points are misplaced
+        observation.frames[i].pixels["block"] = 10
+        observation.frames[i].points["block"] = np.array([[3.0, 3.0, 3.0]])
+    result = parse_segments(observation, SegmentConfig())
+    block = result.distances[result.distances["object"] == "block"].set_index("frame")["distance_m"]
+    assert np.isnan(block[4]) and np.isnan(block[5])
+    assert result.kept[["object", "start_frame", "end_frame"]].values.tolist() == [["block", 2, 6]]
+
+
+def test_an_object_hidden_before_contact_is_measured_where_it_was_last_seen():
+    observation = hand_made_observation()
+    for i in (8, 9):
+        observation.frames[i].pixels["plate"] = 5
+        observation.frames[i].points["plate"] = np.array([[3.0, 3.0, 3.0]])
+    result = parse_segments(observation, SegmentConfig())
+    plate = result.distances[result.distances["object"] == "plate"].set_index("frame")["distance_m"]
+    assert plate[9] == pytest.approx(0.005, abs=1e-9)
+    plate_segments = result.segments[result.segments["object"] == "plate"]
+    assert plate_segments[["start_frame", "end_frame"]].values.tolist() == [[9, 10]]
+
+
+@pytest.mark.xfail(strict=True, reason="SegmentsResult.kept loses every column when no segment was found: "
+                                       "boolean indexing by the empty object-dtype 'kept' column selects columns")
+def test_kept_of_a_video_without_contact_keeps_the_columns():
+    observation = hand_made_observation()
+    for frame in observation.frames:
+        frame.points["hand"] = frame.points["hand"] + [0.0, 1.0, 0.0]     # the hand stays 1 m away
+    observation.hand_poses = [None] * FRAMES
+    result = parse_segments(observation, SegmentConfig())
+    assert len(result.segments) == 0
+    assert list(result.kept.columns) == list(result.segments.columns)
+
+
+def test_hand_positions_prefer_the_recorded_pose_then_the_cloud_centroid():
+    observation = hand_made_observation(use_recorded_poses=False)
+    observation.hand_poses[3] = np.array([9.0, 9.0, 9.0, 0, 0, 0, 1])
+    observation.frames[5].points["hand"] = np.zeros((0, 3))
+    positions = hand_positions(observation)
+    np.testing.assert_allclose(positions[3], [9.0, 9.0, 9.0])
+    assert positions[5] is None
+    np.testing.assert_allclose(positions[0], [0.1, 0.005, 0.05])

@@ -1,0 +1,468 @@
+"""The evaluation report: paper-style success tables and plots as HTML and Markdown.
+
+Input is the episode table (one row per simulated episode; see ``EPISODE_COLUMNS``). The HTML
+is self-contained apart from the PNG plots written next to it.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from vlmimic_pipeline.io.artifacts import atomic_write_bytes
+
+EPISODE_COLUMNS = ("task", "env", "variant", "seed", "success", "failure_reason",
+                   "planning_time_s", "steps", "attempts", "reasoner", "perception")
+DEFAULT_TITLE = "VLMimic pipeline — evaluation report"
+HTML_NAME, MARKDOWN_NAME = "report.html", "report.md"
+SUCCESS_PLOT, PLANNING_PLOT = "success_rate.png", "planning_time.png"
+ENV_ORDER = ("seen", "unseen")
+MISSING = "—"
+
+REASONER_NOTES = {
+    "geometric": "geometric — the offline geometric reasoner is a classical rule/geometry method "
+                 "(clustering, primitive fitting, rule-based labels) answering from the structured "
+                 "numbers alone; it is not a VLM, so these are not VLM results.",
+}
+PERCEPTION_NOTES = {
+    "privileged": "privileged — the demonstrations' recorded gripper pose and instance masks were "
+                  "used instead of estimating them from the images.",
+    "pixels": "pixels — gripper pose and object masks were estimated from the RGB-D images.",
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# statistics
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (95 % by default); (0, 1) with no trials."""
+    if trials <= 0:
+        return 0.0, 1.0
+    if not 0 <= successes <= trials:
+        raise ValueError(f"successes {successes} not within 0..{trials}")
+    p_hat = successes / trials
+    z2 = z * z
+    denominator = 1.0 + z2 / trials
+    centre = (p_hat + z2 / (2 * trials)) / denominator
+    half_width = z * math.sqrt(p_hat * (1 - p_hat) / trials + z2 / (4 * trials * trials)) / denominator
+    return max(0.0, centre - half_width), min(1.0, centre + half_width)
+
+
+def format_rate(successes: int, trials: int) -> str:
+    """'8/10 (0.80)'."""
+    return f"{successes}/{trials} ({successes / trials:.2f})" if trials else MISSING
+
+
+# ---------------------------------------------------------------------------------------------
+# tables (plain data, rendered to HTML and Markdown alike)
+
+
+@dataclass
+class Table:
+    title: str
+    columns: list[str]
+    rows: list[list[str]]
+    note: str = ""
+    emphasised_last_row: bool = False
+
+
+@dataclass
+class Plot:
+    file_name: str  # PNG next to the report
+    caption: str
+
+
+def _ordered_variants(episodes: pd.DataFrame) -> list[str]:
+    variants = sorted(episodes["variant"].astype(str).unique(), key=str.lower)
+    return (["default"] if "default" in variants else []) + [v for v in variants if v != "default"]
+
+
+def _ordered_envs(episodes: pd.DataFrame) -> list[str]:
+    envs = list(episodes["env"].astype(str).unique())
+    return [e for e in ENV_ORDER if e in envs] + sorted(e for e in envs if e not in ENV_ORDER)
+
+
+def _counts(frame: pd.DataFrame) -> tuple[int, int]:
+    return int(frame["success"].astype(bool).sum()), int(len(frame))
+
+
+def success_tables(episodes: pd.DataFrame) -> list[Table]:
+    """Per environment: rows = tasks (+ overall), columns = variants, cells 'k/n (rate)'."""
+    variants = _ordered_variants(episodes)
+    tables = []
+    for env in _ordered_envs(episodes):
+        in_env = episodes[episodes["env"] == env]
+        rows = []
+        for task in sorted(in_env["task"].astype(str).unique()):
+            in_task = in_env[in_env["task"] == task]
+            rows.append([task] + [format_rate(*_counts(in_task[in_task["variant"] == v]))
+                                  for v in variants])
+        rows.append(["overall"] + [format_rate(*_counts(in_env[in_env["variant"] == v]))
+                                   for v in variants])
+        tables.append(Table(
+            title=f"Success rate — {env} environments",
+            columns=["task"] + variants,
+            rows=rows,
+            note="successes/trials (rate); 'overall' pools all episodes of the variant.",
+            emphasised_last_row=True,
+        ))
+    return tables
+
+
+def _env_task_rows(episodes: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]:
+    """(env, task, episodes) in report order."""
+    rows = []
+    for env in _ordered_envs(episodes):
+        in_env = episodes[episodes["env"] == env]
+        for task in sorted(in_env["task"].unique()):
+            rows.append((env, task, in_env[in_env["task"] == task]))
+    return rows
+
+
+def mean_by_variant_table(episodes: pd.DataFrame, column: str, title: str, fmt: str) -> Table:
+    """Rows = (env,) task, columns = variants, cells = mean of ``column``."""
+    variants = _ordered_variants(episodes)
+    show_env = len(_ordered_envs(episodes)) > 1
+    rows = []
+    for env, task, frame in _env_task_rows(episodes):
+        means = frame.groupby("variant")[column].mean()
+        cells = [fmt.format(means[v]) if v in means.index and pd.notna(means[v]) else MISSING
+                 for v in variants]
+        rows.append(([env] if show_env else []) + [task] + cells)
+    return Table(title=title, columns=(["env"] if show_env else []) + ["task"] + variants, rows=rows)
+
+
+def effort_tables(episodes: pd.DataFrame) -> list[Table]:
+    """Mean planning time and physics steps (and attempts, when any episode retried) per task."""
+    tables = [
+        mean_by_variant_table(episodes, "planning_time_s", "Mean planning time per episode (s)", "{:.2f}"),
+        mean_by_variant_table(episodes, "steps", "Mean physics steps per episode", "{:.0f}"),
+    ]
+    if (episodes["attempts"] > 1).any():
+        tables.append(mean_by_variant_table(episodes, "attempts", "Mean attempts per episode", "{:.2f}"))
+    return tables
+
+
+def failure_table(episodes: pd.DataFrame) -> Table:
+    """Failed episodes counted by reason per (env,) task, summed over variants."""
+    failed = episodes[~episodes["success"].astype(bool)].copy()
+    failed["failure_reason"] = failed["failure_reason"].fillna("").astype(str).replace("", "unspecified")
+    if failed.empty:
+        return Table(title="Failure reasons", columns=[], rows=[], note="No failed episodes.")
+    reasons = failed["failure_reason"].value_counts().index.tolist()  # most frequent first
+    show_env = len(_ordered_envs(episodes)) > 1
+    rows = []
+    for env, task, frame in _env_task_rows(episodes):
+        counts = frame.loc[~frame["success"].astype(bool), "failure_reason"].fillna("").astype(str) \
+            .replace("", "unspecified").value_counts()
+        cells = [str(int(counts.get(reason, 0))) if counts.get(reason, 0) else "" for reason in reasons]
+        rows.append(([env] if show_env else []) + [task] + cells
+                    + [f"{int(counts.sum())}/{len(frame)}"])
+    return Table(
+        title="Failure reasons",
+        columns=(["env"] if show_env else []) + ["task"] + reasons + ["failed/trials"],
+        rows=rows,
+        note="Failed episodes per reason, summed over all variants; per-variant detail is in the "
+             "episode table logged with each MLflow run.",
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# plots
+
+
+def _figure_png(figure: Figure) -> bytes:
+    FigureCanvasAgg(figure)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
+    return buffer.getvalue()
+
+
+def success_plot(episodes: pd.DataFrame) -> bytes:
+    """Grouped bars of success rate per task and variant, with 95 % Wilson intervals."""
+    envs = _ordered_envs(episodes)
+    variants = _ordered_variants(episodes)
+    tasks_per_env = [sorted(episodes.loc[episodes["env"] == env, "task"].astype(str).unique())
+                     for env in envs]
+    widest = max(len(t) for t in tasks_per_env)
+    # Environments stacked vertically so the picture fits a page width with many tasks.
+    width = min(14.0, max(5.0, 0.32 * widest * max(1, len(variants)) + 2.0))
+    figure = Figure(figsize=(width, 3.3 * len(envs) + 0.6), layout="constrained")
+    axes = figure.subplots(len(envs), 1, sharey=True, squeeze=False)[:, 0]
+    colours = [f"C{i % 10}" for i in range(len(variants))]
+    bar_width = 0.8 / max(1, len(variants))
+    for axis, env, tasks in zip(axes, envs, tasks_per_env):
+        positions = np.arange(len(tasks))
+        for index, variant in enumerate(variants):
+            rates, lower, upper, labels = [], [], [], []
+            for task in tasks:
+                cell = episodes[(episodes["env"] == env) & (episodes["task"] == task)
+                                & (episodes["variant"] == variant)]
+                successes, trials = _counts(cell)
+                low, high = wilson_interval(successes, trials)
+                rate = successes / trials if trials else np.nan
+                rates.append(rate)
+                labels.append(f"{successes}/{trials}" if trials else "")
+                lower.append(rate - low if trials else 0.0)
+                upper.append(high - rate if trials else 0.0)
+            offsets = positions - 0.4 + bar_width * (index + 0.5)
+            axis.bar(offsets, rates, bar_width * 0.92, color=colours[index],
+                     label=variant if axis is axes[0] else None,
+                     yerr=[lower, upper], capsize=3, error_kw={"elinewidth": 1, "ecolor": "0.25"})
+            for x, rate, label in zip(offsets, rates, labels):
+                # k/n at the foot of each bar: shows the trial count, and 0/n bars would be invisible
+                filled = not np.isnan(rate) and rate > 0.18
+                axis.text(x, 0.015, label, rotation=90, ha="center", va="bottom", fontsize=7,
+                          color="white" if filled else "0.2",
+                          bbox=None if filled else {"facecolor": "white", "edgecolor": "none", "pad": 0.6})
+        axis.set_xticks(positions, tasks, rotation=25 if widest > 3 else 0,
+                        ha="right" if widest > 3 else "center")
+        axis.set_ylim(0, 1.05)
+        axis.set_title(f"{env} environments")
+        axis.set_ylabel("success rate (95 % Wilson CI)")
+        axis.grid(axis="y", alpha=0.3)
+        axis.set_axisbelow(True)
+    if len(variants) > 1:
+        figure.legend(title="variant", loc="outside right upper", frameon=False)
+    return _figure_png(figure)
+
+
+def planning_time_plot(episodes: pd.DataFrame) -> bytes:
+    """Box plot of planning time per task (all envs and variants), episodes drawn as dots."""
+    tasks = sorted(episodes["task"].astype(str).unique())
+    samples = [episodes.loc[episodes["task"] == t, "planning_time_s"].astype(float).dropna().to_numpy()
+               for t in tasks]
+    figure = Figure(figsize=(max(4.5, 0.8 * len(tasks) + 1.5), 4.0), layout="constrained")
+    axis = figure.subplots()
+    positions = np.arange(1, len(tasks) + 1)
+    axis.boxplot([s if len(s) else [np.nan] for s in samples], positions=positions, widths=0.5,
+                 showfliers=False, medianprops={"color": "C1"})
+    jitter = np.random.default_rng(0)  # fixed, so the same table draws the same picture
+    for position, sample in zip(positions, samples):
+        axis.scatter(position + jitter.uniform(-0.12, 0.12, len(sample)), sample, s=10,
+                     color="C0", alpha=0.6, zorder=3)
+    values = np.concatenate([s for s in samples if len(s)]) if any(len(s) for s in samples) else np.array([])
+    positive = values[values > 0]
+    if len(positive) and positive.max() / positive.min() > 50:
+        axis.set_yscale("log")  # one slow task would otherwise flatten all the others
+        axis.set_title("Planning time per task (log scale)")
+    axis.set_xticks(positions, tasks, rotation=25 if len(tasks) > 3 else 0,
+                    ha="right" if len(tasks) > 3 else "center")
+    axis.set_ylabel("planning time per episode (s)")
+    if axis.get_yscale() != "log":
+        axis.set_title("Planning time per task")
+    axis.grid(axis="y", alpha=0.3)
+    axis.set_axisbelow(True)
+    return _figure_png(figure)
+
+
+# ---------------------------------------------------------------------------------------------
+# header facts
+
+
+def _compress_integers(values: Iterable[int]) -> str:
+    """[0, 1, 2, 5, 7, 8] -> '0–2, 5, 7–8'."""
+    numbers = sorted(set(int(v) for v in values))
+    parts, start = [], None
+    for index, number in enumerate(numbers):
+        if start is None:
+            start = number
+        if index + 1 == len(numbers) or numbers[index + 1] != number + 1:
+            parts.append(str(start) if start == number else f"{start}–{number}")
+            start = None
+    return ", ".join(parts)
+
+
+def _as_text(value: Any) -> str:
+    if isinstance(value, dict):
+        return ", ".join(f"{k}: {v}" for k, v in value.items())
+    if isinstance(value, (list, tuple, set)):
+        items = list(value)
+        if items and all(isinstance(v, (int, np.integer)) for v in items):
+            return _compress_integers(items)
+        return ", ".join(str(v) for v in items)
+    return str(value)
+
+
+def header_facts(episodes: pd.DataFrame, context: dict | None) -> list[tuple[str, str]]:
+    """(label, text) pairs for the header: reasoner, perception, videos, ids, seeds, extras."""
+    context = dict(context or {})
+    facts: list[tuple[str, str]] = []
+    reasoners = context.pop("reasoner", None) or sorted(episodes["reasoner"].astype(str).unique())
+    reasoners = [reasoners] if isinstance(reasoners, str) else list(reasoners)
+    facts.append(("Reasoner", "; ".join(REASONER_NOTES.get(r, r) for r in reasoners) or MISSING))
+    perceptions = context.pop("perception", None) or sorted(episodes["perception"].astype(str).unique())
+    perceptions = [perceptions] if isinstance(perceptions, str) else list(perceptions)
+    facts.append(("Perception", "; ".join(PERCEPTION_NOTES.get(p, p) for p in perceptions) or MISSING))
+    labels = {
+        "videos_per_task": "Demonstration videos per task",
+        "dagster_run_id": "Dagster run id",
+        "mlflow_run_ids": "MLflow run ids",
+        "seeds": "Evaluation seeds",
+    }
+    if "seeds" not in context and len(episodes):
+        context["seeds"] = episodes["seed"].astype(int).tolist()
+    for key, label in labels.items():
+        if key in context:
+            facts.append((label, _as_text(context.pop(key))))
+    for key, value in context.items():  # anything else the caller wants on record
+        facts.append((str(key).replace("_", " ").capitalize(), _as_text(value)))
+    facts.append(("Episodes", str(len(episodes))))
+    return facts
+
+
+# ---------------------------------------------------------------------------------------------
+# rendering
+
+
+_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; max-width: 72rem;
+       margin: 2rem auto; padding: 0 1rem; color: #1b1b1b; line-height: 1.45; }
+h1 { font-size: 1.6rem; } h2 { font-size: 1.2rem; margin-top: 2rem; }
+table { border-collapse: collapse; margin: 0.5rem 0 0.3rem; font-size: 0.92rem; }
+th, td { border: 1px solid #c8c8c8; padding: 0.25rem 0.6rem; text-align: left; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+th { background: #f0f0f0; }
+tr.total td { font-weight: 600; background: #fafafa; }
+dl { display: grid; grid-template-columns: max-content auto; gap: 0.2rem 1rem; }
+dt { font-weight: 600; } dd { margin: 0; }
+p.note { color: #555; font-size: 0.85rem; margin-top: 0; }
+img { max-width: 100%; height: auto; border: 1px solid #e0e0e0; }
+figure { margin: 1rem 0; } figcaption { color: #555; font-size: 0.85rem; }
+"""
+
+
+def _is_numeric_cell(text: str) -> bool:
+    return bool(text) and (text[0].isdigit() or text == MISSING)
+
+
+def _html_table(table: Table) -> str:
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in table.columns)
+    body = []
+    for index, row in enumerate(table.rows):
+        total = table.emphasised_last_row and index == len(table.rows) - 1
+        cells = "".join(
+            f'<td class="num">{html.escape(c)}</td>' if column > 0 and _is_numeric_cell(c)
+            else f"<td>{html.escape(c)}</td>"
+            for column, c in enumerate(row))
+        body.append(f'<tr class="total">{cells}</tr>' if total else f"<tr>{cells}</tr>")
+    parts = [f"<h2>{html.escape(table.title)}</h2>"]
+    if table.rows:
+        parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>")
+    if table.note:
+        parts.append(f'<p class="note">{html.escape(table.note)}</p>')
+    return "\n".join(parts)
+
+
+def _html_plot(plot: Plot) -> str:
+    return (f'<figure><img src="{html.escape(plot.file_name, quote=True)}" '
+            f'alt="{html.escape(plot.caption, quote=True)}">'
+            f"<figcaption>{html.escape(plot.caption)}</figcaption></figure>")
+
+
+def render_html(title: str, facts: Sequence[tuple[str, str]], sections: Sequence[Table | Plot],
+                generated: str) -> str:
+    """The whole report page; plots are PNG files next to the page."""
+    fact_items = "\n".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(v)}</dd>" for k, v in facts)
+    body = "\n".join(_html_plot(x) if isinstance(x, Plot) else _html_table(x) for x in sections)
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        f"<title>{html.escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+        f"<h1>{html.escape(title)}</h1>\n<p class=\"note\">Generated {html.escape(generated)}</p>\n"
+        f"<dl>\n{fact_items}\n</dl>\n{body}\n</body>\n</html>\n"
+    )
+
+
+def _markdown_cell(text: str) -> str:
+    """Text safe inside a Markdown table cell: no raw HTML, no column breaks."""
+    text = html.escape(text, quote=False)  # Markdown passes raw HTML through
+    return text.replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
+def _markdown_table(table: Table) -> str:
+    lines = [f"## {_markdown_cell(table.title)}", ""]
+    if table.rows:
+        lines.append("| " + " | ".join(_markdown_cell(c) for c in table.columns) + " |")
+        lines.append("| " + " | ".join("---" if i == 0 else "---:" for i in range(len(table.columns))) + " |")
+        for index, row in enumerate(table.rows):
+            cells = [_markdown_cell(c) for c in row]
+            if table.emphasised_last_row and index == len(table.rows) - 1:
+                cells = [f"**{c}**" if c else c for c in cells]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    if table.note:
+        lines += [f"_{_markdown_cell(table.note)}_", ""]
+    return "\n".join(lines)
+
+
+def render_markdown(title: str, facts: Sequence[tuple[str, str]], sections: Sequence[Table | Plot],
+                    generated: str) -> str:
+    """The same content as ``render_html`` in Markdown."""
+    lines = [f"# {_markdown_cell(title)}", "", f"_Generated {generated}_", ""]
+    lines += [f"- **{_markdown_cell(key)}:** {_markdown_cell(value)}" for key, value in facts] + [""]
+    for section in sections:
+        if isinstance(section, Plot):
+            lines += [f"![{_markdown_cell(section.caption)}]({section.file_name})", ""]
+        else:
+            lines.append(_markdown_table(section))
+    return "\n".join(lines).rstrip() + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# entry point
+
+
+def build_report(
+    episodes: pd.DataFrame,
+    out_dir: Path,
+    *,
+    title: str = DEFAULT_TITLE,
+    context: dict | None = None,
+) -> dict[str, Any]:
+    """Write report.html, report.md and the PNG plots into ``out_dir``.
+
+    Returns ``{"html": Path, "markdown": Path, "plots": [Path, ...]}``.
+    """
+    missing = [c for c in EPISODE_COLUMNS if c not in episodes.columns]
+    if missing:
+        raise ValueError(f"episode table lacks columns: {', '.join(missing)}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    episodes = episodes.copy()
+    for column in ("task", "env", "variant"):
+        episodes[column] = episodes[column].astype(str)
+
+    facts = header_facts(episodes, context)
+    sections: list[Table | Plot] = []
+    if len(episodes):
+        success_figure = Plot(SUCCESS_PLOT, "Success rate per task and variant; error bars are 95 % "
+                                            "Wilson intervals (wide when trials are few).")
+        planning_figure = Plot(PLANNING_PLOT, "Planning time per episode, by task "
+                                              "(all environments and variants).")
+        atomic_write_bytes(out_dir / success_figure.file_name, success_plot(episodes))
+        atomic_write_bytes(out_dir / planning_figure.file_name, planning_time_plot(episodes))
+        planning_table, *other_effort = effort_tables(episodes)
+        sections = [*success_tables(episodes), success_figure, planning_table, planning_figure,
+                    *other_effort, failure_table(episodes)]
+    else:
+        sections = [Table(title="Results", columns=[], rows=[], note="No episodes were evaluated.")]
+
+    generated = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    html_path, markdown_path = out_dir / HTML_NAME, out_dir / MARKDOWN_NAME
+    # Plots and Markdown first: the HTML is what a user opens, so it appears last and complete.
+    atomic_write_bytes(markdown_path, render_markdown(title, facts, sections, generated).encode())
+    atomic_write_bytes(html_path, render_html(title, facts, sections, generated).encode())
+    plots = [out_dir / section.file_name for section in sections if isinstance(section, Plot)]
+    return {"html": html_path, "markdown": markdown_path, "plots": plots}

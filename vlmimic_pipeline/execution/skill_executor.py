@@ -1,0 +1,159 @@
+"""Executing an adapted skill: grasp candidates in the learned region, object-centric trajectories
+turned into end-effector trajectories, OMPL for free-space motion, the Panda for the rest.
+
+The executor works from an observation of the scene (segmented RGB-D through the grounding
+perception), not from object poses read out of the simulator. Collision checking uses the
+simulator's geometry as the robot's world model.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel
+
+from vlmimic_pipeline.geometry import invert, matrix_to_pose, pose_to_matrix
+from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.skills.families import props_for
+from vlmimic_pipeline.skills.sandbox import SandboxError, run_trajectory_code
+
+
+class ExecutionConfig(BaseModel):
+    grasp_samples: int = 12            # K grasp candidates drawn from the region
+    pregrasp_offset_m: float = 0.10
+    retreat_m: float = 0.08
+    min_feasible_fraction: float = 1.0
+    planning_timeout_s: float = 3.0
+
+
+@dataclass
+class Candidate:
+    T_object_tcp: np.ndarray
+    pregrasp: np.ndarray          # pose7
+    grasp: np.ndarray             # pose7
+    trajectory: list[np.ndarray]  # TCP pose7 per waypoint
+    fraction: float = 0.0
+    q_grasp: np.ndarray | None = None
+
+
+@dataclass
+class StepReport:
+    description: str
+    ok: bool
+    reason: str = ""
+    candidates: int = 0
+    best_fraction: float = 0.0
+    planning_time_s: float = 0.0
+
+
+@dataclass
+class ExecutionResult:
+    ok: bool
+    failure_reason: str
+    planning_time_s: float
+    steps: int
+    reports: list[StepReport] = field(default_factory=list)
+
+
+def end_effector_trajectory(code: str, slave: ObjectProperties, master: ObjectProperties,
+                            T_slave_tcp: np.ndarray) -> list[np.ndarray]:
+    """Run the trajectory code (sandboxed) for this scene; map slave-in-master poses to TCP poses."""
+    pose_in_master = matrix_to_pose(invert(master.T_world_object) @ slave.T_world_object)
+    props = props_for(pose_in_master, slave.extents, master.extents)
+    slave_in_master = run_trajectory_code(code, props)
+    return [matrix_to_pose(master.T_world_object @ pose_to_matrix(p) @ T_slave_tcp) for p in slave_in_master]
+
+
+def _offset(pose7: np.ndarray, distance: float) -> np.ndarray:
+    """The pose moved back along its own approach axis (TCP +z) by ``distance``."""
+    T = pose_to_matrix(pose7)
+    T[:3, 3] -= T[:3, 2] * distance
+    return matrix_to_pose(T)
+
+
+def _flip_about_approach(T: np.ndarray) -> np.ndarray:
+    """The same parallel-jaw grasp with the fingers swapped (rotated 180° about the approach)."""
+    return T @ np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+class SkillExecutor:
+    """Runs grasp + manipulation step pairs of an adapted skill with a Panda in a PyBullet world."""
+
+    def __init__(self, panda, planner, controller, config: ExecutionConfig, rng: np.random.Generator):
+        self.panda, self.planner, self.controller = panda, planner, controller
+        self.config, self.rng = config, rng
+
+    def candidates(self, region, code: str, slave: ObjectProperties, master: ObjectProperties) -> list[Candidate]:
+        out = []
+        for T_object_tcp in region.sample(slave.extents, self.rng, self.config.grasp_samples):
+            for T in (T_object_tcp, _flip_about_approach(T_object_tcp)):
+                grasp = matrix_to_pose(slave.T_world_object @ T)
+                trajectory = end_effector_trajectory(code, slave, master, T)
+                out.append(Candidate(T, _offset(grasp, self.config.pregrasp_offset_m), grasp, trajectory))
+        return out
+
+    def score(self, candidate: Candidate, ignore: set[int]) -> None:
+        """Feasible fraction of pre-grasp, grasp and trajectory (IK, limits, collisions)."""
+        q_seed = self.panda.q()
+        q_pregrasp = next(self.planner.ik_solutions(candidate.pregrasp, q_seed), None)
+        if q_pregrasp is None:
+            candidate.fraction = 0.0
+            return
+        path, approach_fraction = self.planner.cartesian_path(q_pregrasp, [candidate.grasp], ignore=ignore)
+        if path is None:
+            candidate.fraction = 0.1 * approach_fraction
+            return
+        candidate.q_grasp = path[-1]
+        _, fraction = self.planner.cartesian_path(path[-1], candidate.trajectory, ignore=ignore)
+        candidate.fraction = 0.2 + 0.8 * fraction
+
+    def run_pair(self, description: str, region, code: str, slave: ObjectProperties, master: ObjectProperties,
+                 ignore: set[int]) -> StepReport:
+        started = time.perf_counter()
+        try:
+            candidates = self.candidates(region, code, slave, master)
+        except SandboxError as error:
+            return StepReport(description, False, f"trajectory code refused: {error.reason}")
+        for candidate in candidates:
+            self.score(candidate, ignore)
+            if candidate.fraction >= 1.0:
+                break      # the first fully feasible candidate is as good as any
+        best = max(candidates, key=lambda c: c.fraction)
+        report = StepReport(description, False, candidates=len(candidates), best_fraction=best.fraction)
+        if best.fraction < self.config.min_feasible_fraction:
+            report.reason = f"no feasible candidate (best fraction {best.fraction:.2f})"
+            report.planning_time_s = time.perf_counter() - started
+            return report
+        plan = self.planner.plan_to_pose(self.panda.q(), best.pregrasp)
+        report.planning_time_s = time.perf_counter() - started
+        if not plan.ok:
+            report.reason = f"no path to the pre-grasp: {plan.reason}"
+            return report
+        self.controller.open()
+        if not self.controller.follow(plan.path):
+            report.reason = "did not reach the pre-grasp"
+            return report
+        approach, _ = self.planner.cartesian_path(self.panda.q(), [best.grasp], ignore=ignore)
+        if approach is None or not self.controller.follow(approach, speed=0.5):
+            report.reason = "approach to the grasp failed"
+            return report
+        width = self.controller.grasp()
+        if width < 0.002:
+            report.reason = "grasp closed on nothing"
+            return report
+        carry, fraction = self.planner.cartesian_path(self.panda.q(), best.trajectory, ignore=ignore)
+        if carry is None:
+            # the real grasp differs a little from the planned one: execute the feasible prefix
+            reachable = best.trajectory[:int(fraction * len(best.trajectory))]
+            carry, _ = self.planner.cartesian_path(self.panda.q(), reachable, ignore=ignore)
+            report.reason = f"trajectory only {fraction:.0%} feasible from the actual grasp"
+        if carry is None or not self.controller.follow(carry, speed=0.5):
+            report.reason = report.reason or "lost track of the trajectory"
+            return report
+        self.controller.open()
+        retreat = _offset(self.panda.tcp_pose(), self.config.retreat_m)
+        self.controller.move_tcp_linear(retreat)
+        report.ok = not report.reason
+        return report

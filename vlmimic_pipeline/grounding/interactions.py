@@ -1,0 +1,110 @@
+"""Object-centric interaction extraction: object models and pose tracks, grasps, trajectories."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from pydantic import BaseModel
+
+from vlmimic_pipeline.geometry import interpolate_poses, invert, matrix_to_pose, pose_to_matrix
+from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.perception.objects import (
+    ObjectProperties, convex_hull_mesh, estimate_properties, model_points_in_object, track_object)
+
+class InteractionConfig(BaseModel):
+    keypoints: int = 10                  # V_k per trajectory
+    icp_max_correspondence_m: float = 0.015
+
+
+@dataclass
+class Interaction:
+    subtask: int                  # the manipulation subtask
+    grasp_subtask: int
+    slave: str
+    master: str
+    description: str
+    start_frame: int
+    end_frame: int
+    T_slave_tcp: np.ndarray       # grasp pose in the slave's frame
+    grasp_width_m: float
+    slave_props: ObjectProperties
+    master_props: ObjectProperties
+    keypoints: np.ndarray         # (K, 7) slave poses in the master frame
+    track_fitness: float = 0.0
+    grasp_rigidity_m: float = 0.0  # spread of the hand position in the slave frame during contact
+
+
+@dataclass
+class InteractionsResult:
+    interactions: list[Interaction]
+    pose_tracks: pd.DataFrame
+    hand_track: pd.DataFrame
+    meshes: dict[str, bytes] = field(default_factory=dict)
+    perception: str = "privileged"
+
+
+def _reference_frame(observation: VideoObservation, label: str, start: int, end: int) -> int:
+    """The frame in [start, end] where the object shows the most pixels (least occluded)."""
+    counts = [observation.frames[i].pixels.get(label, 0) for i in range(start, end + 1)]
+    return start + int(np.argmax(counts))
+
+
+def _track(observation: VideoObservation, label: str, reference: int, end: int,
+           config: InteractionConfig) -> tuple[ObjectProperties, list[np.ndarray], np.ndarray, np.ndarray]:
+    points = observation.frames[reference].points[label]
+    props = estimate_properties(label, points)
+    model = model_points_in_object(points, props.T_world_object)
+    track = track_object(model, [observation.frames[i].points.get(label, np.zeros((0, 3)))
+                                 for i in range(reference, end + 1)],
+                         props.T_world_object, config.icp_max_correspondence_m)
+    return props, track.poses, track.fitness, model
+
+
+def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
+                         config: InteractionConfig) -> InteractionsResult:
+    interactions, track_rows, meshes = [], [], {}
+    for manip in subtasks[subtasks["phase"] == "manipulation"].itertuples():
+        grasp = subtasks[(subtasks["segment"] == manip.segment) & (subtasks["phase"] == "grasp")].iloc[0]
+        start, end = int(manip.start_frame), int(manip.end_frame)   # start = the grasp frame
+        reference = _reference_frame(observation, manip.slave, int(grasp.start_frame), start)
+        slave_props, slave_poses, fitness, slave_model = _track(observation, manip.slave, reference, end, config)
+        master_ref = _reference_frame(observation, manip.master, int(grasp.start_frame), start)
+        master_props, master_poses, _, master_model = _track(observation, manip.master, master_ref, end, config)
+        offset_s, offset_m = start - reference, start - master_ref
+        slave_track = list(slave_poses[offset_s:])
+        master_track = master_poses[offset_m:]
+        hand = observation.hand_poses
+        # untouched objects do not move: the grasp is relative to the object as last seen unoccluded
+        T_slave_tcp = invert(slave_props.T_world_object) @ pose_to_matrix(hand[start])
+        # while held and hidden behind the hand, the object moves with the hand
+        for i in range(len(slave_track)):
+            if fitness[offset_s + i] == 0.0 and hand[start + i] is not None:
+                slave_track[i] = pose_to_matrix(hand[start + i]) @ invert(T_slave_tcp)
+        in_slave = [(invert(slave_track[i - start]) @ pose_to_matrix(hand[i]))[:3, 3]
+                    for i in range(start, end + 1) if hand[i] is not None]
+        relative = np.array([matrix_to_pose(invert(m) @ s) for m, s in zip(master_track, slave_track)])
+        slave_props.T_world_object = slave_track[0]
+        master_props.T_world_object = master_track[0]
+        interactions.append(Interaction(
+            subtask=int(manip.subtask), grasp_subtask=int(grasp.subtask), slave=manip.slave, master=manip.master,
+            description=manip.description, start_frame=start, end_frame=end,
+            T_slave_tcp=T_slave_tcp, grasp_width_m=float(observation.apertures[start] or 0.0),
+            slave_props=slave_props, master_props=master_props,
+            keypoints=interpolate_poses(relative, config.keypoints),
+            track_fitness=float(np.mean(fitness[offset_s:][fitness[offset_s:] > 0])) if np.any(fitness > 0) else 0.0,
+            grasp_rigidity_m=float(np.linalg.norm(np.std(in_slave, axis=0))) if in_slave else 0.0))
+        for label, poses, first in ((manip.slave, slave_poses, reference), (manip.master, master_poses, master_ref)):
+            for i, T in enumerate(poses):
+                pose = matrix_to_pose(T)
+                track_rows.append({"subtask": int(manip.subtask), "object": label, "frame": first + i,
+                                   "xyz": pose[:3].tolist(), "quat_xyzw": pose[3:].tolist()})
+        for label, model in ((manip.slave, slave_model), (manip.master, master_model)):
+            meshes.setdefault(label, convex_hull_mesh(model).export(file_type="ply"))
+    hand_rows = [{"frame": f.index, "xyz": list(map(float, p[:3])), "quat_xyzw": list(map(float, p[3:])),
+                  "aperture_m": float(a) if a is not None else float("nan")}
+                 for f, p, a in zip(observation.frames, observation.hand_poses, observation.apertures)
+                 if p is not None]
+    return InteractionsResult(interactions, pd.DataFrame(track_rows), pd.DataFrame(hand_rows), meshes,
+                              observation.perception)

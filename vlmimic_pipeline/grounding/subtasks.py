@@ -1,0 +1,70 @@
+"""Subtask recognition: each kept segment becomes a grasp phase and a manipulation phase."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from vlmimic_pipeline.geometry import interpolate_poses
+from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.grounding.segments import cloud_distance, hand_positions
+from vlmimic_pipeline.grounding.task import box_of
+from vlmimic_pipeline.perception.segmentation import HAND_LABELS
+from vlmimic_pipeline.reasoning.queries import SubtaskRecognition
+from vlmimic_pipeline.skills.families import motion_features
+
+KEYPOINTS = 10
+SUBTASK_COLUMNS = ["subtask", "segment", "description", "phase", "master", "slave", "start_frame", "end_frame"]
+
+
+def _centre(points: np.ndarray) -> np.ndarray | None:
+    if len(points) < 12:
+        return None
+    low, high = box_of(points)
+    return (low + high) / 2
+
+
+def segment_numbers(observation: VideoObservation, start: int, end: int, slave: str) -> dict:
+    """What the reasoner is told about one segment: the slave's motion and its final neighbours."""
+    # while grasped, the object moves with the hand, and the hand is the best observed thing in view
+    path = [p for p in hand_positions(observation)[start:end + 1] if p is not None]
+    keypoints = [[*p, 0.0, 0.0, 0.0, 1.0] for p in path] or [[0, 0, 0, 0, 0, 0, 1]]
+    # a few keypoints, as the trajectory is summarised downstream: per-frame noise would shorten the chord
+    keypoints = interpolate_poses(np.asarray(keypoints, float), KEYPOINTS)
+    centres = [c for c in (_centre(observation.frames[i].points.get(slave, np.zeros((0, 3)))) for i in (start, end))
+               if c is not None]
+    last = observation.frames[end]
+    slave_points = last.points.get(slave, np.zeros((0, 3)))
+    others = [label for label in last.object_labels() if label != slave]
+    end_distances = {label: cloud_distance(slave_points, last.points[label]) for label in others}
+    end_distances = {k: v for k, v in end_distances.items() if np.isfinite(v)}
+    hand = next((label for label in HAND_LABELS if label in observation.labels.values()), "hand")
+    moved_away = {}
+    for label in end_distances:
+        first_master = _centre(observation.frames[start].points.get(label, np.zeros((0, 3))))
+        if first_master is not None and len(centres) >= 2:
+            moved_away[label] = bool(np.linalg.norm(centres[-1] - first_master)
+                                     > np.linalg.norm(centres[0] - first_master))
+    master_guess = min(end_distances, key=end_distances.get) if end_distances else ""
+    return {"hand": hand, "motion": motion_features(keypoints).as_dict(), "end_distances": end_distances,
+            "moved_away_from_master": moved_away.get(master_guess, True)}
+
+
+def recognize_subtasks(observation: VideoObservation, segments: pd.DataFrame, reasoner) -> pd.DataFrame:
+    rows = []
+    previous_end = -1
+    for seg in segments.itertuples():
+        numbers = segment_numbers(observation, seg.grasp_frame, seg.end_frame, seg.object)
+        if not numbers["end_distances"]:
+            raise ValueError(f"segment {seg.segment}: no other object visible to act as master")
+        answer = reasoner.answer(SubtaskRecognition(numbers=numbers, start_frame=seg.grasp_frame,
+                                                    end_frame=seg.end_frame, slave=seg.object))
+        for subtask in answer.subtasks:
+            if subtask.phase == "grasp":
+                span = (previous_end + 1, seg.grasp_frame)
+            else:
+                span = (seg.grasp_frame, seg.end_frame)
+            rows.append({"subtask": len(rows), "segment": seg.segment, **subtask.model_dump(),
+                         "start_frame": span[0], "end_frame": span[1]})
+        previous_end = seg.end_frame
+    return pd.DataFrame(rows, columns=SUBTASK_COLUMNS)

@@ -1,0 +1,31 @@
+"""The demonstrator's hand as a model posed in the scene.
+
+As the paper measures hand-object distance against a full hand model (not only the pixels the hand
+shows, which the object itself hides at contact), the gripper is represented by points on its two
+finger pads, placed at the hand pose and opening. With `/hand/pose` this is privileged perception.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vlmimic_pipeline.geometry import pose_to_matrix, transform_points
+
+# the inner faces of a parallel-jaw gripper in its TCP frame (+z approach, +y closing axis)
+PAD_HALF_WIDTH_M = 0.01
+PAD_Z_RANGE_M = (-0.035, 0.007)
+
+
+def finger_pad_points(aperture_m: float, rows: int = 8, cols: int = 5) -> np.ndarray:
+    """Points on both inner finger faces, TCP frame."""
+    x, z = np.meshgrid(np.linspace(-PAD_HALF_WIDTH_M, PAD_HALF_WIDTH_M, cols),
+                       np.linspace(*PAD_Z_RANGE_M, rows))
+    x, z = x.ravel(), z.ravel()
+    half = max(aperture_m, 0.0) / 2
+    return np.concatenate([np.stack([x, np.full_like(x, side * half), z], axis=1) for side in (-1, 1)])
+
+
+def hand_model_points(hand_pose7, aperture_m: float | None, default_aperture_m: float = 0.08) -> np.ndarray:
+    """World-frame finger-pad points of the gripper at ``hand_pose7``."""
+    opening = default_aperture_m if aperture_m is None or not np.isfinite(aperture_m) else aperture_m
+    return transform_points(pose_to_matrix(hand_pose7), finger_pad_points(opening))

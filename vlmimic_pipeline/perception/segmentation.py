@@ -1,0 +1,80 @@
+"""Instance segmentation components, selected by name.
+
+`instances` reads the recording's `/camera/instances` channel: privileged perception (the simulator's
+masks), which reports say they used. Pixel-only segmenters register here under their own names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from vlmimic_pipeline.perception.pointcloud import backproject_world
+
+HAND_LABELS = ("gripper", "hand")
+IGNORED_LABELS = ("robot",)
+
+
+class Segmenter(Protocol):
+    name: str
+    privileged: bool
+
+    def masks(self, frame, labels: dict[int, str]) -> dict[str, np.ndarray]: ...
+
+
+SEGMENTERS: dict[str, type] = {}
+
+
+def register_segmenter(name: str):
+    def add(cls):
+        cls.name = name
+        SEGMENTERS[name] = cls
+        return cls
+    return add
+
+
+def make_segmenter(name: str, **config) -> Segmenter:
+    if name not in SEGMENTERS:
+        raise ValueError(f"unknown segmenter {name!r}; known: {', '.join(sorted(SEGMENTERS))}")
+    return SEGMENTERS[name](**config)
+
+
+@register_segmenter("instances")
+class RecordedInstanceSegmenter:
+    """Masks from the recorded instance-id image (privileged channel)."""
+
+    privileged = True
+
+    def masks(self, frame, labels: dict[int, str]) -> dict[str, np.ndarray]:
+        if frame.instances is None:
+            raise ValueError(f"frame {frame.index} has no /camera/instances image; "
+                             "the 'instances' segmenter needs that privileged channel")
+        return {label: frame.instances == instance_id for instance_id, label in labels.items()
+                if label not in IGNORED_LABELS}
+
+
+@dataclass
+class FrameObservation:
+    """Segmented world-frame point clouds of one frame, by label."""
+
+    index: int
+    points: dict[str, np.ndarray]
+    pixels: dict[str, int]
+
+    def hand_points(self) -> np.ndarray:
+        for label in HAND_LABELS:
+            if label in self.points:
+                return self.points[label]
+        return np.zeros((0, 3))
+
+    def object_labels(self) -> list[str]:
+        return [label for label in self.points if label not in HAND_LABELS]
+
+
+def observe_frame(frame, segmenter: Segmenter, labels: dict[int, str], stride: int = 1) -> FrameObservation:
+    masks = segmenter.masks(frame, labels)
+    points = {label: backproject_world(frame.depth_m, frame.K, frame.T_world_camera, mask, stride)
+              for label, mask in masks.items()}
+    return FrameObservation(frame.index, points, {label: int(m.sum()) for label, m in masks.items()})

@@ -1,0 +1,37 @@
+"""The Reasoner protocol and the registry of backends."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+from pydantic import BaseModel
+
+from vlmimic_pipeline.reasoning.queries import Query
+
+
+@runtime_checkable
+class Reasoner(Protocol):
+    name: str
+    is_vlm: bool          # reports use this to say what answered; the geometric backend is not a VLM
+
+    def answer(self, query: Query) -> BaseModel: ...
+
+
+REASONERS: dict[str, type] = {}
+
+
+def register_reasoner(name: str):
+    def add(cls):
+        cls.name = name
+        REASONERS[name] = cls
+        return cls
+    return add
+
+
+def make_reasoner(name: str, **config) -> Reasoner:
+    # importing the backends registers them; heavy optional ones import their clients lazily
+    from vlmimic_pipeline.reasoning import geometric  # noqa: F401
+
+    if name not in REASONERS:
+        raise ValueError(f"unknown reasoner {name!r}; known: {', '.join(sorted(REASONERS))}")
+    return REASONERS[name](**config)

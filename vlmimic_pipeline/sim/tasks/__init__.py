@@ -1,0 +1,8 @@
+"""Task registry; importing this package registers every task module."""
+
+from vlmimic_pipeline.sim.tasks.base import (
+    TASKS, Scene, Task, Waypoint, get_task, object_pose, register_task, task_ids,
+)
+from vlmimic_pipeline.sim.tasks import open_drawer, put_block_on_plate  # noqa: F401  (registration)
+
+__all__ = ["TASKS", "Scene", "Task", "Waypoint", "get_task", "object_pose", "register_task", "task_ids"]

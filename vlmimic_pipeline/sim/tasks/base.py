@@ -1,0 +1,122 @@
+"""Task base class, scene and waypoint records, and the task registry."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from vlmimic_pipeline.geometry import make_matrix, matrix_to_pose, pose_to_matrix
+from vlmimic_pipeline.sim.world import World
+
+ENVIRONMENTS = ("seen", "unseen")
+
+
+@dataclass
+class Scene:
+    """What a task built: object bodies by label, their URDFs, articulated parts and task numbers."""
+
+    task_id: str
+    env: str
+    seed: int | None
+    objects: dict[str, int]                 # label -> body id
+    urdfs: dict[str, str]                   # label -> URDF path
+    parts: dict[str, tuple[int, str]] = field(default_factory=dict)   # label -> (body, link name)
+    joints: dict[str, tuple[int, str]] = field(default_factory=dict)  # label -> (body, joint name)
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Waypoint:
+    """One leg of the demonstrator's plan: move the TCP to ``pose`` over ``duration`` seconds.
+
+    ``opening`` is the finger opening (m) reached at the end; ``attach`` names the object held
+    once the waypoint is reached (None = holding nothing); ``master`` names the reference object
+    of the manipulation that starts when ``attach`` first grasps an object.
+    """
+
+    pose: np.ndarray
+    opening: float
+    duration: float
+    attach: str | None = None
+    master: str | None = None
+    name: str = ""
+
+
+def object_pose(world: World, scene: Scene, label: str) -> np.ndarray:
+    """World pose of a scene object; an articulated part (e.g. "drawer") reports its link frame."""
+    if label in scene.parts:
+        body, link = scene.parts[label]
+        return world.link_pose(body, link)
+    return world.body_pose(scene.objects[label])
+
+
+def frame_from_axes(approach, closing, position) -> np.ndarray:
+    """TCP pose7 with +z along ``approach`` and +y along ``closing`` (orthogonalised against z)."""
+    z = np.asarray(approach, dtype=float)
+    z /= np.linalg.norm(z)
+    y = np.asarray(closing, dtype=float)
+    y = y - z * (y @ z)
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    return matrix_to_pose(make_matrix(np.stack([x, y, z], axis=1), position))
+
+
+def offset_pose(pose7, translation) -> np.ndarray:
+    """The same orientation, moved by a world-frame ``translation``."""
+    matrix = pose_to_matrix(pose7)
+    matrix[:3, 3] += np.asarray(translation, dtype=float)
+    return matrix_to_pose(matrix)
+
+
+class Task:
+    """A tabletop task. Subclasses document "Task Description / Randomizations / Success Conditions"."""
+
+    id: str = ""
+    horizon: str = "single"
+    description: str = ""
+    subtasks: tuple[str, ...] = ()
+
+    def build(self, world: World, rng: np.random.Generator, env: str = "seen", *,
+              object_pool=None) -> Scene:
+        raise NotImplementedError
+
+    def success(self, world: World, scene: Scene) -> bool:
+        raise NotImplementedError
+
+    def demonstration(self, scene: Scene, world: World, rng: np.random.Generator) -> list[Waypoint]:
+        raise NotImplementedError
+
+    def check_env(self, env: str) -> None:
+        if env not in ENVIRONMENTS:
+            raise ValueError(f"unknown environment {env!r}; known: {', '.join(ENVIRONMENTS)}")
+        if env != "seen":
+            raise NotImplementedError(f"task {self.id!r}: only the 'seen' environment is implemented so far")
+
+
+TASKS: dict[str, type[Task]] = {}
+
+
+def register_task(task_id: str, horizon: str = "single") -> Callable[[type[Task]], type[Task]]:
+    if horizon not in ("single", "long"):
+        raise ValueError(f"horizon must be 'single' or 'long', not {horizon!r}")
+
+    def add(cls: type[Task]) -> type[Task]:
+        if task_id in TASKS and TASKS[task_id] is not cls:
+            raise ValueError(f"task {task_id!r} is already registered by {TASKS[task_id].__name__}")
+        cls.id, cls.horizon = task_id, horizon
+        TASKS[task_id] = cls
+        return cls
+
+    return add
+
+
+def get_task(task_id: str) -> Task:
+    if task_id not in TASKS:
+        raise ValueError(f"unknown task {task_id!r}; known: {', '.join(sorted(TASKS))}")
+    return TASKS[task_id]()
+
+
+def task_ids() -> list[str]:
+    return sorted(TASKS)

@@ -1,0 +1,83 @@
+"""The knowledge bank B: high-level task knowledge and low-level constraints, retrievable by text."""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vlmimic_pipeline.skills.constraints import (
+    GraspConstraint, GraspDemo, ManipulationConstraintRecord, ManipulationDemo,
+    learn_grasp_constraint, learn_manipulation_constraint)
+from vlmimic_pipeline.skills.embedding import cosine, embed_text
+
+
+@dataclass
+class VideoKnowledge:
+    """What one grounded video contributes."""
+
+    video: str
+    instruction: str
+    steps: list[dict]                                   # description, phase, master, slave (in order)
+    grasps: list[tuple[str, str, GraspDemo]]            # (object, description, demo)
+    manipulations: list[tuple[str, str, str, ManipulationDemo]]   # (slave, master, description, demo)
+
+
+@dataclass
+class KnowledgeBank:
+    high_level: list[dict] = field(default_factory=list)
+    grasp: dict[str, GraspConstraint] = field(default_factory=dict)
+    manipulation: dict[str, ManipulationConstraintRecord] = field(default_factory=dict)
+    pictures: dict[str, bytes] = field(default_factory=dict)
+
+    def retrieve_tasks(self, instruction: str) -> list[dict]:
+        """High-level entries ranked by similarity of their task description to ``instruction``."""
+        query = embed_text(instruction)
+        ranked = [{**entry, "similarity": cosine(query, entry["embedding"])} for entry in self.high_level]
+        return sorted(ranked, key=lambda e: -e["similarity"])
+
+    def to_doc(self) -> dict:
+        return {"high_level": self.high_level,
+                "grasp": {k: v.as_dict() for k, v in self.grasp.items()},
+                "manipulation": {k: v.as_dict() for k, v in self.manipulation.items()}}
+
+    @classmethod
+    def from_doc(cls, doc: dict) -> "KnowledgeBank":
+        return cls(doc["high_level"], {k: GraspConstraint.from_dict(v) for k, v in doc["grasp"].items()},
+                   {k: ManipulationConstraintRecord.from_dict(v) for k, v in doc["manipulation"].items()})
+
+
+def build_knowledge_bank(videos: list[VideoKnowledge], reasoner) -> KnowledgeBank:
+    bank = KnowledgeBank()
+    by_task: dict[str, list[VideoKnowledge]] = defaultdict(list)
+    for video in videos:
+        by_task[video.instruction].append(video)
+    for instruction, group in sorted(by_task.items()):
+        sequences = Counter(tuple((s["description"], s["phase"], s["master"], s["slave"]) for s in v.steps)
+                            for v in group)
+        steps, support = sequences.most_common(1)[0]
+        objects = sorted({name for step in steps for name in step[2:]})
+        bank.high_level.append({
+            "task": instruction, "embedding": embed_text(instruction).round(6).tolist(),
+            "steps": [{"description": d, "phase": p, "master": m, "slave": s, "knowledge_key": d}
+                      for d, p, m, s in steps],
+            "objects": objects, "videos": sorted(v.video for v in group), "support": support})
+    grasp_demos: dict[tuple[str, str], list[GraspDemo]] = defaultdict(list)
+    manipulation_demos: dict[tuple[str, str, str], list[ManipulationDemo]] = defaultdict(list)
+    for video in videos:
+        for obj, description, demo in video.grasps:
+            grasp_demos[(obj, description)].append(demo)
+        for slave, master, description, demo in video.manipulations:
+            manipulation_demos[(slave, master, description)].append(demo)
+    for (obj, description), demos in sorted(grasp_demos.items()):
+        bank.grasp[description], bank.pictures[f"grasp/{description}.png"] = learn_grasp_constraint(
+            obj, description, demos, reasoner)
+    for (slave, master, description), demos in sorted(manipulation_demos.items()):
+        bank.manipulation[description], bank.pictures[f"manipulation/{description}.png"] = \
+            learn_manipulation_constraint(slave, master, description, demos, reasoner)
+    return bank
+
+
+def mean_extents(demos) -> np.ndarray:
+    return np.mean([d.extents for d in demos], axis=0)

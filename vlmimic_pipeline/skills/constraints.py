@@ -1,0 +1,132 @@
+"""Hierarchical constraints from demonstrations: grasp regions and manipulation trajectory code.
+
+The same two functions serve one video (the per-video constraint assets) and all videos of a
+subtask (the knowledge bank); the inputs are plain demonstration records.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from vlmimic_pipeline.reasoning.queries import GraspGrouping, ManipulationConstraint
+from vlmimic_pipeline.reasoning.render import render_grasps, render_trajectory
+from vlmimic_pipeline.skills.families import props_for
+from vlmimic_pipeline.skills.grasp import GraspRegion, fit_region, grasp_features
+from vlmimic_pipeline.skills.sandbox import run_trajectory_code
+
+
+@dataclass
+class GraspDemo:
+    """One demonstrated grasp: the TCP in the object frame, the object's extents, the finger opening."""
+
+    T_object_tcp: list            # 4x4 nested list
+    extents: list
+    width_m: float
+    source: str                   # video partition key
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "GraspDemo":
+        return cls(**doc)
+
+
+@dataclass
+class ManipulationDemo:
+    keypoints: list               # (K, 7) slave poses in the master frame
+    slave_extents: list
+    master_extents: list
+    source: str
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "ManipulationDemo":
+        return cls(**doc)
+
+
+@dataclass
+class GraspConstraint:
+    object: str
+    description: str
+    semantic: str                 # Φ_s
+    region: GraspRegion           # the bounded region in normalised object coordinates
+    groups: list[list[int]]
+    demos: list[GraspDemo]
+
+    def as_dict(self) -> dict:
+        return {"object": self.object, "description": self.description, "semantic": self.semantic,
+                "region": self.region.as_dict(), "groups": self.groups, "demos": [asdict(d) for d in self.demos]}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "GraspConstraint":
+        return cls(doc["object"], doc["description"], doc["semantic"], GraspRegion.from_dict(doc["region"]),
+                   doc["groups"], [GraspDemo.from_dict(d) for d in doc["demos"]])
+
+
+@dataclass
+class ManipulationConstraintRecord:
+    slave: str
+    master: str
+    description: str
+    semantic: str                 # Φ_s
+    family: str
+    parameters: dict
+    code: str                     # Φ_g: trajectory code (DESIGN §6)
+    reproduction_error_m: float   # mean keypoint distance between the code's output and each demo
+    demos: list[ManipulationDemo]
+
+    def as_dict(self) -> dict:
+        doc = asdict(self)
+        doc["demos"] = [asdict(d) for d in self.demos]
+        return doc
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "ManipulationConstraintRecord":
+        return cls(**{**doc, "demos": [ManipulationDemo.from_dict(d) for d in doc["demos"]]})
+
+
+def learn_grasp_constraint(object_label: str, description: str, demos: list[GraspDemo],
+                           reasoner) -> tuple[GraspConstraint, bytes]:
+    """Group the demonstrated grasps (the reasoner), fit the largest group's region; with its picture."""
+    transforms = [np.asarray(d.T_object_tcp, float) for d in demos]
+    mean_extents = np.mean([d.extents for d in demos], axis=0)
+    picture = render_grasps(mean_extents, [_scaled(T, d.extents, mean_extents) for T, d in zip(transforms, demos)],
+                            object_label)
+    features = [grasp_features(T, d.extents).round(5).tolist() for T, d in zip(transforms, demos)]
+    answer = reasoner.answer(GraspGrouping(numbers={"features": features}, images=[picture], object=object_label))
+    main = answer.groups[0]
+    region = fit_region([transforms[i] for i in main], [demos[i].extents for i in main],
+                        [demos[i].width_m for i in main])
+    return GraspConstraint(object_label, description, answer.semantic, region, answer.groups, demos), picture
+
+
+def _scaled(T: np.ndarray, extents, target_extents) -> np.ndarray:
+    out = T.copy()
+    out[:3, 3] = T[:3, 3] / np.asarray(extents) * np.asarray(target_extents)
+    return out
+
+
+def reproduction_error(code: str, demos: list[ManipulationDemo], timeout_s: float = 5.0) -> float:
+    """Mean distance of each demonstrated keypoint to the trajectory the code generates (run sandboxed)."""
+    errors = []
+    for demo in demos:
+        keypoints = np.asarray(demo.keypoints, float)
+        generated = np.asarray(run_trajectory_code(
+            code, props_for(keypoints[0], demo.slave_extents, demo.master_extents), timeout_s), float)
+        # timing differs between a demo and generated code: compare shapes (nearest generated pose)
+        gaps = np.linalg.norm(keypoints[:, None, :3] - generated[None, :, :3], axis=2).min(axis=1)
+        errors.append(float(gaps.mean()))
+    return float(np.mean(errors))
+
+
+def learn_manipulation_constraint(slave: str, master: str, description: str, demos: list[ManipulationDemo],
+                                  reasoner) -> tuple[ManipulationConstraintRecord, bytes]:
+    """Semantic constraint and trajectory code from the keypoints of all demos of a subtask."""
+    master_extents = np.mean([d.master_extents for d in demos], axis=0)
+    picture = render_trajectory(master_extents, [np.asarray(d.keypoints) for d in demos], f"{slave} in {master}")
+    numbers = {"demos": [{"keypoints": d.keypoints, "slave_extents": d.slave_extents,
+                          "master_extents": d.master_extents} for d in demos]}
+    answer = reasoner.answer(ManipulationConstraint(numbers=numbers, images=[picture], description=description,
+                                                    master=master, slave=slave))
+    error = reproduction_error(answer.code, demos)
+    return ManipulationConstraintRecord(slave, master, description, answer.semantic, answer.family,
+                                        answer.parameters, answer.code, error, demos), picture
