@@ -160,8 +160,6 @@ def test_an_object_hidden_before_contact_is_measured_where_it_was_last_seen():
     assert plate_segments[["start_frame", "end_frame"]].values.tolist() == [[9, 10]]
 
 
-@pytest.mark.xfail(strict=True, reason="SegmentsResult.kept loses every column when no segment was found: "
-                                       "boolean indexing by the empty object-dtype 'kept' column selects columns")
 def test_kept_of_a_video_without_contact_keeps_the_columns():
     observation = hand_made_observation()
     for frame in observation.frames:

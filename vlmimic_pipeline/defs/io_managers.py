@@ -61,15 +61,20 @@ class BundleIOManager(dg.ConfigurableIOManager):
             partition_key = keys[0]
         folder = self.bundle_folder(context.asset_key, partition_key)
         save_bundle(obj, folder, schemas=table_schemas(context.asset_key.path[-1]))
-        context.add_output_metadata({"path": dg.MetadataValue.path(str(folder)), "rows": obj.rows})
+        metadata = {"path": dg.MetadataValue.path(str(folder)), "rows": obj.rows}
+        if obj.doc.get("entry_file"):
+            # the file a person opens first (e.g. the report's HTML), linked from the materialisation
+            metadata["entry"] = dg.MetadataValue.path(str(folder / obj.doc["entry_file"]))
+        context.add_output_metadata(metadata)
 
     def load_input(self, context: dg.InputContext) -> ArtifactBundle | dict[str, ArtifactBundle]:
         asset_key = context.asset_key
         if not context.has_asset_partitions:
             return load_bundle(self.bundle_folder(asset_key, None))
         keys = list(context.asset_partition_keys)
-        if _same_partition(context, keys):
-            return load_bundle(self.bundle_folder(asset_key, keys[0]))
+        key = _own_partition(context, keys)
+        if key is not None:
+            return load_bundle(self.bundle_folder(asset_key, key))
         bundles: dict[str, ArtifactBundle] = {}
         for key in keys:
             folder = self.bundle_folder(asset_key, key)
@@ -81,13 +86,11 @@ class BundleIOManager(dg.ConfigurableIOManager):
         return bundles
 
 
-def _same_partition(context: dg.InputContext, keys: list[str]) -> bool:
-    """Whether the consumer is partitioned like the upstream asset and reads just its own partition."""
-    if len(keys) != 1:
-        return False
-    try:
-        downstream_def = context.step_context.entity_partitions_def
-        upstream_def = context.asset_partitions_def
-    except Exception:  # a hand-built InputContext has no step: fall back on the run's partition key
-        return context.has_partition_key and context.partition_key == keys[0]
-    return downstream_def is not None and downstream_def == upstream_def
+def _own_partition(context: dg.InputContext, keys: list[str]) -> str | None:
+    """The one upstream partition a partitioned run reads (its own partition, as for an asset check,
+    or one dimension of a multi-partition), else None: an unpartitioned aggregate gets a dict."""
+    if not context.has_partition_key:
+        return None
+    if context.partition_key in keys:
+        return context.partition_key
+    return keys[0] if len(keys) == 1 else None

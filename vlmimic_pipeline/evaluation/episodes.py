@@ -7,9 +7,11 @@ scene through the camera and the grounding perception.
 from __future__ import annotations
 
 import hashlib
+import time
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from pydantic import BaseModel
 
 from vlmimic_pipeline.adaptation.planning import AdaptedSkill
@@ -17,7 +19,6 @@ from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExec
 from vlmimic_pipeline.io.mcap_video import VideoFrame
 from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties
 from vlmimic_pipeline.perception.segmentation import make_segmenter, observe_frame
-from vlmimic_pipeline.skills.grasp import GraspRegion
 
 SETTLE_STEPS = 120
 EPISODE_COLUMNS = ["task", "env", "variant", "seed", "success", "failure_reason", "planning_time_s", "steps",
@@ -52,6 +53,31 @@ def scene_properties(frame: VideoFrame, labels: dict[int, str], segmenter_name: 
             for label, points in observation.points.items() if label not in ("robot",) and len(points) >= 12}
 
 
+def build_episode_world(task_id: str, env: str, seed: int, object_pool=None):
+    """World, scene, Panda and camera of one evaluation episode (the robot at its home pose)."""
+    from vlmimic_pipeline.sim.camera import Camera
+    from vlmimic_pipeline.sim.panda import Panda
+    from vlmimic_pipeline.sim.tasks import get_task
+    from vlmimic_pipeline.sim.world import World
+
+    world = World()
+    scene = get_task(task_id).build(world, np.random.default_rng(seed), env, object_pool=object_pool)
+    panda = Panda(world.client)
+    panda.reset()
+    world.set_instance(panda.body, "robot")
+    world.step(SETTLE_STEPS)
+    return world, scene, panda, Camera()
+
+
+def observe_scenario(task_id: str, env: str, seed: int, segmenter: str = "instances",
+                     object_pool=None) -> tuple[VideoFrame, dict[str, ObjectProperties]]:
+    """What the camera shows of one scene of a scenario, and the objects perception finds in it."""
+    world, _, _, camera = build_episode_world(task_id, env, seed, object_pool)
+    with world:
+        frame = observe_scene(world, camera)
+        return frame, scene_properties(frame, world.instance_labels(), segmenter)
+
+
 @dataclass
 class EpisodeResult:
     success: bool
@@ -65,25 +91,17 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 object_pool=None) -> EpisodeResult:
     from vlmimic_pipeline.execution.controller import Controller
     from vlmimic_pipeline.execution.planner import JointSpacePlanner
-    from vlmimic_pipeline.sim.camera import Camera
-    from vlmimic_pipeline.sim.panda import Panda
     from vlmimic_pipeline.sim.tasks import get_task
-    from vlmimic_pipeline.sim.world import World
 
     task = get_task(task_id)
-    rng = np.random.default_rng(seed)
-    with World() as world:
-        scene = task.build(world, rng, env, object_pool=object_pool)
-        panda = Panda(world.client)
-        panda.reset()
-        world.set_instance(panda.body, "robot")
-        camera = Camera()
+    rng = np.random.default_rng([seed, 1])     # the executor's own stream; the scene uses `seed`
+    world, scene, panda, camera = build_episode_world(task_id, env, seed, object_pool)
+    with world:
         obstacles = sorted(set(scene.objects.values()))
         planner = JointSpacePlanner(world.client, panda, obstacles, timeout_s=config.execution.planning_timeout_s,
                                     seed=seed % 2**31)
         controller = Controller(world.client, panda)
         executor = SkillExecutor(panda, planner, controller, config.execution, rng)
-        world.step(SETTLE_STEPS)
         planning, reason = 0.0, ""
         for step in skill.steps:
             seen = scene_properties(observe_scene(world, camera), world.instance_labels(), config.segmenter)
@@ -93,7 +111,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 break
             ignore = {scene.objects[name] for name in (step.slave, step.master) if name in scene.objects}
             ignore |= {body for label, (body, _) in scene.parts.items() if label in (step.slave, step.master)}
-            report = executor.run_pair(step.description, GraspRegion.from_dict(step.grasp.region.as_dict()),
+            report = executor.run_pair(step.description, step.grasp.region,
                                        step.manipulation.code, seen[step.slave], seen[step.master], ignore)
             planning += report.planning_time_s
             if not report.ok:
@@ -106,3 +124,22 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         elif not reason:
             reason = "executed, but the task's success condition is not met"
         return EpisodeResult(success, reason, planning, controller.steps_taken, 1)
+
+
+def run_trials(task_id: str, env: str, skill: AdaptedSkill, config: EpisodeConfig, *, trials: int, seed: int = 0,
+               variant: str = "default", perception: str = "privileged", object_pool=None,
+               progress=None) -> pd.DataFrame:
+    """``trials`` randomised episodes of one scenario as an episode table (one row per episode)."""
+    rows = []
+    for index, trial_seed in enumerate(evaluation_seeds(task_id, env, trials, seed)):
+        started = time.perf_counter()
+        result = run_episode(task_id, env, trial_seed, skill, config, object_pool)
+        rows.append({"task": task_id, "env": env, "variant": variant, "seed": trial_seed, "success": result.success,
+                     "failure_reason": result.failure_reason, "planning_time_s": result.planning_time_s,
+                     "steps": result.steps, "attempts": result.attempts, "reasoner": skill.reasoner,
+                     "perception": perception})
+        if progress:
+            progress(f"[{index + 1}/{trials}] {task_id}@{env} seed {trial_seed}: "
+                     f"{'success' if result.success else 'failure: ' + result.failure_reason} "
+                     f"({time.perf_counter() - started:.1f} s)")
+    return pd.DataFrame(rows, columns=EPISODE_COLUMNS)

@@ -215,8 +215,9 @@ def success_plot(episodes: pd.DataFrame) -> bytes:
                 rate = successes / trials if trials else np.nan
                 rates.append(rate)
                 labels.append(f"{successes}/{trials}" if trials else "")
-                lower.append(rate - low if trials else 0.0)
-                upper.append(high - rate if trials else 0.0)
+                # max(0, ...): at 0/n or n/n the interval's end equals the rate up to rounding
+                lower.append(max(0.0, rate - low) if trials else 0.0)
+                upper.append(max(0.0, high - rate) if trials else 0.0)
             offsets = positions - 0.4 + bar_width * (index + 0.5)
             axis.bar(offsets, rates, bar_width * 0.92, color=colours[index],
                      label=variant if axis is axes[0] else None,

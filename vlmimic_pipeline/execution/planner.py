@@ -1,8 +1,9 @@
 """Collision-free joint-space planning for the Panda with OMPL (RRTConnect) over PyBullet geometry.
 
-Validity of a configuration = joint limits + no robot/obstacle contact within ``margin`` + no
-self-collision between non-adjacent links (+ the held object, if any, against the obstacles and the
-arm). Every query restores the simulation state it found.
+Validity of a configuration = joint limits + no robot link below the table plane (z = 0, +``margin``)
++ no robot/obstacle contact within ``margin`` + no self-collision between non-adjacent links (+ the
+held object, if any, against the obstacles and the arm). Bodies passed as ``ignore`` may be touched
+by the gripper (hand and fingers) only. Every query restores the simulation state it found.
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ class JointSpacePlanner:
     def __init__(self, client: int, panda: Panda, obstacles: list[int], *,
                  allowed_pairs: Iterable[tuple[int, int]] | None = None, timeout_s: float = 2.0,
                  resolution: float = 0.02, seed: int = 0, margin: float = 0.005,
-                 simplify_time_s: float = 0.3):
+                 simplify_time_s: float = 0.3, floor_z: float | None = 0.0):
         self.client = client
         self.panda = panda
         self.obstacles = list(obstacles)
@@ -107,6 +108,7 @@ class JointSpacePlanner:
         self.resolution = resolution
         self.margin = margin
         self.simplify_time_s = simplify_time_s
+        self.floor_z = floor_z
         self.rng = np.random.default_rng(seed)
         _seed_ompl(seed)
         allowed = default_allowed_pairs(panda) if allowed_pairs is None else allowed_pairs
@@ -116,8 +118,16 @@ class JointSpacePlanner:
         self.self_pairs = [pair for pair in itertools.combinations(links, 2) if pair not in allowed]
         # a held object touches the hand and fingers by design, and sits next to link7
         hand_side = {panda.hand_link, *panda.finger_joints}
+        self.gripper_links = hand_side
         self.arm_links_for_attached = [link for link in links if link not in hand_side
                                        and link != panda.arm_joints[-1]]
+        # collision-mesh vertices per moving link, in the frame getLinkState reports first (the
+        # link's inertial frame): the table plane z = 0 bounds every scene, so it is checked even
+        # when the table is not among the obstacles
+        self._floor_links = [link for link in links if link != -1]
+        self._floor_vertices = [np.asarray(p.getMeshData(panda.body, link, physicsClientId=client)[1], dtype=float)
+                                for link in self._floor_links]
+        self._floor_reach = [float(np.max(np.linalg.norm(v, axis=1))) for v in self._floor_vertices]
 
     # ---- validity ---------------------------------------------------------------------------
     def is_valid(self, q, attached: Attached = None, *, ignore: Iterable[int] = ()) -> bool:
@@ -143,12 +153,19 @@ class JointSpacePlanner:
             return "joint limits"
         self.panda.set_q(q)
         body, client = self.panda.body, self.client
+        below = self._link_below_floor()
+        if below is not None:
+            return f"robot link {below} below the table plane"
         held = attached[0] if attached is not None else None
-        obstacles = [o for o in self.obstacles if o not in ignore and o != held]
-        for obstacle in obstacles:
+        for obstacle in (o for o in self.obstacles if o != held):
+            touchable = obstacle in ignore
             for contact in p.getClosestPoints(body, obstacle, self.margin, physicsClientId=client):
-                if contact[3] != -1:  # the fixed base resting on the table is not a collision
-                    return f"robot link {contact[3]} hits body {obstacle}"
+                if contact[3] == -1:  # the fixed base resting on the table is not a collision
+                    continue
+                if touchable and contact[3] in self.gripper_links:
+                    continue
+                return f"robot link {contact[3]} hits body {obstacle}"
+        obstacles = [o for o in self.obstacles if o not in ignore and o != held]
         for link_a, link_b in self.self_pairs:
             if p.getClosestPoints(body, body, 0.0, linkIndexA=link_a, linkIndexB=link_b,
                                   physicsClientId=client):
@@ -163,6 +180,24 @@ class JointSpacePlanner:
                 if p.getClosestPoints(held, body, 0.0, linkIndexB=link, physicsClientId=client):
                     return f"held body {held} hits robot link {link}"
         return ""
+
+    def _link_below_floor(self) -> int | None:
+        """The first link whose collision mesh comes within ``margin`` of the table plane, if any."""
+        if self.floor_z is None:
+            return None
+        limit = self.floor_z + self.margin
+        states = p.getLinkStates(self.panda.body, self._floor_links, computeForwardKinematics=True,
+                                 physicsClientId=self.client)
+        for link, state, vertices, reach in zip(self._floor_links, states, self._floor_vertices, self._floor_reach):
+            z = state[0][2]
+            if z - reach > limit:
+                continue
+            qx, qy, qz, qw = state[1]
+            # third row of the link's rotation matrix: world z of its local axes
+            row = np.array([2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)])
+            if z + float(np.min(vertices @ row)) < limit:
+                return link
+        return None
 
     # ---- planning ---------------------------------------------------------------------------
     def plan(self, q_start, q_goal, attached: Attached = None) -> PlanResult:
@@ -264,9 +299,10 @@ class JointSpacePlanner:
 
         Each segment is cut into steps of at most ``step_m`` / ``step_rad``; each step's IK is seeded
         by the previous one. A waypoint is feasible when every step up to it has an IK solution, a
-        joint jump below ``max_joint_step`` and no collision (``ignore`` lists bodies that may be
-        touched, e.g. a handle being pulled). Returns (joint path or None, fraction of waypoints
-        reached before the first infeasible step).
+        joint jump below ``max_joint_step`` and no collision (``ignore`` lists bodies the gripper
+        may touch, e.g. the cabinet whose handle is pulled; the rest of the arm must stay clear of
+        them). Returns (joint path or None, fraction of waypoints reached before the first
+        infeasible step).
         """
         if not tcp_poses:
             return [np.asarray(q_start, dtype=float)], 1.0

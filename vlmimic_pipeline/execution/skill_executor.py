@@ -8,6 +8,7 @@ simulator's geometry as the robot's world model.
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -26,6 +27,9 @@ class ExecutionConfig(BaseModel):
     retreat_m: float = 0.08
     min_feasible_fraction: float = 1.0
     planning_timeout_s: float = 3.0
+    pregrasp_solutions: int = 4        # IK branches of the pre-grasp scored per candidate
+    pregrasp_ik_attempts: int = 12     # IK seeds (current joints, then random) tried to find them
+    pregrasp_plans: int = 2            # fully feasible candidates tried when the pre-grasp has no path
 
 
 @dataclass
@@ -35,7 +39,13 @@ class Candidate:
     grasp: np.ndarray             # pose7
     trajectory: list[np.ndarray]  # TCP pose7 per waypoint
     fraction: float = 0.0
-    q_grasp: np.ndarray | None = None
+    q_pregrasp: np.ndarray | None = None       # the IK branch the fraction was scored on
+    approach: list[np.ndarray] | None = None   # joint path pre-grasp -> grasp
+    carry: list[np.ndarray] | None = None      # joint path along the trajectory (when fully feasible)
+
+    @property
+    def q_grasp(self) -> np.ndarray | None:
+        return None if self.approach is None else self.approach[-1]
 
 
 @dataclass
@@ -95,19 +105,57 @@ class SkillExecutor:
         return out
 
     def score(self, candidate: Candidate, ignore: set[int]) -> None:
-        """Feasible fraction of pre-grasp, grasp and trajectory (IK, limits, collisions)."""
-        q_seed = self.panda.q()
-        q_pregrasp = next(self.planner.ik_solutions(candidate.pregrasp, q_seed), None)
-        if q_pregrasp is None:
-            candidate.fraction = 0.0
-            return
-        path, approach_fraction = self.planner.cartesian_path(q_pregrasp, [candidate.grasp], ignore=ignore)
-        if path is None:
-            candidate.fraction = 0.1 * approach_fraction
-            return
-        candidate.q_grasp = path[-1]
-        _, fraction = self.planner.cartesian_path(path[-1], candidate.trajectory, ignore=ignore)
-        candidate.fraction = 0.2 + 0.8 * fraction
+        """Feasible fraction of pre-grasp, approach and trajectory (IK, limits, collisions).
+
+        A pose has many IK branches and the trajectory's feasibility depends on the one the arm starts
+        in (a horizontal pull towards the base folds the elbow), so a few pre-grasp branches are scored
+        and the best is kept with its joint paths, which execution then follows.
+        """
+        candidate.fraction = 0.0
+        solutions = self.planner.ik_solutions(candidate.pregrasp, self.panda.q(),
+                                              attempts=self.config.pregrasp_ik_attempts)
+        for q_pregrasp in itertools.islice(solutions, self.config.pregrasp_solutions):
+            approach, _ = self.planner.cartesian_path(q_pregrasp, [candidate.grasp], ignore=ignore)
+            carry, fraction = None, 0.1          # the pre-grasp alone is reachable
+            if approach is not None:
+                carry, trajectory_fraction = self.planner.cartesian_path(approach[-1], candidate.trajectory,
+                                                                         ignore=ignore)
+                fraction = 0.2 + 0.8 * trajectory_fraction
+            if fraction > candidate.fraction:
+                candidate.fraction, candidate.q_pregrasp = fraction, q_pregrasp
+                candidate.approach, candidate.carry = approach, carry
+            if fraction >= 1.0:
+                return
+
+    def _select(self, candidates: list[Candidate], ignore: set[int]):
+        """Score candidates in order; the first fully feasible one whose pre-grasp the planner connects
+        to wins (else the best-scored one, if ``min_feasible_fraction`` admits it).
+
+        Returns (candidate or None, PlanResult or None, failure reason).
+        """
+        plans_tried, plan_reasons = 0, []
+        for candidate in candidates:
+            self.score(candidate, ignore)
+            if candidate.fraction < 1.0:
+                continue
+            # plan to the scored branch itself: another IK solution of the same pose may not admit
+            # the approach or the trajectory
+            plan = self.planner.plan(self.panda.q(), candidate.q_pregrasp)
+            if plan.ok:
+                return candidate, plan, ""
+            plan_reasons.append(plan.reason)
+            plans_tried += 1
+            if plans_tried >= self.config.pregrasp_plans:
+                break
+        if plan_reasons:
+            return None, None, f"no path to the pre-grasp: {'; '.join(sorted(set(plan_reasons)))}"
+        best = max(candidates, key=lambda c: c.fraction)
+        if best.fraction < self.config.min_feasible_fraction or best.approach is None:
+            return None, None, f"no feasible candidate (best fraction {best.fraction:.2f})"
+        plan = self.planner.plan(self.panda.q(), best.q_pregrasp)
+        if not plan.ok:
+            return None, None, f"no path to the pre-grasp: {plan.reason}"
+        return best, plan, ""
 
     def run_pair(self, description: str, region, code: str, slave: ObjectProperties, master: ObjectProperties,
                  ignore: set[int]) -> StepReport:
@@ -116,36 +164,31 @@ class SkillExecutor:
             candidates = self.candidates(region, code, slave, master)
         except SandboxError as error:
             return StepReport(description, False, f"trajectory code refused: {error.reason}")
-        for candidate in candidates:
-            self.score(candidate, ignore)
-            if candidate.fraction >= 1.0:
-                break      # the first fully feasible candidate is as good as any
-        best = max(candidates, key=lambda c: c.fraction)
-        report = StepReport(description, False, candidates=len(candidates), best_fraction=best.fraction)
-        if best.fraction < self.config.min_feasible_fraction:
-            report.reason = f"no feasible candidate (best fraction {best.fraction:.2f})"
-            report.planning_time_s = time.perf_counter() - started
-            return report
-        plan = self.planner.plan_to_pose(self.panda.q(), best.pregrasp)
-        report.planning_time_s = time.perf_counter() - started
-        if not plan.ok:
-            report.reason = f"no path to the pre-grasp: {plan.reason}"
+        best, plan, reason = self._select(candidates, ignore)
+        report = StepReport(description, False, candidates=len(candidates),
+                            best_fraction=max(c.fraction for c in candidates),
+                            planning_time_s=time.perf_counter() - started)
+        if best is None:
+            report.reason = reason
             return report
         self.controller.open()
         if not self.controller.follow(plan.path):
             report.reason = "did not reach the pre-grasp"
             return report
-        approach, _ = self.planner.cartesian_path(self.panda.q(), [best.grasp], ignore=ignore)
-        if approach is None or not self.controller.follow(approach, speed=0.5):
+        if not self.controller.follow(best.approach, speed=0.5):
             report.reason = "approach to the grasp failed"
             return report
         width = self.controller.grasp()
         if width < 0.002:
             report.reason = "grasp closed on nothing"
             return report
+        # re-plan from the actual grasp (contact may have shifted the hand); the scored path from the
+        # planned grasp, a few mm away, is the fallback
         carry, fraction = self.planner.cartesian_path(self.panda.q(), best.trajectory, ignore=ignore)
+        if carry is None and best.carry is not None:
+            carry = best.carry
         if carry is None:
-            # the real grasp differs a little from the planned one: execute the feasible prefix
+            # execute the feasible prefix
             reachable = best.trajectory[:int(fraction * len(best.trajectory))]
             carry, _ = self.planner.cartesian_path(self.panda.q(), reachable, ignore=ignore)
             report.reason = f"trajectory only {fraction:.0%} feasible from the actual grasp"

@@ -72,7 +72,7 @@ class SegmentsResult:
 
     @property
     def kept(self) -> pd.DataFrame:
-        return self.segments[self.segments["kept"]].reset_index(drop=True)
+        return self.segments[self.segments["kept"].astype(bool)].reset_index(drop=True)
 
 
 def hand_positions(observation: VideoObservation) -> list:

@@ -5,11 +5,9 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from vlmimic_pipeline.skills.constraints import (
     GraspConstraint, GraspDemo, ManipulationConstraintRecord, ManipulationDemo,
-    learn_grasp_constraint, learn_manipulation_constraint)
+    learn_grasp_constraints, learn_manipulation_constraints)
 from vlmimic_pipeline.skills.embedding import cosine, embed_text
 
 
@@ -63,21 +61,12 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner) -> KnowledgeBan
             "steps": [{"description": d, "phase": p, "master": m, "slave": s, "knowledge_key": d}
                       for d, p, m, s in steps],
             "objects": objects, "videos": sorted(v.video for v in group), "support": support})
-    grasp_demos: dict[tuple[str, str], list[GraspDemo]] = defaultdict(list)
-    manipulation_demos: dict[tuple[str, str, str], list[ManipulationDemo]] = defaultdict(list)
-    for video in videos:
-        for obj, description, demo in video.grasps:
-            grasp_demos[(obj, description)].append(demo)
-        for slave, master, description, demo in video.manipulations:
-            manipulation_demos[(slave, master, description)].append(demo)
-    for (obj, description), demos in sorted(grasp_demos.items()):
-        bank.grasp[description], bank.pictures[f"grasp/{description}.png"] = learn_grasp_constraint(
-            obj, description, demos, reasoner)
-    for (slave, master, description), demos in sorted(manipulation_demos.items()):
-        bank.manipulation[description], bank.pictures[f"manipulation/{description}.png"] = \
-            learn_manipulation_constraint(slave, master, description, demos, reasoner)
+    grasps = [item for video in videos for item in video.grasps]
+    for constraint, picture in learn_grasp_constraints(grasps, reasoner):
+        bank.grasp[constraint.description] = constraint
+        bank.pictures[f"grasp/{constraint.description}.png"] = picture
+    manipulations = [item for video in videos for item in video.manipulations]
+    for record, picture in learn_manipulation_constraints(manipulations, reasoner):
+        bank.manipulation[record.description] = record
+        bank.pictures[f"manipulation/{record.description}.png"] = picture
     return bank
-
-
-def mean_extents(demos) -> np.ndarray:
-    return np.mean([d.extents for d in demos], axis=0)

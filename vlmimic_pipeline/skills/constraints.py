@@ -130,3 +130,40 @@ def learn_manipulation_constraint(slave: str, master: str, description: str, dem
     error = reproduction_error(answer.code, demos)
     return ManipulationConstraintRecord(slave, master, description, answer.semantic, answer.family,
                                         answer.parameters, answer.code, error, demos), picture
+
+
+def grasp_demos(interactions, subtasks, source: str) -> list[tuple[str, str, GraspDemo]]:
+    """(object, grasp description, demo) per interaction row of the `interactions` table."""
+    from vlmimic_pipeline.io.records import grasp_transform
+
+    descriptions = dict(zip(subtasks["subtask"], subtasks["description"]))
+    return [(row.slave, descriptions[row.grasp_subtask],
+             GraspDemo(grasp_transform(row).tolist(), list(row.slave_extents), float(row.grasp_width_m), source))
+            for row in interactions.itertuples()]
+
+
+def manipulation_demos(interactions, source: str) -> list[tuple[str, str, str, ManipulationDemo]]:
+    """(slave, master, description, demo) per interaction row of the `interactions` table."""
+    return [(row.slave, row.master, row.description,
+             ManipulationDemo([list(k) for k in row.keypoints], list(row.slave_extents), list(row.master_extents),
+                              source))
+            for row in interactions.itertuples()]
+
+
+def learn_grasp_constraints(items: list[tuple[str, str, GraspDemo]], reasoner) -> list[tuple[GraspConstraint, bytes]]:
+    """One constraint per (object, grasp description) over all its demos."""
+    groups: dict[tuple[str, str], list[GraspDemo]] = {}
+    for obj, description, demo in items:
+        groups.setdefault((obj, description), []).append(demo)
+    return [learn_grasp_constraint(obj, description, demos, reasoner)
+            for (obj, description), demos in sorted(groups.items())]
+
+
+def learn_manipulation_constraints(items: list[tuple[str, str, str, ManipulationDemo]],
+                                   reasoner) -> list[tuple[ManipulationConstraintRecord, bytes]]:
+    """One constraint per (slave, master, description) over all its demos."""
+    groups: dict[tuple[str, str, str], list[ManipulationDemo]] = {}
+    for slave, master, description, demo in items:
+        groups.setdefault((slave, master, description), []).append(demo)
+    return [learn_manipulation_constraint(slave, master, description, demos, reasoner)
+            for (slave, master, description), demos in sorted(groups.items())]

@@ -7,6 +7,7 @@ applies to a larger or smaller one.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -82,7 +83,8 @@ class GraspRegion:
         """Uniform samples of T_object_tcp inside the region for an object of ``extents``."""
         half = np.asarray(extents, float) / 2
         low, high = np.asarray(self.position_low), np.asarray(self.position_high)
-        approach = np.asarray(self.approach)
+        approach = np.asarray(self.approach, float)
+        approach /= np.linalg.norm(approach)      # stored rounded
         closing_mean = np.asarray(self.closing_axis)
         samples = []
         for _ in range(count):
@@ -121,7 +123,7 @@ def fit_region(T_object_tcps: list[np.ndarray], extents_list: list, widths: list
     return GraspRegion(
         position_low=(positions.min(axis=0) - POSITION_MARGIN).round(4).tolist(),
         position_high=(positions.max(axis=0) + POSITION_MARGIN).round(4).tolist(),
-        approach=approach.round(5).tolist(), cone_deg=round(cone, 2), closing_axis=closing.round(5).tolist(),
+        approach=approach.round(5).tolist(), cone_deg=math.ceil(cone * 100) / 100, closing_axis=closing.round(5).tolist(),
         width_low=round(float(widths.min()), 4), width_high=round(float(widths.max()), 4),
         support=len(T_object_tcps))
 

@@ -1,0 +1,236 @@
+"""The offline geometric reasoner, the reasoner registry and the typed queries, on hand-written numbers."""
+
+from __future__ import annotations
+
+import re
+from typing import ClassVar
+
+import numpy as np
+import pytest
+from pydantic import BaseModel
+from scipy.spatial.transform import Rotation
+
+from vlmimic_pipeline.geometry import make_matrix
+from vlmimic_pipeline.reasoning import queries as q
+from vlmimic_pipeline.reasoning.geometric import GeometricReasoner
+from vlmimic_pipeline.reasoning.protocol import REASONERS, Reasoner, make_reasoner
+from vlmimic_pipeline.skills.families import motion_features
+from vlmimic_pipeline.skills.grasp import grasp_features
+
+IDENTITY_Q = [0.0, 0.0, 0.0, 1.0]
+
+
+@pytest.fixture(scope="module")
+def reasoner() -> GeometricReasoner:
+    return make_reasoner("geometric")
+
+
+# ---- registry ----------------------------------------------------------------------------------
+def test_make_reasoner_builds_the_geometric_backend():
+    backend = make_reasoner("geometric", grasp_eps=0.3)
+    assert isinstance(backend, GeometricReasoner)
+    assert isinstance(backend, Reasoner)
+    assert backend.name == "geometric"
+    assert backend.is_vlm is False
+    assert backend.grasp_eps == 0.3
+    assert "geometric" in REASONERS
+
+
+def test_make_reasoner_rejects_unknown_names_listing_the_known_ones():
+    with pytest.raises(ValueError, match=r"unknown reasoner 'nope'; known: .*geometric"):
+        make_reasoner("nope")
+
+
+class UnansweredQuery(q.Query):
+    template: ClassVar[str] = "task_recognition.v1"
+    Answer: ClassVar[type[BaseModel]] = q.TaskRecognitionAnswer
+
+
+def test_an_unknown_query_type_is_not_implemented(reasoner):
+    with pytest.raises(NotImplementedError, match="UnansweredQuery"):
+        reasoner.answer(UnansweredQuery())
+
+
+# ---- prompts -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("query, expected", [
+    (q.TaskRecognition(numbers={"objects": [{"label": "block"}]}), ['"label": "block"']),
+    (q.SubtaskRecognition(numbers={"hand": "gripper"}, start_frame=12, end_frame=40, slave="block"),
+     ["frames 12 to 40", '"block"', '"hand": "gripper"']),
+    (q.GraspGrouping(numbers={"features": [[1.0]]}, object="mug"), ['"mug"']),
+    (q.ManipulationConstraint(numbers={}, description="put the block on the plate", master="plate",
+                              slave="block"), ['"block"', '"plate"', "put the block on the plate"]),
+    (q.HighLevelPlan(numbers={}, instruction="open the drawer", scene_objects=["drawer", "cabinet"]),
+     ['"open the drawer"', "drawer, cabinet"]),
+])
+def test_prompts_render_their_fields(query, expected):
+    prompt = query.prompt()
+    for text in expected:
+        assert text in prompt
+    assert not re.search(r"\{[a-z_]+\}", prompt)          # every placeholder was filled
+
+
+# ---- task recognition --------------------------------------------------------------------------
+def scene_object(label: str, first_min, first_max, last_min=None, last_max=None) -> dict:
+    """One object of TaskRecognition numbers, as grounding/task.py builds it."""
+    last_min = first_min if last_min is None else last_min
+    last_max = first_max if last_max is None else last_max
+    first_centre = ((np.asarray(first_min) + np.asarray(first_max)) / 2).tolist()
+    last_centre = ((np.asarray(last_min) + np.asarray(last_max)) / 2).tolist()
+    return {"label": label, "first_min": list(first_min), "first_max": list(first_max), "first_centre": first_centre,
+            "last_min": list(last_min), "last_max": list(last_max), "last_centre": last_centre,
+            "moved_m": float(np.linalg.norm(np.subtract(last_centre, first_centre)))}
+
+
+PLATE = scene_object("plate", [0.50, -0.10, 0.0], [0.70, 0.10, 0.02])
+BLOCK_ONTO_PLATE = scene_object("block", [0.375, 0.075, 0.0], [0.425, 0.125, 0.05],
+                                [0.575, -0.025, 0.02], [0.625, 0.025, 0.07])
+BLOCK_BESIDE_PLATE = scene_object("block", [0.375, 0.075, 0.0], [0.425, 0.125, 0.05],
+                                  [0.375, -0.2, 0.0], [0.425, -0.15, 0.05])
+BLOCK_STILL = scene_object("block", [0.375, 0.075, 0.0], [0.425, 0.125, 0.05])
+CABINET = scene_object("cabinet", [0.50, -0.20, 0.0], [0.80, 0.20, 0.40])
+DRAWER_IN = ([0.52, -0.15, 0.20], [0.78, 0.15, 0.30])
+DRAWER_OUT = ([0.37, -0.15, 0.20], [0.63, 0.15, 0.30])
+
+
+@pytest.mark.parametrize("objects, instruction", [
+    ([BLOCK_ONTO_PLATE, PLATE], "put the block on the plate"),
+    ([PLATE, BLOCK_ONTO_PLATE], "put the block on the plate"),
+    ([BLOCK_BESIDE_PLATE, PLATE], "move the block"),
+    ([BLOCK_STILL, PLATE], "no object was moved"),
+    ([scene_object("drawer", *DRAWER_IN, *DRAWER_OUT), CABINET], "open the drawer"),
+    ([CABINET, scene_object("drawer", *DRAWER_OUT, *DRAWER_IN)], "close the drawer"),
+])
+def test_task_recognition_instruction(reasoner, objects, instruction):
+    answer = reasoner.answer(q.TaskRecognition(numbers={"objects": objects}))
+    assert isinstance(answer, q.TaskRecognitionAnswer)
+    assert answer.instruction == instruction
+    assert [o.name for o in answer.objects] == [o["label"] for o in objects]
+
+
+def test_task_recognition_reports_first_frame_relations(reasoner):
+    resting_on_plate = scene_object("block", [0.575, -0.025, 0.02], [0.625, 0.025, 0.07])
+    aside = np.array([0.0, 1.0, 0.0])          # drawer and cabinet 1 m to the side of the plate
+    drawer = scene_object("drawer", *(np.add(corner, aside).tolist() for corner in DRAWER_IN + DRAWER_OUT))
+    cabinet = scene_object("cabinet", *(np.add(corner, aside).tolist() for corner in
+                                        (CABINET["first_min"], CABINET["first_max"])))
+    answer = reasoner.answer(q.TaskRecognition(numbers={"objects": [resting_on_plate, PLATE, drawer, cabinet]}))
+    relations = {o.name: o.relations for o in answer.objects}
+    assert relations == {"block": ["on plate"], "plate": [], "drawer": ["in cabinet"], "cabinet": []}
+    assert answer.instruction == "open the drawer"
+
+
+def test_a_block_lifted_off_the_plate_and_put_back_is_not_put_on_it(reasoner):
+    # it starts on the plate and ends on it: not "put ... on", just a move
+    on_plate = scene_object("block", [0.515, -0.025, 0.02], [0.565, 0.025, 0.07],
+                            [0.615, -0.025, 0.02], [0.665, 0.025, 0.07])
+    answer = reasoner.answer(q.TaskRecognition(numbers={"objects": [on_plate, PLATE]}))
+    assert answer.instruction == "move the block"
+
+
+# ---- subtask recognition -----------------------------------------------------------------------
+def lift_carry_place_keypoints(start, goal, carry_z) -> list[list[float]]:
+    points = [start, [start[0], start[1], carry_z], [goal[0], goal[1], carry_z], goal]
+    return [list(map(float, p)) + IDENTITY_Q for p in points]
+
+
+def straight_keypoints(start, end, count: int = 10) -> list[list[float]]:
+    return [list(p) + IDENTITY_Q for p in np.linspace(start, end, count)]
+
+
+def subtask_numbers(keypoints, end_distances: dict, moved_away: bool = True) -> dict:
+    return {"hand": "gripper", "motion": motion_features(keypoints).as_dict(), "end_distances": end_distances,
+            "moved_away_from_master": moved_away}
+
+
+@pytest.mark.parametrize("slave, keypoints, end_distances, moved_away, master, description", [
+    ("block", lift_carry_place_keypoints([0.15, 0.1, 0.015], [0.0, 0.0, 0.035], 0.135),
+     {"plate": 0.001, "cabinet": 0.3}, True, "plate", "put the block on the plate"),
+    ("drawer", straight_keypoints([0.0, 0.0, 0.0], [-0.15, 0.0, 0.0]),
+     {"plate": 0.4, "cabinet": 0.0}, True, "cabinet", "pull the drawer out of the cabinet"),
+    ("drawer", straight_keypoints([-0.15, 0.0, 0.0], [0.0, 0.0, 0.0]),
+     {"cabinet": 0.002}, False, "cabinet", "push the drawer into the cabinet"),
+])
+def test_subtask_recognition_picks_the_nearest_object_as_master(reasoner, slave, keypoints, end_distances,
+                                                                moved_away, master, description):
+    query = q.SubtaskRecognition(numbers=subtask_numbers(keypoints, end_distances, moved_away),
+                                 start_frame=3, end_frame=30, slave=slave)
+    grasp, manipulation = reasoner.answer(query).subtasks
+    assert (grasp.phase, grasp.description, grasp.master, grasp.slave) == \
+        ("grasp", f"grasp the {slave}", slave, "gripper")
+    assert (manipulation.phase, manipulation.description, manipulation.master, manipulation.slave) == \
+        ("manipulation", description, master, slave)
+
+
+# ---- grasp grouping ----------------------------------------------------------------------------
+EXTENTS = [0.05, 0.05, 0.05]
+
+
+def tcp(position, approach_rotation: Rotation) -> np.ndarray:
+    return make_matrix(approach_rotation.as_matrix(), position)
+
+
+FROM_ABOVE = Rotation.from_euler("x", 180, degrees=True)          # TCP +z points down
+FROM_FRONT = Rotation.from_euler("y", -90, degrees=True)          # TCP +z points along -x
+
+
+def two_grasp_clusters() -> list[np.ndarray]:
+    """Two side grasps first, then three top grasps (the larger group)."""
+    def turned(axis: str, degrees: float, base: Rotation) -> Rotation:
+        return Rotation.from_euler(axis, degrees, degrees=True) * base
+
+    side = [tcp([0.03, 0.0, 0.0], FROM_FRONT), tcp([0.03, 0.003, 0.002], turned("z", 4, FROM_FRONT))]
+    top = [tcp([0.0, 0.0, 0.02], FROM_ABOVE), tcp([0.003, -0.002, 0.021], turned("x", 5, FROM_ABOVE)),
+           tcp([-0.002, 0.001, 0.019], turned("y", -3, FROM_ABOVE))]
+    return side + top
+
+
+def test_grasp_grouping_groups_two_clusters_largest_first(reasoner):
+    features = [grasp_features(T, EXTENTS).round(5).tolist() for T in two_grasp_clusters()]
+    answer = reasoner.answer(q.GraspGrouping(numbers={"features": features}, object="block"))
+    assert answer.groups == [[2, 3, 4], [0, 1]]
+    assert answer.semantic.startswith("grasp the block from above")
+    assert "(3 of 5 grasps agree)" in answer.semantic
+
+
+def test_grasp_grouping_eps_controls_the_split():
+    features = [grasp_features(T, EXTENTS).tolist() for T in two_grasp_clusters()]
+    answer = make_reasoner("geometric", grasp_eps=5.0).answer(q.GraspGrouping(numbers={"features": features},
+                                                                             object="block"))
+    assert answer.groups == [[0, 1, 2, 3, 4]]
+
+
+# ---- manipulation constraint -------------------------------------------------------------------
+@pytest.mark.parametrize("keypoints, family, semantic_start", [
+    (lift_carry_place_keypoints([0.15, 0.1, 0.015], [0.0, 0.0, 0.035], 0.135), "lift_carry_place",
+     "lift the block about 10 cm clear"),
+    (straight_keypoints([0.0, 0.0, 0.0], [-0.15, 0.0, 0.0]), "prismatic", "move the block straight along"),
+])
+def test_manipulation_constraint_fits_the_demonstrated_family(reasoner, keypoints, family, semantic_start):
+    demo = {"keypoints": keypoints, "slave_extents": [0.05, 0.05, 0.05], "master_extents": [0.3, 0.2, 0.02]}
+    answer = reasoner.answer(q.ManipulationConstraint(numbers={"demos": [demo, demo]}, description="d",
+                                                      master="plate", slave="block"))
+    assert answer.family == family
+    assert answer.semantic.startswith(semantic_start)
+    assert "def generate_trajectory" in answer.code and "def estimate_parameters" in answer.code
+
+
+def test_manipulation_constraint_takes_the_majority_family(reasoner):
+    carry = {"keypoints": lift_carry_place_keypoints([0.15, 0.1, 0.015], [0.0, 0.0, 0.035], 0.135),
+             "slave_extents": [0.05] * 3, "master_extents": [0.2, 0.2, 0.02]}
+    pull = {"keypoints": straight_keypoints([0.0, 0.0, 0.0], [-0.15, 0.0, 0.0]),
+            "slave_extents": [0.05] * 3, "master_extents": [0.2, 0.2, 0.02]}
+    answer = reasoner.answer(q.ManipulationConstraint(numbers={"demos": [carry, pull, carry]}, description="d",
+                                                      master="plate", slave="block"))
+    assert answer.family == "lift_carry_place"
+
+
+# ---- high-level plan ---------------------------------------------------------------------------
+def test_high_level_plan_takes_the_most_similar_task_and_maps_roles_by_name(reasoner):
+    step = {"description": "put the block on the plate", "phase": "manipulation", "master": "plate",
+            "slave": "block", "knowledge_key": "block/plate"}
+    candidates = [{"similarity": 0.2, "objects": ["drawer", "cabinet"], "steps": []},
+                  {"similarity": 0.9, "objects": ["block", "plate"], "steps": [step]}]
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": candidates}, instruction="put the red block",
+                                             scene_objects=["plate", "red_block"]))
+    assert answer.object_mapping == {"block": "red_block", "plate": "plate"}
+    assert [(s.master, s.slave, s.knowledge_key) for s in answer.steps] == [("plate", "red_block", "block/plate")]

@@ -1,0 +1,332 @@
+"""The `vlmimic` command (DESIGN §8). `--json` prints one document on stdout; progress goes to stderr."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from vlmimic_pipeline.paths import DAGSTER_HOME, DATASETS
+
+
+class CommandError(Exception):
+    """Bad input: one clear line, non-zero exit."""
+
+
+def progress(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _quiet_imports() -> None:
+    """pybullet prints its build time at import; keep stdout for --json documents and stderr for progress."""
+    import ctypes
+
+    libc = ctypes.CDLL(None)
+    saved = {fd: os.dup(fd) for fd in (1, 2)}
+    try:
+        with open(os.devnull, "w") as null:
+            for fd in saved:
+                os.dup2(null.fileno(), fd)
+            import pybullet  # noqa: F401
+            libc.fflush(None)      # the message sits in C's stdio buffer until flushed
+    finally:
+        for fd, copy in saved.items():
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+def _task_list(spec: str) -> list[str]:
+    from vlmimic_pipeline.sim.tasks import task_ids
+
+    known = task_ids()
+    chosen = known if spec == "all" else [t.strip() for t in spec.split(",") if t.strip()]
+    unknown = [t for t in chosen if t not in known]
+    if unknown:
+        raise CommandError(f"unknown task(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    return chosen
+
+
+def _emit(document, as_json: bool, text: str) -> None:
+    print(json.dumps(document, indent=1) if as_json else text)
+
+
+# ---- commands ----------------------------------------------------------------------------------
+def cmd_tasks(args) -> None:
+    from vlmimic_pipeline.sim.tasks import get_task, task_ids
+
+    tasks = [get_task(t) for t in task_ids()]
+    document = [{"id": t.id, "description": t.description, "subtasks": list(t.subtasks), "horizon": t.horizon}
+                for t in tasks]
+    _emit(document, args.json, "\n".join(f"{t.id:24s} {t.horizon:6s} {t.description}" for t in tasks))
+
+
+def cmd_demos(args) -> None:
+    from vlmimic_pipeline.sim.demos import generate_demos
+
+    if args.state_only:
+        raise CommandError("--state-only demonstrations are not available yet (behaviour-cloning baseline)")
+    paths = generate_demos(_task_list(args.tasks), args.per_task, args.env, args.seed, Path(args.out),
+                           object_pool=args.object_pool, progress=progress)
+    print(f"wrote {len(paths)} demonstration videos under {args.out}")
+
+
+def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
+    """The grounding stages on one video without Dagster; tables written under ``out``."""
+    from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
+    from vlmimic_pipeline.grounding.keyframes import KeyframeConfig, select_keyframes
+    from vlmimic_pipeline.grounding.observation import PerceptionConfig, observe_video
+    from vlmimic_pipeline.grounding.segments import SegmentConfig, parse_segments
+    from vlmimic_pipeline.grounding.subtasks import recognize_subtasks
+    from vlmimic_pipeline.grounding.task import recognize_task
+    from vlmimic_pipeline.io.artifacts import atomic_write_parquet
+    from vlmimic_pipeline.io.mcap_video import DemoVideo
+    from vlmimic_pipeline.io.records import interactions_table
+    from vlmimic_pipeline.reasoning.protocol import make_reasoner
+
+    timings, started = {}, time.perf_counter()
+
+    def lap(stage: str) -> None:
+        nonlocal started
+        timings[stage] = round(time.perf_counter() - started, 3)
+        started = time.perf_counter()
+        progress(f"{video_path.name}: {stage} ({timings[stage]:.2f} s)")
+
+    reasoner = make_reasoner(reasoner_name)
+    perception = PerceptionConfig()
+    video = DemoVideo(video_path)
+    keyframes = select_keyframes(video, KeyframeConfig())
+    lap("keyframes")
+    task = recognize_task(video, keyframes, perception, reasoner)
+    lap("task_recognition")
+    observation = observe_video(video, perception)
+    segments = parse_segments(observation, SegmentConfig())
+    lap("video_segments")
+    subtasks = recognize_subtasks(observation, segments.kept, reasoner)
+    lap("subtasks")
+    interactions = extract_interactions(observation, subtasks, InteractionConfig())
+    lap("interactions")
+    out.mkdir(parents=True, exist_ok=True)
+    for name, table in {"keyframes": keyframes.drop(columns="jpeg"), "detections": task.detections,
+                        "distances": segments.distances, "segments": segments.segments, "subtasks": subtasks,
+                        "interactions": interactions_table(interactions)}.items():
+        atomic_write_parquet(table, out / f"{name}.parquet")
+    manipulation = subtasks.set_index("segment")
+    rows = []
+    for seg in segments.kept.itertuples():
+        for sub in manipulation.loc[[seg.segment]].itertuples():
+            rows.append({"start_frame": int(sub.start_frame), "end_frame": int(sub.end_frame), "phase": sub.phase,
+                         "master": sub.master, "slave": sub.slave, "description": sub.description})
+    return {"video": str(video_path), "instruction": task.answer.instruction,
+            "objects": [o.model_dump() for o in task.answer.objects], "segments": rows,
+            "perception": observation.perception, "timings_s": timings}
+
+
+def cmd_ground(args) -> None:
+    from vlmimic_pipeline.io.mcap_video import VideoFormatError
+
+    video = Path(args.video)
+    if not video.exists():
+        raise CommandError(f"{video}: no such file or folder")
+    try:
+        document = ground_video(video, Path(args.out), args.reasoner)
+    except VideoFormatError as error:
+        raise CommandError(str(error)) from None
+    (Path(args.out) / "grounding.json").write_text(json.dumps(document, indent=1))
+    _emit(document, args.json, f"{video.name}: {document['instruction']!r}, {len(document['segments'])} subtasks, "
+                               f"perception {document['perception']}; tables in {args.out}")
+
+
+def _instance():
+    import dagster as dg
+
+    DAGSTER_HOME.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("DAGSTER_HOME", str(DAGSTER_HOME))
+    return dg.DagsterInstance.get()
+
+
+def ingest(video_dir: Path) -> list[str]:
+    """Validate every video under ``video_dir``; quarantine the bad ones; partition keys of the good."""
+    from vlmimic_pipeline.io.ingest import find_videos, quarantine, video_partition_key
+    from vlmimic_pipeline.io.mcap_video import DemoVideo, VideoFormatError
+
+    keys = []
+    for path in find_videos([video_dir]):
+        try:
+            DemoVideo(path)
+        except VideoFormatError as error:
+            target = quarantine(path, DATASETS / "quarantine", str(error))
+            progress(f"error: {error} (moved to {target})")
+            continue
+        keys.append(video_partition_key(path))
+    return keys
+
+
+def cmd_run(args) -> None:
+    from vlmimic_pipeline.defs.runner import GraphRunner
+    from vlmimic_pipeline.definitions import build_definitions
+
+    video_dir = Path(args.videos)
+    if not video_dir.is_dir():
+        raise CommandError(f"{video_dir}: not a folder of videos")
+    keys = ingest(video_dir)
+    if not keys:
+        raise CommandError(f"{video_dir}: no valid demonstration videos (*.mcap) found")
+    defs = build_definitions(video_roots=[str(video_dir.resolve())], reasoner=args.reasoner)
+    instance = _instance()
+    started = time.perf_counter()
+    summary = GraphRunner(defs, instance, progress).run_all(keys)
+    progress(f"run finished in {time.perf_counter() - started:.1f} s: {len(summary.materialised)} asset partitions "
+             f"materialised, {len(summary.up_to_date)} up to date, {len(summary.failed)} failed")
+    print(json.dumps({"materialised": len(summary.materialised), "up_to_date": len(summary.up_to_date),
+                      "failed": summary.failed, "dagster_runs": summary.dagster_run_ids}))
+    if summary.failed:
+        sys.exit(1)
+
+
+def _load_bank():
+    from vlmimic_pipeline.io.artifacts import load_bundle
+    from vlmimic_pipeline.skills.bank import KnowledgeBank
+
+    folder = DATASETS / "artifacts" / "knowledge_bank" / "__all__"
+    if not folder.exists():
+        raise CommandError(f"{folder}: no knowledge bank yet; run `vlmimic run --videos DIR` first")
+    return KnowledgeBank.from_doc(load_bundle(folder).doc)
+
+
+def cmd_evaluate(args) -> None:
+    import pandas as pd
+
+    from vlmimic_pipeline.adaptation.planning import adapt_skill
+    from vlmimic_pipeline.evaluation.episodes import EpisodeConfig, evaluation_seeds, observe_scenario, run_trials
+    from vlmimic_pipeline.evaluation.report import build_report
+    from vlmimic_pipeline.evaluation.tracking import TrackingConfig, log_evaluation
+    from vlmimic_pipeline.evaluation.variants import get_variant
+    from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
+    from vlmimic_pipeline.io.artifacts import atomic_write_parquet
+    from vlmimic_pipeline.reasoning.protocol import make_reasoner
+    from vlmimic_pipeline.sim.tasks import get_task
+
+    try:
+        variant = get_variant(args.variant)
+    except ValueError as error:
+        raise CommandError(str(error)) from None
+    tasks = _task_list(args.tasks)
+    bank, reasoner = _load_bank(), make_reasoner(variant.reasoner)
+    config = EpisodeConfig(execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tracking = TrackingConfig(tracking_uri=f"sqlite:///{DAGSTER_HOME / 'mlflow.db'}",
+                              artifact_root=str(DATASETS / "mlflow"))
+    tables, document = [], {"env": args.env, "variant": variant.name, "reasoner": reasoner.name,
+                            "trials": args.trials, "tasks": {}}
+    for task_id in tasks:
+        probe = evaluation_seeds(task_id, args.env, 1, args.seed)[0]
+        _, objects = observe_scenario(task_id, args.env, probe, object_pool=args.object_pool)
+        skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
+        episodes = run_trials(task_id, args.env, skill, config, trials=args.trials, seed=args.seed,
+                              variant=variant.name, object_pool=args.object_pool, progress=progress)
+        log_evaluation(tracking, experiment="vlmimic-evaluate", run_name=f"{task_id}@{args.env}/{variant.name}",
+                       episodes=episodes, params={"task": task_id, "env": args.env, "variant": variant.name,
+                                                  "trials": args.trials, "seed": args.seed},
+                       tags={"command": "vlmimic evaluate"})
+        successes = int(episodes["success"].sum())
+        document["tasks"][task_id] = {"successes": successes, "trials": len(episodes),
+                                      "success_rate": successes / max(len(episodes), 1)}
+        tables.append(episodes)
+    episodes = pd.concat(tables, ignore_index=True)
+    atomic_write_parquet(episodes, out / "episodes.parquet")
+    build_report(episodes, out, context={"reasoner": reasoner.name, "perception": "privileged"})
+    document["overall"] = float(episodes["success"].mean())
+    (out / "evaluation.json").write_text(json.dumps(document, indent=1))
+    _emit(document, args.json, "\n".join(f"{t}: {v['successes']}/{v['trials']}" for t, v in document["tasks"].items())
+          + f"\noverall {document['overall']:.2f}; report in {out}")
+
+
+def cmd_report(args) -> None:
+    import shutil
+
+    from vlmimic_pipeline.io.artifacts import load_bundle
+
+    folder = DATASETS / "artifacts" / "evaluation_report" / "__all__"
+    if not folder.exists():
+        raise CommandError(f"{folder}: no evaluation report yet; run `vlmimic run --videos DIR` first")
+    bundle = load_bundle(folder)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in bundle.files:
+        shutil.copyfile(bundle.file_path(name), out / name)
+    print(f"report: {(out / bundle.doc['entry_file']).resolve()}")
+
+
+def cmd_ui(args) -> None:
+    import subprocess
+
+    env = {**os.environ, "DAGSTER_HOME": str(DAGSTER_HOME)}
+    mlflow = subprocess.Popen([sys.executable, "-m", "mlflow", "ui", "--host", "127.0.0.1", "--port", "5000",
+                               "--backend-store-uri", f"sqlite:///{DAGSTER_HOME / 'mlflow.db'}"], env=env)
+    progress("MLflow UI on http://127.0.0.1:5000 ; Dagster UI on http://127.0.0.1:3000")
+    try:
+        subprocess.run([sys.executable, "-m", "dagster", "dev", "-h", "127.0.0.1", "-p", "3000",
+                        "-w", str(Path(__file__).resolve().parents[1] / "workspace.yaml")], env=env, check=False)
+    finally:
+        mlflow.terminate()
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(prog="vlmimic", description=__doc__)
+    sub = top.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("tasks", help="the task registry")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_tasks)
+    p = sub.add_parser("demos", help="record scripted demonstration videos")
+    p.add_argument("--tasks", default="all")
+    p.add_argument("--per-task", type=int, default=5)
+    p.add_argument("--env", default="seen", choices=("seen", "unseen"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--object-pool")
+    p.add_argument("--state-only", action="store_true")
+    p.set_defaults(run=cmd_demos)
+    p = sub.add_parser("ground", help="grounding stages on one video, without Dagster")
+    p.add_argument("video")
+    p.add_argument("--out", required=True)
+    p.add_argument("--reasoner", default="geometric")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_ground)
+    p = sub.add_parser("run", help="materialise the whole graph on the embedded instance")
+    p.add_argument("--videos", default=str(DATASETS / "demos"))
+    p.add_argument("--reasoner", default="geometric")
+    p.set_defaults(run=cmd_run)
+    p = sub.add_parser("evaluate", help="evaluate learned skills in simulation")
+    p.add_argument("--tasks", default="all")
+    p.add_argument("--env", default="seen", choices=("seen", "unseen"))
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--variant", default="default")
+    p.add_argument("--object-pool")
+    p.add_argument("--out", default=str(DATASETS / "evaluation"))
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_evaluate)
+    p = sub.add_parser("report", help="copy the evaluation report out of the artifact store")
+    p.add_argument("--out", required=True)
+    p.set_defaults(run=cmd_report)
+    p = sub.add_parser("ui", help="Dagster UI and MLflow UI on 127.0.0.1")
+    p.set_defaults(run=cmd_ui)
+    return top
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parser().parse_args(argv)
+    _quiet_imports()
+    try:
+        args.run(args)
+    except CommandError as error:
+        print(f"vlmimic {args.command}: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,86 @@
+"""Stage `sim_evaluation`: randomised episodes per (scenario, variant), MLflow runs, the report."""
+
+import tempfile
+import warnings
+from pathlib import Path
+
+import dagster as dg
+import pandas as pd
+
+from vlmimic_pipeline.adaptation.planning import AdaptedSkill
+from vlmimic_pipeline.defs.common import PerceptionResource
+from vlmimic_pipeline.defs.partitions import evaluations, parse_scenario
+from vlmimic_pipeline.defs.resources import EvaluationSettings, MlflowTracker
+from vlmimic_pipeline.evaluation.episodes import EpisodeConfig, run_trials
+from vlmimic_pipeline.evaluation.report import build_report
+from vlmimic_pipeline.evaluation.tracking import log_evaluation, log_report
+from vlmimic_pipeline.evaluation.variants import get_variant
+from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
+from vlmimic_pipeline.io.artifacts import ArtifactBundle
+
+SIM_EVALUATION_VERSION = "sim-evaluation-1"
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore", dg.BetaWarning)     # the mapping is what this graph needs; noted once here
+    ONE_SCENARIO = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="scenario")
+
+
+@dg.asset(partitions_def=evaluations, group_name="sim_evaluation", kinds={"pybullet", "ompl", "mlflow"},
+          code_version=SIM_EVALUATION_VERSION,
+          ins={"adapted_skills": dg.AssetIn(partition_mapping=ONE_SCENARIO)})
+def sim_evaluation(context: dg.AssetExecutionContext, adapted_skills, evaluation: EvaluationSettings,
+                   perception: PerceptionResource, tracker: MlflowTracker) -> dg.Output:
+    """N randomised trials of the adapted skill by a Panda in PyBullet; one row per episode."""
+    keys = context.partition_key.keys_by_dimension
+    task_id, env = parse_scenario(keys["scenario"])
+    variant = get_variant(keys["variant"])
+    mode = "privileged" if perception.segmenter == "instances" else "pixels"
+    config = EpisodeConfig(segmenter=perception.segmenter,
+                           execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
+    episodes = run_trials(task_id, env, AdaptedSkill.from_dict(adapted_skills.doc), config, trials=evaluation.trials,
+                          seed=evaluation.seed, variant=variant.name, perception=mode,
+                          object_pool=evaluation.object_pool, progress=context.log.info)
+    run_id = log_evaluation(
+        tracker.config(), experiment=tracker.experiment, run_name=f"{keys['scenario']}/{variant.name}",
+        episodes=episodes, params={"task": task_id, "env": env, "variant": variant.name, "trials": evaluation.trials,
+                                   "reasoner": variant.reasoner, "perception": mode, "seed": evaluation.seed},
+        tags={"dagster_run_id": context.run.run_id, "partition": str(context.partition_key),
+              "code_version": SIM_EVALUATION_VERSION})
+    rate = float(episodes["success"].mean()) if len(episodes) else 0.0
+    return dg.Output(ArtifactBundle(tables={"episodes": episodes}, doc={"mlflow_run_id": run_id}),
+                     metadata={"success_rate": rate, "trials": len(episodes), "mlflow_run_id": run_id,
+                               "mean_planning_time_s": float(episodes["planning_time_s"].mean())})
+
+
+@dg.asset_check(asset=sim_evaluation)
+def every_trial_recorded(sim_evaluation, evaluation: EvaluationSettings) -> dg.AssetCheckResult:
+    episodes = sim_evaluation.tables["episodes"]
+    unexplained = int(((~episodes["success"]) & (episodes["failure_reason"] == "")).sum())
+    return dg.AssetCheckResult(passed=len(episodes) == evaluation.trials and unexplained == 0,
+                               metadata={"episodes": len(episodes), "expected": evaluation.trials,
+                                         "failures_without_reason": unexplained})
+
+
+@dg.asset(group_name="sim_evaluation", kinds={"html", "mlflow"}, code_version="evaluation-report-1",
+          ins={"sim_evaluation": dg.AssetIn(partition_mapping=dg.AllPartitionMapping())})
+def evaluation_report(context: dg.AssetExecutionContext, sim_evaluation, tracker: MlflowTracker) -> dg.Output:
+    """HTML and Markdown report with the per-task success tables and plots, logged to MLflow."""
+    if not sim_evaluation:
+        raise dg.Failure(description="no sim_evaluation partition has been materialised yet")
+    episodes = pd.concat([b.tables["episodes"] for b in sim_evaluation.values()], ignore_index=True)
+    run_ids = sorted(b.doc["mlflow_run_id"] for b in sim_evaluation.values())
+    reasoners = sorted(set(episodes["reasoner"]))
+    with tempfile.TemporaryDirectory() as scratch:
+        paths = build_report(episodes, Path(scratch), context={
+            "reasoner": ", ".join(reasoners), "perception": ", ".join(sorted(set(episodes["perception"]))),
+            "dagster_run_id": context.run.run_id, "mlflow_run_ids": run_ids})
+        files = {p.name: p.read_bytes() for p in [paths["html"], paths["markdown"], *paths["plots"]]}
+        report_run = log_report(tracker.config(), experiment=tracker.experiment, run_name="evaluation_report",
+                                files={name: Path(scratch) / name for name in files},
+                                tags={"dagster_run_id": context.run.run_id})
+    overall = float(episodes["success"].mean()) if len(episodes) else 0.0
+    doc = {"mlflow_run_id": report_run, "evaluation_runs": run_ids, "entry_file": paths["html"].name}
+    return dg.Output(ArtifactBundle(files=files, doc=doc),
+                     metadata={"overall_success_rate": overall, "episodes": len(episodes),
+                               "upstream_partitions": len(sim_evaluation),
+                               "mlflow_run_id": report_run})

@@ -1,0 +1,66 @@
+"""Stage results <-> artifact bundles: the one place that knows how each artifact is laid out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vlmimic_pipeline.geometry import matrix_to_pose, pose_to_matrix
+from vlmimic_pipeline.io.artifacts import ArtifactBundle
+from vlmimic_pipeline.io.mcap_video import DemoVideo
+
+VIDEO_FILE = "video.mcap"
+
+
+def open_video(raw_video: ArtifactBundle) -> DemoVideo:
+    return DemoVideo(raw_video.file_path(VIDEO_FILE))
+
+
+def interactions_table(result) -> pd.DataFrame:
+    rows = []
+    for i in result.interactions:
+        grasp = matrix_to_pose(i.T_slave_tcp)
+        slave = matrix_to_pose(i.slave_props.T_world_object)
+        master = matrix_to_pose(i.master_props.T_world_object)
+        rows.append({
+            "subtask": i.subtask, "grasp_subtask": i.grasp_subtask, "slave": i.slave, "master": i.master,
+            "description": i.description, "start_frame": i.start_frame, "end_frame": i.end_frame,
+            "grasp_xyz": grasp[:3].tolist(), "grasp_quat_xyzw": grasp[3:].tolist(),
+            "grasp_width_m": i.grasp_width_m,
+            "slave_xyz": slave[:3].tolist(), "slave_quat_xyzw": slave[3:].tolist(),
+            "slave_extents": i.slave_props.extents.tolist(),
+            "master_xyz": master[:3].tolist(), "master_quat_xyzw": master[3:].tolist(),
+            "master_extents": i.master_props.extents.tolist(),
+            "keypoints": np.asarray(i.keypoints).tolist(),
+            "track_fitness": i.track_fitness, "grasp_rigidity_m": i.grasp_rigidity_m})
+    return pd.DataFrame(rows, columns=INTERACTION_COLUMNS)
+
+
+INTERACTION_COLUMNS = ["subtask", "grasp_subtask", "slave", "master", "description", "start_frame", "end_frame",
+                       "grasp_xyz", "grasp_quat_xyzw", "grasp_width_m", "slave_xyz", "slave_quat_xyzw",
+                       "slave_extents", "master_xyz", "master_quat_xyzw", "master_extents", "keypoints",
+                       "track_fitness", "grasp_rigidity_m"]
+
+
+def grasp_transform(row) -> np.ndarray:
+    return pose_to_matrix(np.concatenate([np.asarray(row.grasp_xyz), np.asarray(row.grasp_quat_xyzw)]))
+
+
+def interactions_bundle(result) -> ArtifactBundle:
+    files = {f"models/{label}.ply": data for label, data in result.meshes.items()}
+    return ArtifactBundle(
+        tables={"interactions": interactions_table(result), "pose_tracks": result.pose_tracks,
+                "hand_track": result.hand_track},
+        files=files, doc={"perception": result.perception, "models": sorted(files)})
+
+
+def keyframe_images(keyframes: pd.DataFrame) -> list[bytes]:
+    return [bytes(b) for b in keyframes["jpeg"]]
+
+
+def write_png(folder: Path, name: str, data: bytes) -> Path:
+    from vlmimic_pipeline.io.artifacts import atomic_write_bytes
+
+    return atomic_write_bytes(Path(folder) / name, data)
