@@ -165,6 +165,7 @@ def ingest(video_dir: Path) -> list[str]:
 
 
 def cmd_run(args) -> None:
+    from vlmimic_pipeline.defs.resources import ReasonerResource, VideoLibrary
     from vlmimic_pipeline.defs.runner import GraphRunner
     from vlmimic_pipeline.definitions import build_definitions
 
@@ -174,7 +175,8 @@ def cmd_run(args) -> None:
     keys = ingest(video_dir)
     if not keys:
         raise CommandError(f"{video_dir}: no valid demonstration videos (*.mcap) found")
-    defs = build_definitions(video_roots=[str(video_dir.resolve())], reasoner=args.reasoner)
+    defs = build_definitions(library=VideoLibrary(roots=[str(video_dir.resolve())]),
+                             reasoner=ReasonerResource(backend=args.reasoner))
     instance = _instance()
     started = time.perf_counter()
     summary = GraphRunner(defs, instance, progress).run_all(keys)

@@ -15,29 +15,31 @@ STAGES = (keyframes, task_recognition, segmentation, interaction_extraction, con
 PER_VIDEO = dg.AssetSelection.groups("keyframes", "task_recognition", "segmentation", "interaction_extraction",
                                      "constraint_learning")
 
-video_grounding_job = dg.define_asset_job("video_grounding", selection=PER_VIDEO,
+video_grounding_job = dg.define_asset_job("video_grounding_job", selection=PER_VIDEO,
                                           description="Ground and learn from one video partition.")
-knowledge_bank_job = dg.define_asset_job("knowledge_bank", selection=dg.AssetSelection.groups("bank_indexing"))
-adaptation_job = dg.define_asset_job("adaptation", selection=dg.AssetSelection.groups("adaptation"))
-evaluation_job = dg.define_asset_job("evaluation", selection=dg.AssetSelection.assets("sim_evaluation"))
-report_job = dg.define_asset_job("report", selection=dg.AssetSelection.assets("evaluation_report"))
+bank_indexing_job = dg.define_asset_job("bank_indexing_job", selection=dg.AssetSelection.groups("bank_indexing"))
+adaptation_job = dg.define_asset_job("adaptation_job", selection=dg.AssetSelection.groups("adaptation"))
+sim_evaluation_job = dg.define_asset_job("sim_evaluation_job", selection=dg.AssetSelection.assets("sim_evaluation"))
+report_job = dg.define_asset_job("report_job", selection=dg.AssetSelection.assets("evaluation_report"))
 
 
-def resources(artifact_root: str | None = None, video_roots: list[str] | None = None,
-              reasoner: str = "geometric") -> dict:
+def default_resources() -> dict:
     """The embedded defaults (DESIGN §9 swaps these for servers without touching the assets)."""
-    library = VideoLibrary(roots=video_roots) if video_roots else VideoLibrary()
-    return {"io_manager": BundleIOManager(root=artifact_root or str(DATASETS / "artifacts")),
-            "library": library, "reasoner": ReasonerResource(backend=reasoner), "perception": PerceptionResource(),
-            "tracker": MlflowTracker(), "evaluation": EvaluationSettings()}
+    return {"io_manager": BundleIOManager(root=str(DATASETS / "artifacts")), "library": VideoLibrary(),
+            "reasoner": ReasonerResource(), "perception": PerceptionResource(), "tracker": MlflowTracker(),
+            "evaluation": EvaluationSettings()}
 
 
-def build_definitions(**resource_overrides) -> dg.Definitions:
+def build_definitions(**resources) -> dg.Definitions:
+    """The graph with the default resources, any of them replaced by keyword (e.g. ``library=...``)."""
+    unknown = set(resources) - set(default_resources())
+    if unknown:
+        raise ValueError(f"unknown resource key(s): {', '.join(sorted(unknown))}")
     return dg.Definitions(
         assets=dg.load_assets_from_modules(STAGES),
         asset_checks=dg.load_asset_checks_from_modules(STAGES),
-        resources=resources(**resource_overrides),
-        jobs=[video_grounding_job, knowledge_bank_job, adaptation_job, evaluation_job, report_job],
+        resources={**default_resources(), **resources},
+        jobs=[video_grounding_job, bank_indexing_job, adaptation_job, sim_evaluation_job, report_job],
         executor=dg.multiprocess_executor,
     )
 

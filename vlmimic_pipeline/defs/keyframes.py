@@ -21,7 +21,7 @@ def raw_video(context: dg.AssetExecutionContext, library: VideoLibrary) -> dg.Ou
         raise dg.Failure(description=str(error), metadata={"path": str(path), "reason": error.reason}) from error
     doc = {"source_path": str(path), "frames": info.frames, "fps": info.fps, "width": info.width,
            "height": info.height, "channels": list(info.channels), "sha256": info.sha256, "source": info.source}
-    return dg.Output(ArtifactBundle(files={VIDEO_FILE: path}, doc=doc), data_version=dg.DataVersion(info.sha256),
+    return dg.Output(ArtifactBundle(files={VIDEO_FILE: path}, doc=doc),
                      metadata={"frames": info.frames, "fps": info.fps, "size": f"{info.width}x{info.height}",
                                "channels": ", ".join(info.channels), "sha256": info.sha256})
 

@@ -67,13 +67,21 @@ class ExecutionResult:
     reports: list[StepReport] = field(default_factory=list)
 
 
+def slave_trajectory(code: str, slave: ObjectProperties, master: ObjectProperties) -> list[np.ndarray]:
+    """Run the trajectory code (sandboxed) for this scene: the slave's poses in the master frame (4x4)."""
+    pose_in_master = matrix_to_pose(invert(master.T_world_object) @ slave.T_world_object)
+    props = props_for(pose_in_master, slave.extents, master.extents)
+    return [pose_to_matrix(p) for p in run_trajectory_code(code, props)]
+
+
 def end_effector_trajectory(code: str, slave: ObjectProperties, master: ObjectProperties,
                             T_slave_tcp: np.ndarray) -> list[np.ndarray]:
     """Run the trajectory code (sandboxed) for this scene; map slave-in-master poses to TCP poses."""
-    pose_in_master = matrix_to_pose(invert(master.T_world_object) @ slave.T_world_object)
-    props = props_for(pose_in_master, slave.extents, master.extents)
-    slave_in_master = run_trajectory_code(code, props)
-    return [matrix_to_pose(master.T_world_object @ pose_to_matrix(p) @ T_slave_tcp) for p in slave_in_master]
+    return _tcp_poses(slave_trajectory(code, slave, master), master, T_slave_tcp)
+
+
+def _tcp_poses(slave_in_master: list[np.ndarray], master: ObjectProperties, T_slave_tcp: np.ndarray) -> list[np.ndarray]:
+    return [matrix_to_pose(master.T_world_object @ T @ T_slave_tcp) for T in slave_in_master]
 
 
 def _offset(pose7: np.ndarray, distance: float) -> np.ndarray:
@@ -97,10 +105,12 @@ class SkillExecutor:
 
     def candidates(self, region, code: str, slave: ObjectProperties, master: ObjectProperties) -> list[Candidate]:
         out = []
+        # the object-centric trajectory does not depend on the grasp: one sandbox run per step
+        slave_in_master = slave_trajectory(code, slave, master)
         for T_object_tcp in region.sample(slave.extents, self.rng, self.config.grasp_samples):
             for T in (T_object_tcp, _flip_about_approach(T_object_tcp)):
                 grasp = matrix_to_pose(slave.T_world_object @ T)
-                trajectory = end_effector_trajectory(code, slave, master, T)
+                trajectory = _tcp_poses(slave_in_master, master, T)
                 out.append(Candidate(T, _offset(grasp, self.config.pregrasp_offset_m), grasp, trajectory))
         return out
 

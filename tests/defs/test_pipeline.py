@@ -1,0 +1,92 @@
+"""Asset tests: the whole graph materialised on tiny synthetic videos, then again with nothing to do."""
+
+from __future__ import annotations
+
+import dagster as dg
+import pytest
+
+from vlmimic_pipeline.defs.io_managers import BundleIOManager
+from vlmimic_pipeline.defs.resources import EvaluationSettings, MlflowTracker, VideoLibrary
+from vlmimic_pipeline.defs.runner import GraphRunner
+from vlmimic_pipeline.definitions import build_definitions
+from vlmimic_pipeline.evaluation.tracking import read_runs
+from vlmimic_pipeline.io.artifacts import load_bundle
+from vlmimic_pipeline.io.ingest import video_partition_key
+
+
+@pytest.fixture(scope="module")
+def pipeline(tiny_demos, tmp_path_factory):
+    root = tmp_path_factory.mktemp("pipeline")
+    store = BundleIOManager(root=str(root / "artifacts"))
+    tracker = MlflowTracker(tracking_uri=f"sqlite:///{root / 'mlflow.db'}", artifact_root=str(root / "mlflow"),
+                            experiment="test-suite")
+    defs = build_definitions(io_manager=store, library=VideoLibrary(roots=[str(p.parent) for p in tiny_demos.values()]),
+                             tracker=tracker, evaluation=EvaluationSettings(trials=1))
+    instance = dg.DagsterInstance.ephemeral()
+    keys = [video_partition_key(p) for p in tiny_demos.values()]
+    first = GraphRunner(defs, instance).run_all(keys)
+    second = GraphRunner(defs, instance).run_all(keys)
+    return {"store": store, "tracker": tracker, "instance": instance, "keys": keys, "first": first,
+            "second": second, "demos": tiny_demos}
+
+
+def bundle(pipeline, asset: str, partition=None):
+    return load_bundle(pipeline["store"].bundle_folder(dg.AssetKey(asset), partition))
+
+
+def test_first_run_materialises_everything_without_failure(pipeline):
+    assert pipeline["first"].failed == []
+    # 8 per-video assets x 2 videos + bank + 2 x (adaptation + evaluation) + report
+    assert len(pipeline["first"].materialised) == 8 * 2 + 1 + 2 * 2 + 1
+
+
+def test_second_run_recomputes_nothing(pipeline):
+    assert pipeline["second"].materialised == []
+    assert pipeline["second"].dagster_run_ids == []
+    assert len(pipeline["second"].up_to_date) == len(pipeline["first"].materialised)
+
+
+def test_all_asset_checks_pass(pipeline):
+    records = pipeline["instance"].event_log_storage.get_event_records(
+        dg.EventRecordsFilter(event_type=dg.DagsterEventType.ASSET_CHECK_EVALUATION))
+    results = [r.event_log_entry.dagster_event.event_specific_data for r in records]
+    failed = [(r.asset_key.to_user_string(), r.check_name) for r in results if not r.passed]
+    assert results and failed == []
+
+
+@pytest.mark.parametrize("task, instruction, family", [
+    ("put_block_on_plate", "put the block on the plate", "lift_carry_place"),
+    ("open_drawer", "open the drawer", "prismatic"),
+])
+def test_grounding_and_learning_per_video(pipeline, task, instruction, family):
+    key = video_partition_key(pipeline["demos"][task])
+    assert bundle(pipeline, "task_recognition", key).doc["instruction"] == instruction
+    segments = bundle(pipeline, "video_segments", key).tables["segments"]
+    assert segments["kept"].sum() == 1
+    manipulation = bundle(pipeline, "manipulation_constraints", key)
+    assert manipulation.tables["manipulation_constraints"]["family"].tolist() == [family]
+    assert "def generate_trajectory" in manipulation.read_file("trajectory_0.py").decode()
+    assert bundle(pipeline, "grasp_constraints", key).file_path("grasp_0.png").stat().st_size > 1000
+
+
+def test_knowledge_bank_holds_both_tasks(pipeline):
+    bank = bundle(pipeline, "knowledge_bank").doc
+    assert sorted(e["task"] for e in bank["high_level"]) == ["open the drawer", "put the block on the plate"]
+    assert set(bank["grasp"]) == {"grasp the block", "grasp the drawer"}
+
+
+def test_evaluation_rows_and_mlflow_runs(pipeline):
+    episodes = bundle(pipeline, "sim_evaluation", "put_block_on_plate@seen__default").tables["episodes"]
+    assert len(episodes) == 1 and episodes["variant"].tolist() == ["default"]
+    runs = read_runs(pipeline["tracker"].config(), "test-suite")
+    evaluation_runs = runs[runs["run_name"] != "evaluation_report"]
+    assert len(evaluation_runs) == 2
+    assert set(evaluation_runs["tags.dagster_run_id"]) <= set(pipeline["first"].dagster_run_ids)
+
+
+def test_report_is_linked_and_lists_both_tasks(pipeline):
+    report = bundle(pipeline, "evaluation_report")
+    html = report.read_file("report.html").decode()
+    assert "put_block_on_plate" in html and "open_drawer" in html and "<img" in html
+    record = pipeline["instance"].fetch_materializations(dg.AssetKey("evaluation_report"), limit=1).records[0]
+    assert record.asset_materialization.metadata["entry"].value.endswith("report.html")

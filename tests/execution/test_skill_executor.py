@@ -1,0 +1,111 @@
+"""Skill execution end to end on a drawer (observed-style object properties, prismatic pull code),
+and the planner rules it relies on: the table plane and bodies only the gripper may touch."""
+
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+import pytest
+
+from vlmimic_pipeline.execution.controller import Controller
+from vlmimic_pipeline.execution.planner import JointSpacePlanner
+from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExecutor
+from vlmimic_pipeline.geometry import make_matrix, matrix_to_pose, yaw_matrix
+from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.sim.panda import Panda
+from vlmimic_pipeline.skills.families import trajectory_code
+from vlmimic_pipeline.skills.grasp import GraspRegion
+
+CABINET_URDF = Path(__file__).resolve().parents[2] / "assets" / "urdf" / "cabinet_drawer.urdf"
+DRAWER_TRAVEL_M = 0.18
+# TCP approach +x (into the cabinet), fingers closing vertically
+FACING = matrix_to_pose(make_matrix(np.column_stack([(0, 1, 0), (0, 0, 1), (1, 0, 0)])))[3:]
+
+
+@pytest.fixture
+def client():
+    client = p.connect(p.DIRECT)
+    p.setGravity(0, 0, -9.81, physicsClientId=client)
+    p.loadURDF(f"{pybullet_data.getDataPath()}/plane.urdf", physicsClientId=client)
+    yield client
+    p.disconnect(client)
+
+
+def _cabinet(client, x: float, y: float) -> tuple[int, int]:
+    cabinet = p.loadURDF(str(CABINET_URDF), [x, y, 0.0], useFixedBase=True,
+                         flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
+    joints = {p.getJointInfo(cabinet, j, physicsClientId=client)[1].decode(): j
+              for j in range(p.getNumJoints(cabinet, physicsClientId=client))}
+    drawer = joints["drawer_joint"]
+    friction = p.getJointInfo(cabinet, drawer, physicsClientId=client)[7]
+    p.setJointMotorControl2(cabinet, drawer, p.VELOCITY_CONTROL, targetVelocity=0.0,
+                            force=float(friction), physicsClientId=client)
+    return cabinet, drawer
+
+
+def _observed(x: float, y: float) -> tuple[ObjectProperties, ObjectProperties]:
+    """Drawer and cabinet as the perception reports them: gravity-aligned boxes, +x toward the robot."""
+    drawer = ObjectProperties("drawer", yaw_matrix(np.pi, [x - 0.174, y, 0.226]), np.array([0.067, 0.32, 0.128]), 500)
+    cabinet = ObjectProperties("cabinet", yaw_matrix(np.pi, [x, y, 0.16]), np.array([0.30, 0.36, 0.32]), 2000)
+    return drawer, cabinet
+
+
+# the learned region of the drawer demos: on the handle bar, approach -x of the drawer (into the cabinet)
+HANDLE_REGION = GraspRegion(position_low=[0.75, -0.1, -0.12], position_high=[0.80, 0.1, -0.07],
+                            approach=[-1.0, 0.0, 0.0], cone_deg=4.0, closing_axis=[0.0, 0.0, 1.0],
+                            width_low=0.015, width_high=0.016, support=3)
+PULL_CODE = trajectory_code("prismatic", {"direction": [1.0, 0.0, 0.0], "distance_ratio": 0.52})
+
+
+@pytest.mark.parametrize("x, y", [(0.70, -0.05), (0.71, 0.05), (0.78, -0.08)])  # near: the pull ends 0.35 m out
+def test_run_pair_pulls_the_drawer_open(client, x, y):
+    cabinet, drawer_joint = _cabinet(client, x, y)
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [cabinet], seed=1)   # the table is not listed: the plane rule holds it
+    controller = Controller(client, panda)
+    executor = SkillExecutor(panda, planner, controller, ExecutionConfig(), np.random.default_rng(3))
+    drawer, master = _observed(x, y)
+    report = executor.run_pair("pull the drawer", HANDLE_REGION, PULL_CODE, drawer, master, ignore={cabinet})
+    controller.hold(60)
+    assert report.ok, report.reason
+    assert p.getJointState(cabinet, drawer_joint, physicsClientId=client)[0] >= 0.6 * DRAWER_TRAVEL_M
+
+
+def test_scoring_keeps_the_branch_it_scored(client):
+    cabinet, _ = _cabinet(client, 0.71, 0.0)
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [cabinet], seed=1)
+    executor = SkillExecutor(panda, planner, Controller(client, panda), ExecutionConfig(), np.random.default_rng(0))
+    drawer, master = _observed(0.71, 0.0)
+    candidate = executor.candidates(HANDLE_REGION, PULL_CODE, drawer, master)[0]
+    executor.score(candidate, {cabinet})
+    assert candidate.fraction > 0.2
+    assert np.allclose(candidate.approach[0], candidate.q_pregrasp)
+    assert np.linalg.norm(panda.tcp_pose_at(candidate.q_grasp)[:3] - candidate.grasp[:3]) < 0.005
+    if candidate.fraction == 1.0:
+        assert np.linalg.norm(panda.tcp_pose_at(candidate.carry[-1])[:3] - candidate.trajectory[-1][:3]) < 0.005
+
+
+def test_a_hand_under_the_table_is_invalid_without_the_table_as_obstacle(client):
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [])
+    q_low = panda.ik(np.concatenate([[0.5, 0.0, -0.02], matrix_to_pose(make_matrix(np.diag([1.0, -1.0, -1.0])))[3:]]),
+                     restarts=0)
+    assert q_low is not None
+    assert "below the table plane" in planner.why_invalid(q_low)
+    assert JointSpacePlanner(client, panda, [], floor_z=None).is_valid(q_low)
+
+
+def test_ignored_bodies_may_touch_the_gripper_but_not_the_arm(client):
+    cabinet, _ = _cabinet(client, 0.75, 0.0)
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [cabinet])
+    # open fingers straddling the bar, their tips pressed against the drawer front (x = 0.5925)
+    q_on_front = panda.ik(np.concatenate([[0.59, 0.0, 0.22], FACING]), restarts=5)
+    assert planner.why_invalid(q_on_front).startswith("robot link")
+    assert planner.is_valid(q_on_front, ignore={cabinet})
+    # the forearm swung down through the cabinet top stays a collision when the cabinet is ignored
+    q_through_top = panda.ik(np.concatenate([[0.75, 0.0, 0.24], FACING]), restarts=5)
+    assert q_through_top is not None
+    assert not planner.is_valid(q_through_top, ignore={cabinet})
