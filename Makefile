@@ -11,6 +11,8 @@ export DO_NOT_TRACK := 1
 .PHONY: demo test install clean-artifacts
 
 $(STAMP): pyproject.toml
+	@# the sandbox's seccomp filter needs the system's libseccomp (present on Debian; installed if missing)
+	@ldconfig -p | grep -q libseccomp.so.2 || (apt-get update -qq && apt-get install -y -qq libseccomp2)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
