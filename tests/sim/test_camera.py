@@ -14,7 +14,7 @@ def camera():
 def test_intrinsics_follow_the_vertical_fov(camera):
     K = camera.K
     # Half the image height subtends half the vertical field of view.
-    assert np.degrees(2 * np.arctan(camera.height / 2 / K[1, 1])) == pytest.approx(60.0)
+    assert np.degrees(2 * np.arctan(camera.height / 2 / K[1, 1])) == pytest.approx(camera.fov_deg)
     assert K[0, 0] == pytest.approx(K[1, 1])
     assert (K[0, 2], K[1, 2]) == pytest.approx((160.0, 119.0))   # the tiny renderer's sampling
 

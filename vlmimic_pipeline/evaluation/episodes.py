@@ -97,7 +97,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     rng = np.random.default_rng([seed, 1])     # the executor's own stream; the scene uses `seed`
     world, scene, panda, camera = build_episode_world(task_id, env, seed, object_pool)
     with world:
-        obstacles = sorted(set(scene.objects.values()))
+        obstacles = sorted({world.table, *scene.objects.values()})
         planner = JointSpacePlanner(world.client, panda, obstacles, timeout_s=config.execution.planning_timeout_s,
                                     seed=seed % 2**31)
         controller = Controller(world.client, panda)

@@ -80,7 +80,8 @@ def end_effector_trajectory(code: str, slave: ObjectProperties, master: ObjectPr
     return _tcp_poses(slave_trajectory(code, slave, master), master, T_slave_tcp)
 
 
-def _tcp_poses(slave_in_master: list[np.ndarray], master: ObjectProperties, T_slave_tcp: np.ndarray) -> list[np.ndarray]:
+def _tcp_poses(slave_in_master: list[np.ndarray], master: ObjectProperties,
+               T_slave_tcp: np.ndarray) -> list[np.ndarray]:
     return [matrix_to_pose(master.T_world_object @ T @ T_slave_tcp) for T in slave_in_master]
 
 
