@@ -12,6 +12,7 @@ from vlmimic_pipeline.definitions import build_definitions
 from vlmimic_pipeline.evaluation.tracking import read_runs
 from vlmimic_pipeline.io.artifacts import load_bundle
 from vlmimic_pipeline.io.ingest import video_partition_key
+from vlmimic_pipeline.io.masks import read_mask_video
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +62,11 @@ def test_all_asset_checks_pass(pipeline):
 def test_grounding_and_learning_per_video(pipeline, task, instruction, family):
     key = video_partition_key(pipeline["demos"][task])
     assert bundle(pipeline, "task_recognition", key).doc["instruction"] == instruction
-    segments = bundle(pipeline, "video_segments", key).tables["segments"]
-    assert segments["kept"].sum() == 1
+    video_segments = bundle(pipeline, "video_segments", key)
+    assert video_segments.tables["segments"]["kept"].sum() == 1
+    masks, labels = read_mask_video(video_segments.file_path("masks.mcap"))
+    assert len(masks) == video_segments.doc["frames"] and "gripper" in labels.values()
+    assert all(m.max() <= max(labels) for m in masks) and masks[0].any()
     manipulation = bundle(pipeline, "manipulation_constraints", key)
     assert manipulation.tables["manipulation_constraints"]["family"].tolist() == [family]
     assert "def generate_trajectory" in manipulation.read_file("trajectory_0.py").decode()

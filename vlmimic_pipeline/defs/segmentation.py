@@ -9,18 +9,21 @@ from vlmimic_pipeline.grounding.observation import observe_video
 from vlmimic_pipeline.grounding.segments import SegmentConfig, parse_segments
 from vlmimic_pipeline.grounding.subtasks import recognize_subtasks
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
+from vlmimic_pipeline.io.masks import mask_video_bytes
 from vlmimic_pipeline.io.records import open_video
 from vlmimic_pipeline.reasoning.queries import SubtaskRecognition
 
 
-@dg.asset(partitions_def=videos, group_name="segmentation", kinds={"parquet", "numpy"}, code_version="segments-1")
+@dg.asset(partitions_def=videos, group_name="segmentation", kinds={"parquet", "mcap"}, code_version="segments-2")
 def video_segments(raw_video, config: SegmentsConfig, perception: PerceptionResource) -> dg.Output:
     """Per-frame hand-object point-cloud distances, interaction markers and the segments kept after γ."""
     observation = observe_video(open_video(raw_video), perception.config())
     result = parse_segments(observation, SegmentConfig(**config.model_dump()))
     doc = {"frames": result.frames, "perception": result.perception, "kept": int(result.segments["kept"].sum()),
            "config": config.model_dump()}
-    return dg.Output(ArtifactBundle(tables={"distances": result.distances, "segments": result.segments}, doc=doc),
+    masks = mask_video_bytes(observation.stamps_ns, result.masks, result.mask_labels)
+    return dg.Output(ArtifactBundle(tables={"distances": result.distances, "segments": result.segments},
+                                    files={"masks.mcap": masks}, doc=doc),
                      metadata={"segments": len(result.segments), "kept": doc["kept"], "frames": result.frames,
                                "perception": result.perception})
 

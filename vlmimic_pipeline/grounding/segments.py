@@ -69,6 +69,8 @@ class SegmentsResult:
     segments: pd.DataFrame        # segment, object, start_frame, end_frame, hand_path_m, kept, reason
     frames: int
     perception: str
+    masks: list[np.ndarray]           # per-frame instance images (ids per `mask_labels`)
+    mask_labels: dict[int, str]
 
     @property
     def kept(self) -> pd.DataFrame:
@@ -141,4 +143,7 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
                                             "kept", "reason"])
     table = table.sort_values("start_frame").reset_index(drop=True)
     table.insert(0, "segment", np.arange(len(table)))
-    return SegmentsResult(distances, table, len(observation.frames), observation.perception)
+    first = observation.frames[0] if observation.frames else None
+    mask_labels = {i: label for i, label in enumerate(first.pixels, start=1)} if first else {}
+    return SegmentsResult(distances, table, len(observation.frames), observation.perception,
+                          [f.instances for f in observation.frames], mask_labels)

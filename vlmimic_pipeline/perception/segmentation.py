@@ -62,6 +62,7 @@ class FrameObservation:
     index: int
     points: dict[str, np.ndarray]
     pixels: dict[str, int]
+    instances: np.ndarray | None = None     # (H, W) uint16: 1 + the label's index in `labels`, 0 elsewhere
 
     def hand_points(self) -> np.ndarray:
         for label in HAND_LABELS:
@@ -77,4 +78,7 @@ def observe_frame(frame, segmenter: Segmenter, labels: dict[int, str], stride: i
     masks = segmenter.masks(frame, labels)
     points = {label: backproject_world(frame.depth_m, frame.K, frame.T_world_camera, mask, stride)
               for label, mask in masks.items()}
-    return FrameObservation(frame.index, points, {label: int(m.sum()) for label, m in masks.items()})
+    instances = np.zeros(frame.depth_m.shape, np.uint16)
+    for instance_id, label in enumerate(masks, start=1):
+        instances[masks[label]] = instance_id
+    return FrameObservation(frame.index, points, {label: int(m.sum()) for label, m in masks.items()}, instances)
