@@ -27,13 +27,6 @@ def _body_matrix(client, body):
     return pose_to_matrix(np.concatenate([position, orientation]))
 
 
-@pytest.fixture
-def client():
-    client = p.connect(p.DIRECT)
-    p.setGravity(0, 0, -9.81, physicsClientId=client)
-    p.loadURDF(f"{pybullet_data.getDataPath()}/plane.urdf", physicsClientId=client)
-    yield client
-    p.disconnect(client)
 
 
 def _picked_cube(client):

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
-import pybullet_data
 import pytest
 
 from vlmimic_pipeline.execution.controller import Controller
@@ -23,13 +22,6 @@ DRAWER_TRAVEL_M = 0.18
 FACING = matrix_to_pose(make_matrix(np.column_stack([(0, 1, 0), (0, 0, 1), (1, 0, 0)])))[3:]
 
 
-@pytest.fixture
-def client():
-    client = p.connect(p.DIRECT)
-    p.setGravity(0, 0, -9.81, physicsClientId=client)
-    p.loadURDF(f"{pybullet_data.getDataPath()}/plane.urdf", physicsClientId=client)
-    yield client
-    p.disconnect(client)
 
 
 def _cabinet(client, x: float, y: float) -> tuple[int, int]:

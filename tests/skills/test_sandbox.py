@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import os
 import socket
-import stat
 import subprocess
 import tempfile
 import time

@@ -3,7 +3,6 @@
 import dagster as dg
 import pandas as pd
 
-from vlmimic_pipeline.defs.partitions import videos
 from vlmimic_pipeline.defs.resources import ReasonerResource
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
 from vlmimic_pipeline.skills.bank import KnowledgeBank, VideoKnowledge, build_knowledge_bank

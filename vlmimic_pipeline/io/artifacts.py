@@ -23,7 +23,8 @@ MANIFEST_NAME = "_bundle.json"  # lists tables and files, so a stored "x.parquet
 _RESERVED = {DOC_NAME, MANIFEST_NAME}
 
 
-def _fsync_dir(folder: Path) -> None:
+def fsync_dir(folder: Path) -> None:
+    """Make a rename inside ``folder`` durable."""
     try:
         fd = os.open(folder, os.O_RDONLY)
     except OSError:
@@ -44,7 +45,7 @@ def _temp_sibling(path: Path) -> Path:
 
 def _replace_into(temp: Path, path: Path) -> Path:
     os.replace(temp, path)
-    _fsync_dir(path.parent)
+    fsync_dir(path.parent)
     return path
 
 
@@ -202,7 +203,7 @@ def save_bundle(bundle: ArtifactBundle, folder, schemas: dict[str, pa.Schema] | 
         atomic_write_bytes(staging / DOC_NAME, doc_text.encode())
         atomic_write_bytes(staging / MANIFEST_NAME, json.dumps(manifest, indent=2).encode())
         for sub in sorted({p.parent for p in staging.rglob("*") if p.is_file()}, reverse=True):
-            _fsync_dir(sub)
+            fsync_dir(sub)
         _swap_in(staging, folder, token)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
@@ -224,7 +225,7 @@ def _swap_in(staging: Path, folder: Path, token: str) -> None:
         if had_old:
             os.rename(old, folder)  # put the previous good bundle back
         raise
-    _fsync_dir(folder.parent)
+    fsync_dir(folder.parent)
     for stale in _aside_copies(folder):  # this one, and any left by an interrupted earlier swap
         shutil.rmtree(stale, ignore_errors=True)
 

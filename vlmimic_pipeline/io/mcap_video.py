@@ -32,6 +32,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from vlmimic_pipeline.geometry import matrix_to_pose, pose_to_matrix
+from vlmimic_pipeline.io.artifacts import fsync_dir
 
 TOPIC_COLOR = "/camera/color"
 TOPIC_DEPTH = "/camera/depth"
@@ -112,19 +113,6 @@ def depth_to_millimetres(depth_m: np.ndarray) -> np.ndarray:
     valid = np.isfinite(depth) & (depth > 0)
     millimetres = np.where(valid, np.round(depth * _MM_PER_M), 0.0)
     return np.clip(millimetres, 0, 65535).astype(np.uint16)
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 class DemoVideoWriter:
@@ -337,7 +325,7 @@ class DemoVideoWriter:
             os.fsync(self._stream.fileno())
             self._stream.close()
             os.replace(self._temp_path, self.path)
-            _fsync_dir(self.path.parent)
+            fsync_dir(self.path.parent)
         except BaseException:
             self._discard()
             raise
@@ -722,7 +710,7 @@ def copy_without_ground_truth(src, dst) -> None:
             out.flush()
             os.fsync(out.fileno())
         os.replace(temp_path, dst)
-        _fsync_dir(dst.parent)
+        fsync_dir(dst.parent)
     except BaseException:
         temp_path.unlink(missing_ok=True)
         raise

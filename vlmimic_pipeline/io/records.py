@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 
@@ -54,13 +52,3 @@ def interactions_bundle(result) -> ArtifactBundle:
         tables={"interactions": interactions_table(result), "pose_tracks": result.pose_tracks,
                 "hand_track": result.hand_track},
         files=files, doc={"perception": result.perception, "models": sorted(files)})
-
-
-def keyframe_images(keyframes: pd.DataFrame) -> list[bytes]:
-    return [bytes(b) for b in keyframes["jpeg"]]
-
-
-def write_png(folder: Path, name: str, data: bytes) -> Path:
-    from vlmimic_pipeline.io.artifacts import atomic_write_bytes
-
-    return atomic_write_bytes(Path(folder) / name, data)
