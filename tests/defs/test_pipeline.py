@@ -5,6 +5,8 @@ from __future__ import annotations
 import dagster as dg
 import pytest
 
+from tests.conftest import TINY_FPS
+
 from vlmimic_pipeline.defs.io_managers import BundleIOManager
 from vlmimic_pipeline.defs.resources import EvaluationSettings, MlflowTracker, VideoLibrary
 from vlmimic_pipeline.defs.runner import GraphRunner
@@ -13,6 +15,7 @@ from vlmimic_pipeline.evaluation.tracking import read_runs
 from vlmimic_pipeline.io.artifacts import load_bundle
 from vlmimic_pipeline.io.ingest import video_partition_key
 from vlmimic_pipeline.io.masks import read_mask_video
+from vlmimic_pipeline.sim.recorder import record
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +30,11 @@ def pipeline(tiny_demos, tmp_path_factory):
     keys = [video_partition_key(p) for p in tiny_demos.values()]
     first = GraphRunner(defs, instance).run_all(keys)
     second = GraphRunner(defs, instance).run_all(keys)
+    added = record("put_block_on_plate", "seen", 99, tiny_demos["put_block_on_plate"].parent / "added.mcap",
+                   fps=TINY_FPS).path
+    third = GraphRunner(defs, instance).run_all(keys + [video_partition_key(added)])
     return {"store": store, "tracker": tracker, "instance": instance, "keys": keys, "first": first,
-            "second": second, "demos": tiny_demos}
+            "second": second, "third": third, "added": added, "demos": tiny_demos}
 
 
 def bundle(pipeline, asset: str, partition=None):
@@ -45,6 +51,17 @@ def test_second_run_recomputes_nothing(pipeline):
     assert pipeline["second"].materialised == []
     assert pipeline["second"].dagster_run_ids == []
     assert len(pipeline["second"].up_to_date) == len(pipeline["first"].materialised)
+
+
+def test_adding_a_video_recomputes_its_partition_and_the_aggregates_only(pipeline):
+    added = video_partition_key(pipeline["added"])
+    materialised = pipeline["third"].materialised
+    per_video = [m for m in materialised if m.split("[")[1].startswith("video")]
+    assert len(per_video) == 8 and all(added in m for m in per_video)
+    assert sorted(m.split("[")[0] for m in materialised if m not in per_video) == [
+        "adapted_skills", "adapted_skills", "evaluation_report", "knowledge_bank", "sim_evaluation", "sim_evaluation"]
+    bank = bundle(pipeline, "knowledge_bank").doc
+    assert added in bank["videos"] and len(bank["videos"]) == 3
 
 
 def test_all_asset_checks_pass(pipeline):
@@ -84,8 +101,9 @@ def test_evaluation_rows_and_mlflow_runs(pipeline):
     assert len(episodes) == 1 and episodes["variant"].tolist() == ["default"]
     runs = read_runs(pipeline["tracker"].config(), "test-suite")
     evaluation_runs = runs[runs["run_name"] != "evaluation_report"]
-    assert len(evaluation_runs) == 2
-    assert set(evaluation_runs["tags.dagster_run_id"]) <= set(pipeline["first"].dagster_run_ids)
+    assert len(evaluation_runs) == 4      # both scenarios, in the first run and after the video was added
+    assert set(evaluation_runs["tags.dagster_run_id"]) <= set(
+        pipeline["first"].dagster_run_ids + pipeline["third"].dagster_run_ids)
 
 
 def test_report_is_linked_and_lists_both_tasks(pipeline):

@@ -11,7 +11,7 @@ from vlmimic_pipeline.reasoning.protocol import make_reasoner
 from vlmimic_pipeline.skills import families
 from vlmimic_pipeline.skills.constraints import (
     GraspConstraint, GraspDemo, ManipulationConstraintRecord, ManipulationDemo, learn_grasp_constraint,
-    learn_grasp_constraints, learn_manipulation_constraint, learn_manipulation_constraints, reproduction_error)
+    learn_grasp_constraints, learn_manipulation_constraint, learn_manipulation_constraints, reproduction_errors)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 IDENTITY_Q = [0.0, 0.0, 0.0, 1.0]
@@ -52,7 +52,7 @@ def test_learn_manipulation_constraint_from_two_carry_demos(reasoner):
     assert record.parameters["place_clearance_m"] == pytest.approx(0.0, abs=1e-4)
     assert record.parameters["lift_m"] == pytest.approx(0.10, abs=1e-4)
     # the same path, sampled at 24 poses instead of the demo's 10: gaps under half a sample spacing
-    assert record.reproduction_error_m < 0.006
+    assert record.reproduction_error_m < 1e-6 and record.path_deviation_m < 0.006
     assert (record.slave, record.master, record.description) == ("block", "plate", "put the block on the plate")
     assert record.semantic.startswith("lift the block about 10 cm clear")
     assert "def generate_trajectory" in record.code
@@ -68,12 +68,13 @@ def test_learn_manipulation_constraint_of_a_pull(reasoner):
     assert record.parameters["direction"] == pytest.approx([-1.0, 0.0, 0.0])
     assert record.parameters["distance_ratio"] == pytest.approx(0.5)
     # sampled at the code's own pose count, a straight pull is reproduced exactly
-    assert record.reproduction_error_m < 1e-6
+    assert record.reproduction_error_m < 1e-6 and record.path_deviation_m < 1e-6
 
 
 def test_reproduction_error_grows_when_the_code_does_not_fit(reasoner):
     pull_code = families.trajectory_code("prismatic", {"direction": [1.0, 0.0, 0.0], "distance_ratio": 0.5})
-    assert reproduction_error(pull_code, CARRY_DEMOS) > 0.05
+    end_error, deviation = reproduction_errors(pull_code, CARRY_DEMOS)
+    assert end_error > 0.05 and deviation > 0.02
 
 
 def test_manipulation_record_round_trips_through_a_dict(reasoner):

@@ -30,14 +30,15 @@ def grasp_constraints(context: dg.AssetExecutionContext, interactions, subtasks,
 
 
 @dg.asset(partitions_def=videos, group_name="constraint_learning", kinds={"parquet", "python"},
-          code_version=f"manipulation-constraints-1+{ManipulationConstraint.template}")
+          code_version=f"manipulation-constraints-2+{ManipulationConstraint.template}")
 def manipulation_constraints(context: dg.AssetExecutionContext, interactions, reasoner: ReasonerResource) -> dg.Output:
     """Semantic constraint and sandbox-checked trajectory code per manipulation subtask."""
     items = manipulation_demos(interactions.tables["interactions"], context.partition_key)
     learned = learn_manipulation_constraints(items, reasoner.get())
     summary = pd.DataFrame([{"slave": r.slave, "master": r.master, "description": r.description,
                              "semantic": r.semantic, "family": r.family, "demos": len(r.demos),
-                             "reproduction_error_m": r.reproduction_error_m} for r, _ in learned])
+                             "reproduction_error_m": r.reproduction_error_m, "path_deviation_m": r.path_deviation_m}
+                            for r, _ in learned])
     files = {}
     for i, (record, png) in enumerate(learned):
         files[f"trajectory_{i}.py"] = record.code.encode()
@@ -51,8 +52,10 @@ def manipulation_constraints(context: dg.AssetExecutionContext, interactions, re
 
 @dg.asset_check(asset=manipulation_constraints)
 def trajectory_code_reproduces_demo(manipulation_constraints) -> dg.AssetCheckResult:
-    """The sandboxed trajectory code, given the demo's own objects, retraces the demonstrated keypoints."""
+    """The sandboxed trajectory code, given the demo's own objects, ends where the demonstration ended."""
     table = manipulation_constraints.tables["manipulation_constraints"]
     worst = float(table["reproduction_error_m"].max()) if len(table) else float("nan")
+    deviation = float(table["path_deviation_m"].max()) if len(table) else float("nan")
     return dg.AssetCheckResult(passed=len(table) > 0 and worst <= REPRODUCTION_LIMIT_M,
-                               metadata={"worst_error_m": worst, "limit_m": REPRODUCTION_LIMIT_M})
+                               metadata={"worst_end_error_m": worst, "limit_m": REPRODUCTION_LIMIT_M,
+                                         "worst_path_deviation_m": deviation})

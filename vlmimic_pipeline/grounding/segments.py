@@ -105,6 +105,15 @@ def grasp_frame(apertures: list, start: int, end: int) -> int:
     return start + next(i for i, a in enumerate(span) if a <= closed)
 
 
+def release_frame(apertures: list, grasp: int, end: int) -> int:
+    """Last frame of a contact at which the gripper is still closed; the manipulation ends there."""
+    span = apertures[grasp:end + 1]
+    if not span or any(a is None for a in span):
+        return end
+    closed = min(span) + CLOSED_MARGIN_M
+    return grasp + max(i for i, a in enumerate(span) if a <= closed)
+
+
 def parse_segments(observation: VideoObservation, config: SegmentConfig) -> SegmentsResult:
     objects = observation.object_labels()
     best_view = {label: max(f.pixels.get(label, 0) for f in observation.frames) for label in objects}
@@ -135,12 +144,13 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
                                        config.max_gap_frames):
             hand_path = path_length(hands[start:end + 1])
             kept = hand_path >= config.min_hand_path_m
-            segments.append({"object": label, "start_frame": start, "end_frame": end,
-                             "grasp_frame": grasp_frame(observation.apertures, start, end),
+            grasp = grasp_frame(observation.apertures, start, end)
+            segments.append({"object": label, "start_frame": start, "end_frame": end, "grasp_frame": grasp,
+                             "release_frame": release_frame(observation.apertures, grasp, end),
                              "hand_path_m": hand_path, "kept": kept,
                              "reason": "" if kept else f"hand path {hand_path:.3f} m < γ"})
-    table = pd.DataFrame(segments, columns=["object", "start_frame", "end_frame", "grasp_frame", "hand_path_m",
-                                            "kept", "reason"])
+    table = pd.DataFrame(segments, columns=["object", "start_frame", "end_frame", "grasp_frame", "release_frame",
+                                            "hand_path_m", "kept", "reason"])
     table = table.sort_values("start_frame").reset_index(drop=True)
     table.insert(0, "segment", np.arange(len(table)))
     first = observation.frames[0] if observation.frames else None

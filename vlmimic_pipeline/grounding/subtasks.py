@@ -33,7 +33,9 @@ def segment_numbers(observation: VideoObservation, start: int, end: int, slave: 
     keypoints = interpolate_poses(np.asarray(keypoints, float), KEYPOINTS)
     centres = [c for c in (_centre(observation.frames[i].points.get(slave, np.zeros((0, 3)))) for i in (start, end))
                if c is not None]
-    last = observation.frames[end]
+    # where the slave was left: the first frame from the release on in which it is in view again
+    last = next((f for f in observation.frames[end:] if len(f.points.get(slave, ())) >= 12),
+                observation.frames[end])
     slave_points = last.points.get(slave, np.zeros((0, 3)))
     others = [label for label in last.object_labels() if label != slave]
     end_distances = {label: cloud_distance(slave_points, last.points[label]) for label in others}
@@ -54,16 +56,16 @@ def recognize_subtasks(observation: VideoObservation, segments: pd.DataFrame, re
     rows = []
     previous_end = -1
     for seg in segments.itertuples():
-        numbers = segment_numbers(observation, seg.grasp_frame, seg.end_frame, seg.object)
+        numbers = segment_numbers(observation, seg.grasp_frame, seg.release_frame, seg.object)
         if not numbers["end_distances"]:
             raise ValueError(f"segment {seg.segment}: no other object visible to act as master")
         answer = reasoner.answer(SubtaskRecognition(numbers=numbers, start_frame=seg.grasp_frame,
-                                                    end_frame=seg.end_frame, slave=seg.object))
+                                                    end_frame=seg.release_frame, slave=seg.object))
         for subtask in answer.subtasks:
             if subtask.phase == "grasp":
                 span = (previous_end + 1, seg.grasp_frame)
             else:
-                span = (seg.grasp_frame, seg.end_frame)
+                span = (seg.grasp_frame, seg.release_frame)
             rows.append({"subtask": len(rows), "segment": seg.segment, **subtask.model_dump(),
                          "start_frame": span[0], "end_frame": span[1]})
         previous_end = seg.end_frame

@@ -19,7 +19,8 @@ DETECTIONS = pa.schema([("keyframe", pa.int64()), ("label", pa.string()), ("pixe
 DISTANCES = pa.schema([("frame", pa.int64()), ("stamp_ns", pa.int64()), ("object", pa.string()),
                        ("distance_m", pa.float64())])
 SEGMENTS = pa.schema([("segment", pa.int64()), ("object", pa.string()), ("start_frame", pa.int64()),
-                      ("end_frame", pa.int64()), ("grasp_frame", pa.int64()), ("hand_path_m", pa.float64()),
+                      ("end_frame", pa.int64()), ("grasp_frame", pa.int64()), ("release_frame", pa.int64()),
+                      ("hand_path_m", pa.float64()),
                       ("kept", pa.bool_()), ("reason", pa.string())])
 SUBTASKS = pa.schema([("subtask", pa.int64()), ("segment", pa.int64()), ("description", pa.string()),
                       ("phase", pa.string()), ("master", pa.string()), ("slave", pa.string()),
@@ -38,7 +39,7 @@ GRASP_CONSTRAINTS = pa.schema([("object", pa.string()), ("description", pa.strin
                                ("demos", pa.int64()), ("groups", pa.int64()), ("cone_deg", pa.float64())])
 MANIPULATION_CONSTRAINTS = pa.schema([("slave", pa.string()), ("master", pa.string()), ("description", pa.string()),
                                       ("semantic", pa.string()), ("family", pa.string()), ("demos", pa.int64()),
-                                      ("reproduction_error_m", pa.float64())])
+                                      ("reproduction_error_m", pa.float64()), ("path_deviation_m", pa.float64())])
 BANK_ENTRIES = pa.schema([("level", pa.string()), ("key", pa.string()), ("kind", pa.string()),
                           ("semantic", pa.string()), ("demos", pa.int64())])
 EPISODES = pa.schema([("task", pa.string()), ("env", pa.string()), ("variant", pa.string()), ("seed", pa.int64()),

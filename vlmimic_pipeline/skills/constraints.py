@@ -71,7 +71,8 @@ class ManipulationConstraintRecord:
     family: str
     parameters: dict
     code: str                     # Φ_g: trajectory code (DESIGN §6)
-    reproduction_error_m: float   # mean keypoint distance between the code's output and each demo
+    reproduction_error_m: float   # mean distance between the code's and each demo's end pose
+    path_deviation_m: float       # mean distance of the demos' keypoints to the code's path
     demos: list[ManipulationDemo]
 
     def as_dict(self) -> dict:
@@ -105,17 +106,22 @@ def _scaled(T: np.ndarray, extents, target_extents) -> np.ndarray:
     return out
 
 
-def reproduction_error(code: str, demos: list[ManipulationDemo], timeout_s: float = 5.0) -> float:
-    """Mean distance of each demonstrated keypoint to the trajectory the code generates (run sandboxed)."""
-    errors = []
+def reproduction_errors(code: str, demos: list[ManipulationDemo], timeout_s: float = 5.0) -> tuple[float, float]:
+    """(end error, path deviation) of the trajectory code against its demos, run sandboxed.
+
+    The end error is the mean distance between where the generated and the demonstrated slave end
+    up (what the task needs); the path deviation the mean distance of each demonstrated keypoint
+    to the generated path (detours a parametric family leaves out).
+    """
+    ends, paths = [], []
     for demo in demos:
         keypoints = np.asarray(demo.keypoints, float)
         generated = np.asarray(run_trajectory_code(
             code, props_for(keypoints[0], demo.slave_extents, demo.master_extents), timeout_s), float)
-        # timing differs between a demo and generated code: compare shapes (nearest generated pose)
+        ends.append(float(np.linalg.norm(generated[-1, :3] - keypoints[-1, :3])))
         gaps = np.linalg.norm(keypoints[:, None, :3] - generated[None, :, :3], axis=2).min(axis=1)
-        errors.append(float(gaps.mean()))
-    return float(np.mean(errors))
+        paths.append(float(gaps.mean()))
+    return float(np.mean(ends)), float(np.mean(paths))
 
 
 def learn_manipulation_constraint(slave: str, master: str, description: str, demos: list[ManipulationDemo],
@@ -127,9 +133,9 @@ def learn_manipulation_constraint(slave: str, master: str, description: str, dem
                           "master_extents": d.master_extents} for d in demos]}
     answer = reasoner.answer(ManipulationConstraint(numbers=numbers, images=[picture], description=description,
                                                     master=master, slave=slave))
-    error = reproduction_error(answer.code, demos)
+    end_error, deviation = reproduction_errors(answer.code, demos)
     return ManipulationConstraintRecord(slave, master, description, answer.semantic, answer.family,
-                                        answer.parameters, answer.code, error, demos), picture
+                                        answer.parameters, answer.code, end_error, deviation, demos), picture
 
 
 def grasp_demos(interactions, subtasks, source: str) -> list[tuple[str, str, GraspDemo]]:
