@@ -188,11 +188,20 @@ def cmd_run(args) -> None:
         sys.exit(1)
 
 
+def _artifact_folder(asset: str) -> Path:
+    """Where the embedded instance's IO manager keeps an unpartitioned asset."""
+    import dagster as dg
+
+    from vlmimic_pipeline.definitions import default_resources
+
+    return default_resources()["io_manager"].bundle_folder(dg.AssetKey(asset), None)
+
+
 def _load_bank():
     from vlmimic_pipeline.io.artifacts import load_bundle
     from vlmimic_pipeline.skills.bank import KnowledgeBank
 
-    folder = DATASETS / "artifacts" / "knowledge_bank" / "__all__"
+    folder = _artifact_folder("knowledge_bank")
     if not folder.exists():
         raise CommandError(f"{folder}: no knowledge bank yet; run `vlmimic run --videos DIR` first")
     return KnowledgeBank.from_doc(load_bundle(folder).doc)
@@ -204,7 +213,7 @@ def cmd_evaluate(args) -> None:
     from vlmimic_pipeline.adaptation.planning import adapt_skill
     from vlmimic_pipeline.evaluation.episodes import EpisodeConfig, evaluation_seeds, observe_scenario, run_trials
     from vlmimic_pipeline.evaluation.report import build_report
-    from vlmimic_pipeline.evaluation.tracking import TrackingConfig, log_evaluation
+    from vlmimic_pipeline.evaluation.tracking import log_evaluation
     from vlmimic_pipeline.evaluation.variants import get_variant
     from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
     from vlmimic_pipeline.io.artifacts import atomic_write_parquet
@@ -220,8 +229,9 @@ def cmd_evaluate(args) -> None:
     config = EpisodeConfig(execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    tracking = TrackingConfig(tracking_uri=f"sqlite:///{DAGSTER_HOME / 'mlflow.db'}",
-                              artifact_root=str(DATASETS / "mlflow"))
+    from vlmimic_pipeline.definitions import default_resources
+
+    tracking = default_resources()["tracker"].config()
     tables, document = [], {"env": args.env, "variant": variant.name, "reasoner": reasoner.name,
                             "trials": args.trials, "tasks": {}}
     for task_id in tasks:
@@ -252,7 +262,7 @@ def cmd_report(args) -> None:
 
     from vlmimic_pipeline.io.artifacts import load_bundle
 
-    folder = DATASETS / "artifacts" / "evaluation_report" / "__all__"
+    folder = _artifact_folder("evaluation_report")
     if not folder.exists():
         raise CommandError(f"{folder}: no evaluation report yet; run `vlmimic run --videos DIR` first")
     bundle = load_bundle(folder)
