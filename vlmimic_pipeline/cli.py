@@ -73,6 +73,21 @@ def cmd_demos(args) -> None:
     print(f"wrote {len(paths)} demonstration videos under {args.out}")
 
 
+def reasoner_resource(name: str):
+    """The reasoner resource for a command, configured from the environment (docs/reasoners.md)."""
+    import dagster as dg
+
+    from vlmimic_pipeline.defs.resources import ReasonerResource
+
+    settings = {"backend": name, "dialect": os.environ.get("VLMIMIC_VLM_DIALECT", "openai"),
+                "cache_mode": os.environ.get("VLMIMIC_REASONER_CACHE_MODE", "auto")}
+    if os.environ.get("VLMIMIC_REASONER_CACHE"):
+        settings["cache_dir"] = os.environ["VLMIMIC_REASONER_CACHE"]
+    if os.environ.get("OPENAI_API_KEY"):
+        settings["api_key"] = dg.EnvVar("OPENAI_API_KEY")
+    return ReasonerResource(**settings)
+
+
 def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
     """The grounding stages on one video without Dagster; tables written under ``out``."""
     from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
@@ -84,8 +99,6 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
     from vlmimic_pipeline.io.artifacts import atomic_write_parquet
     from vlmimic_pipeline.io.mcap_video import DemoVideo
     from vlmimic_pipeline.io.records import interactions_table
-    from vlmimic_pipeline.reasoning.protocol import make_reasoner
-
     timings, started = {}, time.perf_counter()
 
     def lap(stage: str) -> None:
@@ -94,7 +107,7 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
         started = time.perf_counter()
         progress(f"{video_path.name}: {stage} ({timings[stage]:.2f} s)")
 
-    reasoner = make_reasoner(reasoner_name)
+    reasoner = reasoner_resource(reasoner_name).get()
     perception = PerceptionConfig()
     video = DemoVideo(video_path)
     keyframes = select_keyframes(video, KeyframeConfig())
@@ -165,7 +178,7 @@ def ingest(video_dir: Path) -> list[str]:
 
 
 def cmd_run(args) -> None:
-    from vlmimic_pipeline.defs.resources import ReasonerResource, VideoLibrary
+    from vlmimic_pipeline.defs.resources import VideoLibrary
     from vlmimic_pipeline.defs.runner import GraphRunner
     from vlmimic_pipeline.definitions import build_definitions
 
@@ -176,7 +189,7 @@ def cmd_run(args) -> None:
     if not keys:
         raise CommandError(f"{video_dir}: no valid demonstration videos (*.mcap) found")
     defs = build_definitions(library=VideoLibrary(roots=[str(video_dir.resolve())]),
-                             reasoner=ReasonerResource(backend=args.reasoner))
+                             reasoner=reasoner_resource(args.reasoner))
     instance = _instance()
     started = time.perf_counter()
     summary = GraphRunner(defs, instance, progress).run_all(keys)
@@ -217,7 +230,7 @@ def cmd_evaluate(args) -> None:
     from vlmimic_pipeline.evaluation.variants import get_variant
     from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
     from vlmimic_pipeline.io.artifacts import atomic_write_parquet
-    from vlmimic_pipeline.reasoning.protocol import make_reasoner
+    from vlmimic_pipeline.reasoning.protocol import describe_reasoner
     from vlmimic_pipeline.sim.tasks import get_task
 
     try:
@@ -225,14 +238,14 @@ def cmd_evaluate(args) -> None:
     except ValueError as error:
         raise CommandError(str(error)) from None
     tasks = _task_list(args.tasks)
-    bank, reasoner = _load_bank(), make_reasoner(variant.reasoner)
+    bank, reasoner = _load_bank(), reasoner_resource(variant.reasoner).get()
     config = EpisodeConfig(execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from vlmimic_pipeline.definitions import default_resources
 
     tracking = default_resources()["tracker"].config()
-    tables, document = [], {"env": args.env, "variant": variant.name, "reasoner": reasoner.name,
+    tables, document = [], {"env": args.env, "variant": variant.name, "reasoner": describe_reasoner(reasoner),
                             "trials": args.trials, "tasks": {}}
     for task_id in tasks:
         probe = evaluation_seeds(task_id, args.env, 1, args.seed)[0]
@@ -250,7 +263,7 @@ def cmd_evaluate(args) -> None:
         tables.append(episodes)
     episodes = pd.concat(tables, ignore_index=True)
     atomic_write_parquet(episodes, out / "episodes.parquet")
-    build_report(episodes, out, context={"reasoner": reasoner.name, "perception": "privileged"})
+    build_report(episodes, out, context={"reasoner": describe_reasoner(reasoner), "perception": "privileged"})
     document["overall"] = float(episodes["success"].mean())
     (out / "evaluation.json").write_text(json.dumps(document, indent=1))
     _emit(document, args.json, "\n".join(f"{t}: {v['successes']}/{v['trials']}" for t, v in document["tasks"].items())

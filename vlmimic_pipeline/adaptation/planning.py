@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vlmimic_pipeline.reasoning.protocol import describe_reasoner
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.skills.bank import KnowledgeBank
 from vlmimic_pipeline.skills.constraints import GraspConstraint, ManipulationConstraintRecord
@@ -73,4 +74,4 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str],
                                bank.grasp[pending.knowledge_key], bank.manipulation[step.knowledge_key]))
         pending = None
     return AdaptedSkill(instruction, best["task"], float(best["similarity"]), plan.object_mapping, steps,
-                        reasoner.name)
+                        describe_reasoner(reasoner))

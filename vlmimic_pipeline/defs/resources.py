@@ -11,14 +11,35 @@ from vlmimic_pipeline.paths import DAGSTER_HOME, DATASETS
 
 
 class ReasonerResource(dg.ConfigurableResource):
-    """Which reasoning backend answers the stages' queries (DESIGN §5)."""
+    """Which reasoning backend answers the stages' queries (DESIGN §5), behind the response cache.
+
+    For `openai`, unset fields fall back to the openai SDK's variables when the backend is built
+    (OPENAI_BASE_URL, OPENAI_API_KEY, VLMIMIC_VLM_MODEL); pass the key as `dg.EnvVar("OPENAI_API_KEY")`.
+    The cache is off for `geometric` under `auto` (it is cheap, and a code change must show).
+    """
 
     backend: str = "geometric"
+    model: str | None = None
+    base_url: str | None = None
+    api_key: str | None = None
+    dialect: str = "openai"
+    cache_dir: str = str(DAGSTER_HOME / "reasoner_cache")
+    cache_mode: str = "auto"          # auto | read_write | replay | off
 
     def get(self):
         from vlmimic_pipeline.reasoning.protocol import make_reasoner
 
-        return make_reasoner(self.backend)
+        config = {}
+        if self.backend == "openai":
+            config = {"model": self.model, "base_url": self.base_url, "api_key": self.api_key,
+                      "dialect": self.dialect}
+        mode = self.cache_mode if self.cache_mode != "auto" else ("off" if self.backend == "geometric" else "read_write")
+        inner = make_reasoner(self.backend, **config)       # building one makes no request
+        if mode == "off":
+            return inner
+        from vlmimic_pipeline.reasoning.cache import CachingReasoner, ResponseCache
+
+        return CachingReasoner(inner, ResponseCache(Path(self.cache_dir)), mode=mode)
 
 
 class VideoLibrary(dg.ConfigurableResource):

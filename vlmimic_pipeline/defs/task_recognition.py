@@ -8,6 +8,7 @@ from vlmimic_pipeline.defs.resources import ReasonerResource
 from vlmimic_pipeline.grounding.task import recognize_task
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
 from vlmimic_pipeline.io.records import open_video
+from vlmimic_pipeline.reasoning.protocol import describe_reasoner
 from vlmimic_pipeline.reasoning.queries import TaskRecognition
 
 
@@ -17,12 +18,12 @@ def task_recognition(raw_video, keyframes, perception: PerceptionResource, reaso
     """Instruction T_t and task objects T_o with their first-frame relations."""
     backend = reasoner.get()
     result = recognize_task(open_video(raw_video), keyframes.tables["keyframes"], perception.config(), backend)
-    doc = {**result.answer.model_dump(), "perception": result.perception, "reasoner": backend.name,
+    doc = {**result.answer.model_dump(), "perception": result.perception, "reasoner": describe_reasoner(backend),
            "reasoner_is_vlm": backend.is_vlm, "numbers": result.numbers}
     return dg.Output(ArtifactBundle(tables={"detections": result.detections}, doc=doc),
                      metadata={"instruction": result.answer.instruction, "perception": result.perception,
                                "objects": ", ".join(o.name for o in result.answer.objects),
-                               "reasoner": backend.name})
+                               "reasoner": describe_reasoner(backend)})
 
 
 @dg.asset_check(asset=task_recognition)

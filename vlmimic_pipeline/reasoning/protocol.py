@@ -35,3 +35,9 @@ def make_reasoner(name: str, **config) -> Reasoner:
     if name not in REASONERS:
         raise ValueError(f"unknown reasoner {name!r}; known: {', '.join(sorted(REASONERS))}")
     return REASONERS[name](**config)
+
+
+def describe_reasoner(reasoner: Reasoner) -> str:
+    """How reports name what answered: the backend, and its model when it has one."""
+    model = getattr(reasoner, "model", None)
+    return f"{reasoner.name} ({model})" if model else reasoner.name
