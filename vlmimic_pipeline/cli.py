@@ -73,23 +73,9 @@ def cmd_demos(args) -> None:
     print(f"wrote {len(paths)} demonstration videos under {args.out}")
 
 
-def reasoner_resource(name: str):
-    """The reasoner resource for a command, configured from the environment (docs/reasoners.md)."""
-    import dagster as dg
-
-    from vlmimic_pipeline.defs.resources import ReasonerResource
-
-    settings = {"backend": name, "dialect": os.environ.get("VLMIMIC_VLM_DIALECT", "openai"),
-                "cache_mode": os.environ.get("VLMIMIC_REASONER_CACHE_MODE", "auto")}
-    if os.environ.get("VLMIMIC_REASONER_CACHE"):
-        settings["cache_dir"] = os.environ["VLMIMIC_REASONER_CACHE"]
-    if os.environ.get("OPENAI_API_KEY"):
-        settings["api_key"] = dg.EnvVar("OPENAI_API_KEY")
-    return ReasonerResource(**settings)
-
-
 def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
     """The grounding stages on one video without Dagster; tables written under ``out``."""
+    from vlmimic_pipeline.defs.resources import ReasonerResource
     from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
     from vlmimic_pipeline.grounding.keyframes import KeyframeConfig, select_keyframes
     from vlmimic_pipeline.grounding.observation import PerceptionConfig, observe_video
@@ -107,7 +93,7 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
         started = time.perf_counter()
         progress(f"{video_path.name}: {stage} ({timings[stage]:.2f} s)")
 
-    reasoner = reasoner_resource(reasoner_name).get()
+    reasoner = ReasonerResource.from_environment(reasoner_name).get()
     perception = PerceptionConfig()
     video = DemoVideo(video_path)
     keyframes = select_keyframes(video, KeyframeConfig())
@@ -152,14 +138,6 @@ def cmd_ground(args) -> None:
                                f"perception {document['perception']}; tables in {args.out}")
 
 
-def _instance():
-    import dagster as dg
-
-    DAGSTER_HOME.mkdir(parents=True, exist_ok=True)
-    os.environ.setdefault("DAGSTER_HOME", str(DAGSTER_HOME))
-    return dg.DagsterInstance.get()
-
-
 def ingest(video_dir: Path) -> list[str]:
     """Validate every video under ``video_dir``; quarantine the bad ones; partition keys of the good."""
     from vlmimic_pipeline.io.ingest import find_videos, quarantine, video_partition_key
@@ -178,8 +156,8 @@ def ingest(video_dir: Path) -> list[str]:
 
 
 def cmd_run(args) -> None:
-    from vlmimic_pipeline.defs.resources import VideoLibrary
-    from vlmimic_pipeline.defs.runner import GraphRunner
+    from vlmimic_pipeline.defs.resources import ReasonerResource, VideoLibrary
+    from vlmimic_pipeline.defs.runner import GraphRunner, embedded_instance
     from vlmimic_pipeline.definitions import build_definitions
 
     video_dir = Path(args.videos)
@@ -189,8 +167,8 @@ def cmd_run(args) -> None:
     if not keys:
         raise CommandError(f"{video_dir}: no valid demonstration videos (*.mcap) found")
     defs = build_definitions(library=VideoLibrary(roots=[str(video_dir.resolve())]),
-                             reasoner=reasoner_resource(args.reasoner))
-    instance = _instance()
+                             reasoner=ReasonerResource.from_environment(args.reasoner))
+    instance = embedded_instance()
     started = time.perf_counter()
     summary = GraphRunner(defs, instance, progress).run_all(keys)
     progress(f"run finished in {time.perf_counter() - started:.1f} s: {len(summary.materialised)} asset partitions "
@@ -201,29 +179,26 @@ def cmd_run(args) -> None:
         sys.exit(1)
 
 
-def _artifact_folder(asset: str) -> Path:
-    """Where the embedded instance's IO manager keeps an unpartitioned asset."""
-    import dagster as dg
-
-    from vlmimic_pipeline.definitions import default_resources
-
-    return default_resources()["io_manager"].bundle_folder(dg.AssetKey(asset), None)
-
-
 def _load_bank():
+    from vlmimic_pipeline.defs.runner import artifact_folder
     from vlmimic_pipeline.io.artifacts import load_bundle
     from vlmimic_pipeline.skills.bank import KnowledgeBank
 
-    folder = _artifact_folder("knowledge_bank")
+    folder = artifact_folder("knowledge_bank")
     if not folder.exists():
         raise CommandError(f"{folder}: no knowledge bank yet; run `vlmimic run --videos DIR` first")
-    return KnowledgeBank.from_doc(load_bundle(folder).doc)
+    try:
+        return KnowledgeBank.from_doc(load_bundle(folder).doc)
+    except (KeyError, TypeError) as error:
+        raise CommandError(f"{folder}: the knowledge bank was written by an older version ({error}); "
+                           "run `vlmimic run --videos DIR` to rebuild it") from None
 
 
 def cmd_evaluate(args) -> None:
     import pandas as pd
 
     from vlmimic_pipeline.adaptation.planning import adapt_skill
+    from vlmimic_pipeline.defs.resources import ReasonerResource
     from vlmimic_pipeline.evaluation.episodes import EpisodeConfig, evaluation_seeds, observe_scenario, run_trials
     from vlmimic_pipeline.evaluation.report import build_report
     from vlmimic_pipeline.evaluation.tracking import log_evaluation
@@ -238,7 +213,7 @@ def cmd_evaluate(args) -> None:
     except ValueError as error:
         raise CommandError(str(error)) from None
     tasks = _task_list(args.tasks)
-    bank, reasoner = _load_bank(), reasoner_resource(variant.reasoner).get()
+    bank, reasoner = _load_bank(), ReasonerResource.from_environment(variant.reasoner).get()
     config = EpisodeConfig(execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -273,9 +248,10 @@ def cmd_evaluate(args) -> None:
 def cmd_report(args) -> None:
     import shutil
 
+    from vlmimic_pipeline.defs.runner import artifact_folder
     from vlmimic_pipeline.io.artifacts import load_bundle
 
-    folder = _artifact_folder("evaluation_report")
+    folder = artifact_folder("evaluation_report")
     if not folder.exists():
         raise CommandError(f"{folder}: no evaluation report yet; run `vlmimic run --videos DIR` first")
     bundle = load_bundle(folder)

@@ -32,7 +32,7 @@ def bank_entries(bank: KnowledgeBank) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["level", "key", "kind", "semantic", "demos"])
 
 
-@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-1",
+@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-2",
           ins={name: dg.AssetIn(partition_mapping=ALL_VIDEOS)
                for name in ("task_recognition", "subtasks", "grasp_constraints", "manipulation_constraints")})
 def knowledge_bank(task_recognition, subtasks, grasp_constraints, manipulation_constraints,

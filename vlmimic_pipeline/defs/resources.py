@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import dagster as dg
@@ -25,6 +26,17 @@ class ReasonerResource(dg.ConfigurableResource):
     dialect: str = "openai"
     cache_dir: str = str(DAGSTER_HOME / "reasoner_cache")
     cache_mode: str = "auto"          # auto | read_write | replay | off
+
+    @classmethod
+    def from_environment(cls, backend: str) -> "ReasonerResource":
+        """For the command line: settings from the variables of docs/reasoners.md, the key as an EnvVar."""
+        settings = {"backend": backend, "dialect": os.environ.get("VLMIMIC_VLM_DIALECT", "openai"),
+                    "cache_mode": os.environ.get("VLMIMIC_REASONER_CACHE_MODE", "auto")}
+        if os.environ.get("VLMIMIC_REASONER_CACHE"):
+            settings["cache_dir"] = os.environ["VLMIMIC_REASONER_CACHE"]
+        if os.environ.get("OPENAI_API_KEY"):
+            settings["api_key"] = dg.EnvVar("OPENAI_API_KEY")
+        return cls(**settings)
 
     def get(self):
         from vlmimic_pipeline.reasoning.protocol import make_reasoner

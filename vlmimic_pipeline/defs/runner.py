@@ -8,17 +8,34 @@ behind an aggregate change). That is the rule Dagster's UI uses for "stale"; her
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import dagster as dg
 
 from vlmimic_pipeline.defs.partitions import evaluations, scenarios, videos
+from vlmimic_pipeline.paths import DAGSTER_HOME
 
 QUIET = {"loggers": {"console": {"config": {"log_level": "WARNING"}}}}
 VIDEO_ASSETS = ("raw_video", "keyframes", "task_recognition", "video_segments", "subtasks", "interactions",
                 "grasp_constraints", "manipulation_constraints")
+
+
+def embedded_instance() -> dg.DagsterInstance:
+    """The instance under DAGSTER_HOME (default: the project's dagster_home/, SQLite storage)."""
+    DAGSTER_HOME.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("DAGSTER_HOME", str(DAGSTER_HOME))
+    return dg.DagsterInstance.get()
+
+
+def artifact_folder(asset: str) -> Path:
+    """Where the default IO manager keeps an unpartitioned asset's bundle."""
+    from vlmimic_pipeline.definitions import default_resources
+
+    return default_resources()["io_manager"].bundle_folder(dg.AssetKey(asset), None)
 
 
 @dataclass

@@ -7,16 +7,23 @@ paper's non-VLM ablation rows.
 
 from __future__ import annotations
 
+import math
+import re
+
 import numpy as np
 from pydantic import BaseModel
 
 from vlmimic_pipeline.reasoning import queries as q
 from vlmimic_pipeline.reasoning.protocol import register_reasoner
+from vlmimic_pipeline.reasoning.render import GRID_VIEWS, cell_bounds, cell_name, parse_cell
 from vlmimic_pipeline.skills import families
 from vlmimic_pipeline.skills.grasp import dbscan, direction_words
 
 ON_TOLERANCE_M = 0.025       # a supported object's bottom lies this close to its support's top
 MOVED_M = 0.03
+REGION_CONVERGED = 1e-3      # normalised units (and metres for widths): the region stopped changing
+ADAPTATION_TOLERANCE_M = 0.01
+GRIPPER_MAX_OPENING_M = 0.08
 
 
 def _box(obj: dict, when: str) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +79,9 @@ class GeometricReasoner:
         handler = getattr(self, "_" + type(query).__name__.lower(), None)
         if handler is None:
             raise NotImplementedError(f"the geometric reasoner does not answer {type(query).__name__}")
-        return query.Answer.model_validate(handler(query))
+        answer = query.Answer.model_validate(handler(query))
+        query.check(answer)           # its own answers must hold to the query's numbers too
+        return answer
 
     # --- TaskRecognition: which object moved, and where did it end up? ---------------------------
     def _taskrecognition(self, query: q.TaskRecognition) -> dict:
@@ -151,3 +160,247 @@ class GeometricReasoner:
         steps = [{**step, "master": mapping.get(step["master"], step["master"]),
                   "slave": mapping.get(step["slave"], step["slave"])} for step in best["steps"]]
         return {"steps": steps, "object_mapping": mapping}
+
+    # --- GraspAdaptation: two-view grid cells bound the region; depth and width follow the new size -
+    def _graspadaptation(self, query: q.GraspAdaptation) -> dict:
+        """Cells holding the demonstrated contacts, kept where both views agree (they share the x
+        column), bound the normalised position box; along the approach the fingers keep their
+        demonstrated depth in metres, and the opening scales with the object across the fingers.
+        Converged when the box and widths no longer change."""
+        n = query.numbers
+        grid = (int(n["grid"][0]), int(n["grid"][1]))
+        region = n["region"]
+        new_extents = np.asarray(n["new_extents"], float)
+        old_extents = np.asarray(n.get("region_extents", new_extents), float)
+        selected, consistent = _two_view_cells(n["cell_hits"], grid)
+        cells_low, cells_high = _cells_box(selected, grid)
+        low, high = np.asarray(region["position_low"], float), np.asarray(region["position_high"], float)
+        approach = np.asarray(region["approach"], float)
+        low, high = _keep_depth(low, high, approach, old_extents / 2, new_extents / 2)
+        new_low, new_high = np.clip(low, cells_low, cells_high), np.clip(high, cells_low, cells_high)
+        disjoint = new_low > new_high          # the region lies outside the chosen cells on that axis
+        new_low[disjoint] = np.clip(cells_low, -1, 1)[disjoint]
+        new_high[disjoint] = np.clip(cells_high, -1, 1)[disjoint]
+        closing = np.abs(np.asarray(region["closing_axis"], float))
+        width_scale = float(closing @ new_extents) / max(float(closing @ old_extents), 1e-9)
+        widths = np.array([region["width_low"], region["width_high"]]) * width_scale
+        adapted = {**region, "position_low": new_low.round(4).tolist(), "position_high": new_high.round(4).tolist(),
+                   "width_low": round(float(widths[0]), 4), "width_high": round(float(widths[1]), 4)}
+        before = np.concatenate([region["position_low"], region["position_high"],
+                                 [region["width_low"], region["width_high"]]])
+        after = np.concatenate([adapted["position_low"], adapted["position_high"],
+                                [adapted["width_low"], adapted["width_high"]]])
+        words = [f"grasp the {query.object} {direction_words(approach)} within cells "
+                 + " and ".join(f"{', '.join(cells)} ({view})" for view, cells in selected.items()),
+                 f"fingers opening {widths[0] * 100:.1f} to {widths[1] * 100:.1f} cm"]
+        if not consistent:
+            words.append("the two views disagree on the contact column, so all hit cells are kept")
+        if widths[1] > GRIPPER_MAX_OPENING_M:
+            words.append(f"the object may be wider than the gripper's {GRIPPER_MAX_OPENING_M * 100:.0f} cm opening")
+        return {"selected_cells": selected, "region": adapted, "semantic": "; ".join(words),
+                "converged": bool(np.allclose(before, after, atol=REGION_CONVERGED))}
+
+    # --- ManipulationAdaptation: move the parameters by the measured discrepancy ------------------
+    def _manipulationadaptation(self, query: q.ManipulationAdaptation) -> dict:
+        """Measure the adapted trajectory as the family sees it (end point and clearance normalised by
+        the master's extents, lift; or direction and travel ratio; or offsets from the start) against
+        the demonstration, and move the parameters by the difference. Converged below tolerance."""
+        n = query.numbers
+        family, parameters = n["family"], dict(n["parameters"])
+        master, slave = np.asarray(n["master_extents"], float), np.asarray(n["slave_extents"], float)
+        demo_master = np.asarray(n.get("demo_master_extents", master), float)
+        demo_slave = np.asarray(n.get("demo_slave_extents", slave), float)
+        demonstrated, adapted = np.asarray(n["demonstrated"], float), np.asarray(n["adapted"], float)
+        update = {"lift_carry_place": _adapt_lift_carry_place, "prismatic": _adapt_prismatic,
+                  "keypoint_replay": _adapt_keypoint_replay}.get(family)
+        if update is None:
+            raise ValueError(f"cannot adapt trajectory family {family!r}")
+        discrepancy, updated = update(parameters, demonstrated, adapted, (demo_master, demo_slave), (master, slave))
+        converged = discrepancy < float(n.get("tolerance_m", ADAPTATION_TOLERANCE_M))
+        if converged:
+            updated = parameters
+        semantic = families.describe(family, updated, query.slave, query.master)
+        return {"parameters": updated, "semantic": semantic, "discrepancy_m": round(discrepancy, 5),
+                "converged": bool(converged)}
+
+    # --- FailureReasoning: a rule table from failure patterns to one corrective change -------------
+    def _failurereasoning(self, query: q.FailureReasoning) -> dict:
+        """Match the executor's failure reason against FAILURE_RULES (first match wins).
+
+        ============================================  ===========================================
+        failure reason contains                       change (parameters)
+        ============================================  ===========================================
+        "not visible"                                 give_up: perception, not the skill, failed
+        "trajectory code refused"                     regenerate_code
+        "grasp closed on nothing"                     shrink_grasp_region (scale 0.5): fingers missed
+        "no feasible candidate (best fraction f)"     f < 0.2: widen_grasp_region (scale 1.5, cone +10°);
+                                                      else raise_lift (+3 cm) for lift_carry_place,
+                                                      resample_grasp (2x samples) otherwise
+        "trajectory only p% feasible"                 as for a partly feasible candidate above
+        "no path to" / "did not reach the pre-grasp"  replan (planning time x2)
+        "approach to the grasp failed"                resample_grasp (2x samples)
+        "lost track of the trajectory"                replan (planning time x2)
+        "success condition is not met"                lift_carry_place: lower_place_height (1 cm);
+                                                      prismatic: extend_motion (x1.2); else resample
+        anything else                                 resample_grasp
+        ============================================  ===========================================
+        A change already tried ``REPEAT_LIMIT`` times (``history``) becomes give_up.
+        """
+        n = query.numbers
+        reason = str(n.get("failure_reason", ""))
+        for pattern, rule in FAILURE_RULES:
+            match = re.search(pattern, reason)
+            if match:
+                diagnosis, change, parameters = rule(match, n)
+                break
+        else:
+            diagnosis, change, parameters = (f"unrecognised failure {reason!r}; try another grasp",
+                                             "resample_grasp", {"samples_factor": 1.0})
+        history = list(n.get("history", []))
+        if change != "give_up" and history.count(change) >= REPEAT_LIMIT:
+            diagnosis += f"; {change} was already tried {history.count(change)} times, so stop"
+            change, parameters = "give_up", {}
+        step = n.get("failed_step")
+        return {"diagnosis": f"{step}: {diagnosis}" if step else diagnosis, "change": change,
+                "parameters": parameters}
+
+
+# ---- grasp adaptation helpers -------------------------------------------------------------------
+def _two_view_cells(hits: dict, grid: tuple[int, int]) -> tuple[dict[str, list[str]], bool]:
+    """Hit cells per view, keeping those whose x column is hit in both views (when any is)."""
+    cells = {view: [parse_cell(c, grid) for c, count in hits.get(view, {}).items() if count > 0]
+             for view in GRID_VIEWS}
+    common = set.intersection(*({column for _, column in cells[view]} for view in GRID_VIEWS))
+    consistent = bool(common)
+    kept = {view: sorted(cell_name(r, c) for r, c in found if not consistent or c in common)
+            for view, found in cells.items()}
+    return kept, consistent
+
+
+def _cells_box(selected: dict[str, list[str]], grid: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The normalised box the selected cells span; edge cells are open outwards (contacts may lie
+    on or just outside the object's surface)."""
+    low, high = np.full(3, -np.inf), np.full(3, np.inf)
+    for view, (h, v) in GRID_VIEWS.items():
+        if not selected.get(view):
+            continue
+        bounds = [cell_bounds(c, view, grid) for c in selected[view]]
+        for axis, which in ((h, 0), (v, 1)):
+            lows, highs = [b[which][0] for b in bounds], [b[which][1] for b in bounds]
+            low[axis] = max(low[axis], min(lows) if min(lows) > -1 + 1e-9 else -np.inf)
+            high[axis] = min(high[axis], max(highs) if max(highs) < 1 - 1e-9 else np.inf)
+    return low, high
+
+
+def _keep_depth(low, high, approach, old_half, new_half) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds along the approach's main axis re-expressed so the fingertips reach as deep (metres)
+    past the surface they enter on the new object as on the old one."""
+    axis = int(np.argmax(np.abs(approach)))
+    entry = -float(np.sign(approach[axis]) or 1.0)      # normalised coordinate of the entered face
+    low, high = low.copy(), high.copy()
+    mapped = [entry - entry * np.clip((entry - x) * entry * old_half[axis] / new_half[axis], 0.0, 2.0)
+              for x in (low[axis], high[axis])]
+    low[axis], high[axis] = min(mapped), max(mapped)
+    return low, high
+
+
+# ---- manipulation adaptation helpers ------------------------------------------------------------
+def _lift_carry_place_measure(k: np.ndarray, master: np.ndarray, slave: np.ndarray) -> np.ndarray:
+    """[goal x, goal y] normalised by the master's half extents, place clearance (m), lift (m)."""
+    return np.array([*(k[-1, :2] / (master[:2] / 2)), k[-1, 2] - (master[2] / 2 + slave[2] / 2),
+                     k[:, 2].max() - max(k[0, 2], k[-1, 2])])
+
+
+def _adapt_lift_carry_place(parameters, demonstrated, adapted, demo_sizes, sizes) -> tuple[float, dict]:
+    delta = _lift_carry_place_measure(adapted, *sizes) - _lift_carry_place_measure(demonstrated, *demo_sizes)
+    end_m = np.linalg.norm([*(delta[:2] * sizes[0][:2] / 2), delta[2]])
+    goal = np.asarray(parameters["goal_xy_normalised"], float) - delta[:2]
+    return float(max(end_m, abs(delta[3]))), {
+        "goal_xy_normalised": goal.round(4).tolist(),
+        "place_clearance_m": round(float(np.clip(parameters["place_clearance_m"] - delta[2], -0.01, 0.03)), 4),
+        "lift_m": round(float(max(0.0, parameters["lift_m"] - delta[3])), 4)}
+
+
+def _prismatic_measure(k: np.ndarray, master: np.ndarray) -> tuple[np.ndarray, float]:
+    chord = k[-1, :3] - k[0, :3]
+    direction = chord / max(np.linalg.norm(chord), 1e-9)
+    return direction, float(np.linalg.norm(chord) / max(np.abs(direction) @ master, 1e-9))
+
+
+def _adapt_prismatic(parameters, demonstrated, adapted, demo_sizes, sizes) -> tuple[float, dict]:
+    demo_direction, demo_ratio = _prismatic_measure(demonstrated, demo_sizes[0])
+    direction, ratio = _prismatic_measure(adapted, sizes[0])
+    expected = demo_direction * demo_ratio * float(np.abs(demo_direction) @ sizes[0])
+    discrepancy = float(np.linalg.norm((adapted[-1, :3] - adapted[0, :3]) - expected))
+    updated = np.asarray(parameters["direction"], float) + (demo_direction - direction)
+    updated /= max(np.linalg.norm(updated), 1e-9)
+    return discrepancy, {"direction": updated.round(4).tolist(),
+                         "distance_ratio": round(float(parameters["distance_ratio"] + demo_ratio - ratio), 4)}
+
+
+def _resample(points: np.ndarray, count: int) -> np.ndarray:
+    """``count`` points evenly spaced along a polyline's arc length."""
+    at = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    if at[-1] <= 0:
+        return np.repeat(points[:1], count, axis=0)
+    targets = np.linspace(0.0, at[-1], count)
+    return np.stack([np.interp(targets, at, points[:, i]) for i in range(points.shape[1])], axis=1)
+
+
+def _adapt_keypoint_replay(parameters, demonstrated, adapted, demo_sizes, sizes) -> tuple[float, dict]:
+    offsets = np.asarray(parameters["offsets"], float)
+    count = len(offsets)
+    difference = (_resample(adapted[:, :3] - adapted[0, :3], count)
+                  - _resample(demonstrated[:, :3] - demonstrated[0, :3], count))
+    return float(np.linalg.norm(difference, axis=1).max()), {"offsets": (offsets - difference).round(4).tolist()}
+
+
+# ---- failure reasoning rules ----------------------------------------------------------------------
+REPEAT_LIMIT = 2
+
+
+def _partly_feasible(feasible: float, n: dict) -> tuple[str, str, dict]:
+    if n.get("family") == "lift_carry_place":
+        return (f"the carry is only {feasible:.0%} feasible: the slave probably sweeps too low past the master "
+                f"or the table", "raise_lift", {"delta_m": 0.03})
+    return (f"the motion is only {feasible:.0%} feasible from the grasps tried: another grasp gives the arm "
+            f"another posture", "resample_grasp", {"samples_factor": 2.0})
+
+
+def _no_feasible_candidate(match: re.Match, n: dict) -> tuple[str, str, dict]:
+    fraction = float(match.group(1))
+    if fraction < 0.2:          # the executor scores 0.1 for a reachable pre-grasp whose approach fails
+        return (f"no sampled grasp could even be approached (best fraction {fraction:.2f}): the region is "
+                f"too narrow for this placement", "widen_grasp_region", {"scale": 1.5, "cone_deg": 10.0})
+    return _partly_feasible((fraction - 0.2) / 0.8, n)
+
+
+def _not_met(match: re.Match, n: dict) -> tuple[str, str, dict]:
+    family = n.get("family")
+    if family == "lift_carry_place":
+        return ("the skill ran but the slave did not come to rest where the task needs it: released too high, "
+                "it bounced or tipped", "lower_place_height", {"delta_m": 0.01})
+    if family == "prismatic":
+        return "the skill ran but the part did not travel far enough", "extend_motion", {"factor": 1.2}
+    return "the skill ran but the task's condition is not met", "resample_grasp", {"samples_factor": 1.0}
+
+
+FAILURE_RULES: list[tuple[str, object]] = [
+    (r"not visible", lambda m, n: ("an object of the step was not seen, which no change to the skill fixes",
+                                   "give_up", {})),
+    (r"trajectory code refused", lambda m, n: ("the sandbox refused the trajectory code", "regenerate_code", {})),
+    (r"grasp closed on nothing",
+     lambda m, n: (f"the fingers closed to {float(n.get('gripper_width_m') or 0.0) * 1000:.0f} mm on nothing: "
+                   f"the sampled grasp missed the object, so sample nearer the region's centre",
+                   "shrink_grasp_region", {"scale": 0.5})),
+    (r"no feasible candidate \(best fraction ([0-9.]+)\)", _no_feasible_candidate),
+    (r"trajectory only ([0-9.]+)% feasible", lambda m, n: _partly_feasible(float(m.group(1)) / 100, n)),
+    (r"no path to|did not reach the pre-grasp",
+     lambda m, n: ("the planner found no collision-free path to the pre-grasp", "replan",
+                   {"planning_timeout_factor": 2.0})),
+    (r"approach to the grasp failed",
+     lambda m, n: ("the straight approach to the grasp was blocked", "resample_grasp", {"samples_factor": 2.0})),
+    (r"lost track of the trajectory",
+     lambda m, n: ("the controller could not follow the planned carry", "replan", {"planning_timeout_factor": 2.0})),
+    (r"success condition is not met", _not_met),
+]

@@ -31,6 +31,7 @@ def register_reasoner(name: str):
 def make_reasoner(name: str, **config) -> Reasoner:
     # importing the backends registers them; heavy optional ones import their clients lazily
     from vlmimic_pipeline.reasoning import geometric  # noqa: F401
+    from vlmimic_pipeline.reasoning import openai_backend  # noqa: F401  (standard library only)
 
     if name not in REASONERS:
         raise ValueError(f"unknown reasoner {name!r}; known: {', '.join(sorted(REASONERS))}")
