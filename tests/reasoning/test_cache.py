@@ -165,11 +165,17 @@ def test_concurrent_writers_leave_only_complete_entries(tmp_path):
     shared = ResponseCache(tmp_path).path(
         cache_key("openai", "m", q.TaskRecognition(numbers={"objects": [{"label": "shared"}]})))
     seen = 0
-    while any(w.poll() is None for w in writers):        # read while they write: never a partial file
-        if shared.exists():
-            assert json.loads(shared.read_text())["answer"]["instruction"] == "shared"
-            seen += 1
-    assert [w.wait(timeout=60) for w in writers] == [0, 0]
+    try:
+        while any(w.poll() is None for w in writers):    # read while they write: never a partial file
+            if shared.exists():
+                assert json.loads(shared.read_text())["answer"]["instruction"] == "shared"
+                seen += 1
+        assert [w.wait(timeout=60) for w in writers] == [0, 0]
+    finally:
+        for w in writers:
+            if w.poll() is None:
+                w.kill()
+                w.wait()
     assert seen > 0
     cache = ResponseCache(tmp_path)
     assert len(cache) == 1 + 2 * 5

@@ -234,3 +234,15 @@ def test_high_level_plan_takes_the_most_similar_task_and_maps_roles_by_name(reas
                                              scene_objects=["plate", "red_block"]))
     assert answer.object_mapping == {"block": "red_block", "plate": "plate"}
     assert [(s.master, s.slave, s.knowledge_key) for s in answer.steps] == [("plate", "red_block", "block/plate")]
+
+
+def test_high_level_plan_keeps_the_hand_role_for_the_robot_gripper(reasoner):
+    grasp = {"description": "grasp the block", "phase": "grasp", "master": "block", "slave": "gripper",
+             "knowledge_key": "grasp the block"}
+    place = {"description": "put the block on the plate", "phase": "manipulation", "master": "plate",
+             "slave": "block", "knowledge_key": "put the block on the plate"}
+    candidates = [{"similarity": 0.9, "objects": ["block", "gripper", "plate"], "steps": [grasp, place]}]
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": candidates}, instruction="put the block",
+                                             scene_objects=["plate", "block"]))
+    assert answer.object_mapping["gripper"] == "gripper"
+    assert [(s.master, s.slave) for s in answer.steps] == [("block", "gripper"), ("plate", "block")]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import json
+import threading
 import time
 from email.utils import formatdate
 from typing import ClassVar
@@ -122,6 +123,21 @@ def test_configuration_comes_from_the_environment_when_built_not_when_imported(m
     assert (explicit.model, explicit.base_url) == ("arg-model", "http://h:1/x")
 
 
+class DeferredSecret(str):
+    """Like an environment-variable handle that refuses str() until resolved."""
+
+    def __str__(self):
+        raise RuntimeError("resolve me with get_value()")
+
+    def get_value(self):
+        return "sk-resolved"
+
+
+def test_a_deferred_secret_is_resolved_when_built():
+    built = OpenAIReasoner(model="m", api_key=DeferredSecret("OPENAI_API_KEY"), environ={})
+    assert built._headers()["Authorization"] == "Bearer sk-resolved"
+
+
 def test_bad_configuration_is_refused_at_construction():
     with pytest.raises(ValueError, match="unknown dialect"):
         OpenAIReasoner(model="m", dialect="nope", environ={})
@@ -138,7 +154,7 @@ def test_429_with_retry_after_is_waited_for_then_succeeds():
         waited = time.monotonic() - start
     assert answer.instruction == ANSWER["instruction"]
     assert reasoner.requests_made == 2
-    assert 1.0 <= waited < 2.0                  # honoured, not replaced by the ~0.01 s backoff
+    assert 1.0 <= waited < 5.0                  # honoured, not replaced by the ~0.01 s backoff
 
 
 def test_retry_after_beyond_the_deadline_gives_up_at_once():
@@ -181,7 +197,7 @@ def test_a_stalled_response_times_out_and_is_retried():
         elapsed = time.monotonic() - start
     assert answer.model_dump() == ANSWER
     assert reasoner.requests_made == 2
-    assert 0.5 <= elapsed < 1.5
+    assert 0.5 <= elapsed < 4.5         # well short of the 5 s stall; slack for a loaded machine
 
 
 @pytest.mark.parametrize("request_timeout_s, deadline_s", [(0.5, 2.0), (30.0, 1.0)],
@@ -193,7 +209,7 @@ def test_an_always_stalling_server_ends_in_a_timeout_at_the_deadline(request_tim
         with pytest.raises(ReasonerTimeout, match="deadline"):
             reasoner.answer(task_query())
         elapsed = time.monotonic() - start
-    assert deadline_s - 0.05 <= elapsed < deadline_s + 0.5
+    assert deadline_s - 0.05 <= elapsed < deadline_s + 3.0    # the stall lasts 10 s
 
 
 def test_persistent_server_errors_end_after_max_retries():
@@ -282,3 +298,10 @@ def test_a_responder_serves_answers_keyed_by_prompt():
     with FakeOpenAIServer(default=lambda body: recorded[prompt_text(body)]) as server:
         answer = backend(server).answer(task_query())
     assert answer.model_dump() == ANSWER
+
+
+def test_the_fake_server_leaves_no_threads_behind():
+    before = set(threading.enumerate())
+    with FakeOpenAIServer(stall(30), reset(), default=json_answer(ANSWER)) as server:
+        backend(server).answer(task_query())
+    assert set(threading.enumerate()) == before

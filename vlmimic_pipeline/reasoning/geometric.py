@@ -7,15 +7,20 @@ paper's non-VLM ablation rows.
 
 from __future__ import annotations
 
-import math
 import re
 
 import numpy as np
 from pydantic import BaseModel
 
+from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning import queries as q
 from vlmimic_pipeline.reasoning.protocol import register_reasoner
-from vlmimic_pipeline.reasoning.render import GRID_VIEWS, cell_bounds, cell_name, parse_cell
+from vlmimic_pipeline.reasoning.render import (
+    GRID_VIEWS,
+    cell_bounds,
+    cell_name,
+    parse_cell,
+)
 from vlmimic_pipeline.skills import families
 from vlmimic_pipeline.skills.grasp import dbscan, direction_words
 
@@ -151,7 +156,7 @@ class GeometricReasoner:
         scene = list(query.scene_objects)
         mapping = {}
         for role in best["objects"]:
-            if role in scene:
+            if role in scene or role in HAND_LABELS:     # the demonstrator's hand becomes the robot's gripper
                 mapping[role] = role
             else:
                 words = set(role.split("_"))
@@ -298,7 +303,7 @@ def _keep_depth(low, high, approach, old_half, new_half) -> tuple[np.ndarray, np
     axis = int(np.argmax(np.abs(approach)))
     entry = -float(np.sign(approach[axis]) or 1.0)      # normalised coordinate of the entered face
     low, high = low.copy(), high.copy()
-    mapped = [entry - entry * np.clip((entry - x) * entry * old_half[axis] / new_half[axis], 0.0, 2.0)
+    mapped = [entry - entry * np.clip((entry - x) * entry * old_half[axis] / new_half[axis], -1.0, 2.0)
               for x in (low[axis], high[axis])]
     low[axis], high[axis] = min(mapped), max(mapped)
     return low, high
@@ -361,25 +366,35 @@ REPEAT_LIMIT = 2
 
 def _partly_feasible(feasible: float, n: dict) -> tuple[str, str, dict]:
     if n.get("family") == "lift_carry_place":
-        return (f"the carry is only {feasible:.0%} feasible: the slave probably sweeps too low past the master "
-                f"or the table", "raise_lift", {"delta_m": 0.03})
-    return (f"the motion is only {feasible:.0%} feasible from the grasps tried: another grasp gives the arm "
-            f"another posture", "resample_grasp", {"samples_factor": 2.0})
+        diagnosis = (f"the carry is only {feasible:.0%} feasible: the slave probably sweeps too low past the "
+                     "master or the table")
+        return diagnosis, "raise_lift", {"delta_m": 0.03}
+    diagnosis = (f"the motion is only {feasible:.0%} feasible from the grasps tried: another grasp gives the arm "
+                 "another posture")
+    return diagnosis, "resample_grasp", {"samples_factor": 2.0}
 
 
 def _no_feasible_candidate(match: re.Match, n: dict) -> tuple[str, str, dict]:
     fraction = float(match.group(1))
     if fraction < 0.2:          # the executor scores 0.1 for a reachable pre-grasp whose approach fails
-        return (f"no sampled grasp could even be approached (best fraction {fraction:.2f}): the region is "
-                f"too narrow for this placement", "widen_grasp_region", {"scale": 1.5, "cone_deg": 10.0})
+        diagnosis = (f"no sampled grasp could even be approached (best fraction {fraction:.2f}): the region is "
+                     "too narrow for this placement")
+        return diagnosis, "widen_grasp_region", {"scale": 1.5, "cone_deg": 10.0}
     return _partly_feasible((fraction - 0.2) / 0.8, n)
+
+
+def _closed_on_nothing(n: dict) -> tuple[str, str, dict]:
+    diagnosis = (f"the fingers closed to {float(n.get('gripper_width_m') or 0.0) * 1000:.0f} mm on nothing: the "
+                 "sampled grasp missed the object, so sample nearer the region's centre")
+    return diagnosis, "shrink_grasp_region", {"scale": 0.5}
 
 
 def _not_met(match: re.Match, n: dict) -> tuple[str, str, dict]:
     family = n.get("family")
     if family == "lift_carry_place":
-        return ("the skill ran but the slave did not come to rest where the task needs it: released too high, "
-                "it bounced or tipped", "lower_place_height", {"delta_m": 0.01})
+        diagnosis = ("the skill ran but the slave did not come to rest where the task needs it: released too "
+                     "high, it bounced or tipped")
+        return diagnosis, "lower_place_height", {"delta_m": 0.01}
     if family == "prismatic":
         return "the skill ran but the part did not travel far enough", "extend_motion", {"factor": 1.2}
     return "the skill ran but the task's condition is not met", "resample_grasp", {"samples_factor": 1.0}
@@ -390,9 +405,7 @@ FAILURE_RULES: list[tuple[str, object]] = [
                                    "give_up", {})),
     (r"trajectory code refused", lambda m, n: ("the sandbox refused the trajectory code", "regenerate_code", {})),
     (r"grasp closed on nothing",
-     lambda m, n: (f"the fingers closed to {float(n.get('gripper_width_m') or 0.0) * 1000:.0f} mm on nothing: "
-                   f"the sampled grasp missed the object, so sample nearer the region's centre",
-                   "shrink_grasp_region", {"scale": 0.5})),
+     lambda m, n: _closed_on_nothing(n)),
     (r"no feasible candidate \(best fraction ([0-9.]+)\)", _no_feasible_candidate),
     (r"trajectory only ([0-9.]+)% feasible", lambda m, n: _partly_feasible(float(m.group(1)) / 100, n)),
     (r"no path to|did not reach the pre-grasp",

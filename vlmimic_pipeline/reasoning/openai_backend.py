@@ -157,7 +157,10 @@ class OpenAIReasoner:
         if not self.model:
             raise ValueError("the openai reasoner needs a model: pass model=... or set VLMIMIC_VLM_MODEL")
         self.base_url = (base_url or env.get("OPENAI_BASE_URL") or DEFAULT_BASE_URL).rstrip("/")
-        self._api_key = api_key if api_key is not None else env.get("OPENAI_API_KEY", "")
+        api_key = api_key if api_key is not None else env.get("OPENAI_API_KEY", "")
+        if callable(getattr(api_key, "get_value", None)):     # a deferred secret (an EnvVar used outside a run)
+            api_key = api_key.get_value()
+        self._api_key = "" if api_key is None else str.__str__(api_key)
         if dialect not in DIALECTS:
             raise ValueError(f"unknown dialect {dialect!r}; known: {', '.join(DIALECTS)}")
         if image_detail not in IMAGE_DETAILS:
@@ -220,7 +223,7 @@ class OpenAIReasoner:
             return min(self.request_timeout_s, remaining)
 
         kind = http.client.HTTPSConnection if self._url.scheme == "https" else http.client.HTTPConnection
-        connection = kind(self._url.hostname, self._url.port, timeout=self.request_timeout_s)
+        connection = kind(self._url.hostname, self._url.port, timeout=socket_timeout())
         with self._lock:
             self.requests_made += 1
         try:
@@ -230,7 +233,7 @@ class OpenAIReasoner:
             chunks = []
             while True:                          # re-arm the timeout per read so a trickle cannot outlive the deadline
                 if sock is not None:
-                    pass
+                    sock.settimeout(socket_timeout())
                 chunk = response.read1(READ_CHUNK)
                 if not chunk:
                     break

@@ -24,10 +24,23 @@ def template_text(name: str) -> str:
 
 
 def known_families() -> tuple[str, ...]:
-    """Trajectory families the geometric code generator knows (skills.families)."""
     from vlmimic_pipeline.skills import families
 
-    return tuple(sorted(families._CODE))      # no public list exists yet; the code table is the truth
+    return families.FAMILIES
+
+
+PROMPT_DECIMALS = 6     # micrometres: finer digits only carry the float noise of parallel reductions
+
+
+def rounded(value):
+    """Numbers as a prompt shows them; the same measurement always gives the same text (and cache key)."""
+    if isinstance(value, float):
+        return round(value, PROMPT_DECIMALS) + 0.0      # + 0.0 folds -0.0 into 0.0
+    if isinstance(value, dict):
+        return {k: rounded(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [rounded(v) for v in value]
+    return value
 
 
 class Query(BaseModel):
@@ -46,7 +59,7 @@ class Query(BaseModel):
 
     def prompt(self) -> str:
         return template_text(self.template).format(
-            numbers=json.dumps(self.numbers, indent=1, sort_keys=True, default=float),
+            numbers=json.dumps(rounded(self.numbers), indent=1, sort_keys=True, default=float),
             **self.prompt_fields())
 
 

@@ -151,7 +151,7 @@ def _grid_panel(view: str, extents, T_object_tcps, grid, selected: list[str], la
     centre = np.array([GRID_PANEL / 2, GRID_PANEL / 2 + 8])
 
     def pixel(u: float, w: float) -> tuple[int, int]:
-        return int(round(centre[0] + u * pixels_per_unit[0])), int(round(centre[1] - w * pixels_per_unit[1]))
+        return round(centre[0] + u * pixels_per_unit[0]), round(centre[1] - w * pixels_per_unit[1])
 
     image = np.full((GRID_PANEL, GRID_PANEL, 3), 255, np.uint8)
     title = f"{label} {GRID_TITLES[view]}".strip() + (" (stretched)" if stretched else "")
@@ -247,8 +247,8 @@ def render_trajectory_comparison(master_extents, demonstrated_keypoints, adapted
         scale = (GRID_PANEL / 2 - 30) / span
         centre = (GRID_PANEL / 2, GRID_PANEL / 2 - 8)
 
-        def pixel(point) -> tuple[int, int]:
-            return int(round(centre[0] + point[h] * scale)), int(round(centre[1] - point[v] * scale))
+        def pixel(point, h=h, v=v, scale=scale, centre=centre) -> tuple[int, int]:
+            return round(centre[0] + point[h] * scale), round(centre[1] - point[v] * scale)
 
         image = np.full((GRID_PANEL, GRID_PANEL, 3), 255, np.uint8)
         cv2.putText(image, f"{label} {GRID_TITLES[view]}".strip(), (6, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.42,

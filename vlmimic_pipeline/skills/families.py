@@ -165,6 +165,9 @@ def generate_trajectory(params, props):
 }
 
 
+FAMILIES: tuple[str, ...] = tuple(sorted(_CODE))
+
+
 def trajectory_code(family: str, parameters: dict, poses: int = TRAJECTORY_POSES) -> str:
     """Python source of the family's trajectory code with the fitted parameters as constants."""
     return _COMMON + _CODE[family].format(poses=poses, **parameters)
