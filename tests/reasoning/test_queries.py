@@ -175,3 +175,16 @@ def test_new_prompts_render_their_fields(query, expected):
     for text in expected:
         assert text in prompt
     assert not re.search(r"\{[a-z_]+\}", prompt)
+
+
+def test_editing_a_prompt_template_changes_its_version(monkeypatch):
+    before = q.TaskRecognition.template_version()
+    assert before.startswith("task_recognition.v1-")
+    monkeypatch.setattr(q, "template_text", lambda name: "an edited prompt {numbers}")
+    assert q.TaskRecognition.template_version() != before
+
+
+def test_prompt_numbers_are_rounded_so_float_noise_keeps_the_same_text():
+    a = q.TaskRecognition(numbers={"objects": [{"label": "block", "moved_m": 0.1234567890123}]})
+    b = q.TaskRecognition(numbers={"objects": [{"label": "block", "moved_m": 0.1234567890124}]})
+    assert a.prompt() == b.prompt() and "0.123457" in a.prompt()

@@ -15,7 +15,7 @@ from vlmimic_pipeline.skills.bank import KnowledgeBank
 
 
 @dg.asset(partitions_def=scenarios, group_name="adaptation", kinds={"json", "pybullet"},
-          code_version=f"adapted-skills-1+{HighLevelPlan.template}")
+          code_version=f"adapted-skills-1+{HighLevelPlan.template_version()}")
 def adapted_skills(context: dg.AssetExecutionContext, knowledge_bank, reasoner: ReasonerResource,
                    perception: PerceptionResource, evaluation: EvaluationSettings) -> dg.Output:
     """The retrieved plan with its grasp and manipulation constraints, mapped onto the scenario's objects."""

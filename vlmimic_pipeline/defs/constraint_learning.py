@@ -14,7 +14,7 @@ REPRODUCTION_LIMIT_M = 0.02
 
 
 @dg.asset(partitions_def=videos, group_name="constraint_learning", kinds={"parquet", "png"},
-          code_version=f"grasp-constraints-1+{GraspGrouping.template}")
+          code_version=f"grasp-constraints-1+{GraspGrouping.template_version()}")
 def grasp_constraints(context: dg.AssetExecutionContext, interactions, subtasks, reasoner: ReasonerResource) -> dg.Output:
     """Bounded grasp regions (normalised object coordinates) with the indexed grasp picture."""
     items = grasp_demos(interactions.tables["interactions"], subtasks.tables["subtasks"], context.partition_key)
@@ -30,7 +30,7 @@ def grasp_constraints(context: dg.AssetExecutionContext, interactions, subtasks,
 
 
 @dg.asset(partitions_def=videos, group_name="constraint_learning", kinds={"parquet", "python"},
-          code_version=f"manipulation-constraints-2+{ManipulationConstraint.template}")
+          code_version=f"manipulation-constraints-2+{ManipulationConstraint.template_version()}")
 def manipulation_constraints(context: dg.AssetExecutionContext, interactions, reasoner: ReasonerResource) -> dg.Output:
     """Semantic constraint and sandbox-checked trajectory code per manipulation subtask."""
     items = manipulation_demos(interactions.tables["interactions"], context.partition_key)

@@ -7,6 +7,7 @@ backend returns.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from functools import cache
@@ -53,6 +54,12 @@ class Query(BaseModel):
 
     def prompt_fields(self) -> dict:
         return {}
+
+    @classmethod
+    def template_version(cls) -> str:
+        """Template name and a digest of its text: part of the asking assets' code versions, so editing
+        a prompt recomputes what depended on its answers."""
+        return f"{cls.template}-{hashlib.sha256(template_text(cls.template).encode()).hexdigest()[:8]}"
 
     def check(self, answer: BaseModel) -> None:
         """Raise ValueError when a schema-valid ``answer`` contradicts this query's own numbers."""
