@@ -3,6 +3,7 @@
 import dagster as dg
 import pandas as pd
 
+from vlmimic_pipeline.defs.common import ConstraintLearningConfig
 from vlmimic_pipeline.defs.resources import ReasonerResource
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
 from vlmimic_pipeline.skills.bank import KnowledgeBank, VideoKnowledge, build_knowledge_bank
@@ -36,12 +37,12 @@ def bank_entries(bank: KnowledgeBank) -> pd.DataFrame:
           ins={name: dg.AssetIn(partition_mapping=ALL_VIDEOS)
                for name in ("task_recognition", "subtasks", "grasp_constraints", "manipulation_constraints")})
 def knowledge_bank(task_recognition, subtasks, grasp_constraints, manipulation_constraints,
-                   reasoner: ReasonerResource) -> dg.Output:
+                   reasoner: ReasonerResource, config: ConstraintLearningConfig) -> dg.Output:
     """High-level task knowledge and low-level constraints learned over all demos, with text embeddings."""
     keys = sorted(set(task_recognition) & set(subtasks) & set(grasp_constraints) & set(manipulation_constraints))
     knowledge = [video_knowledge(k, task_recognition[k], subtasks[k], grasp_constraints[k],
                                  manipulation_constraints[k]) for k in keys]
-    bank = build_knowledge_bank(knowledge, reasoner.get())
+    bank = build_knowledge_bank(knowledge, reasoner.get(), config.learning())
     entries = bank_entries(bank)
     bundle = ArtifactBundle(tables={"entries": entries}, files=dict(bank.pictures),
                             doc={**bank.to_doc(), "videos": keys})

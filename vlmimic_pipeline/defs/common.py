@@ -8,6 +8,7 @@ from vlmimic_pipeline.grounding.interactions import InteractionConfig
 from vlmimic_pipeline.grounding.keyframes import KeyframeConfig
 from vlmimic_pipeline.grounding.observation import PerceptionConfig
 from vlmimic_pipeline.grounding.segments import SegmentConfig
+from vlmimic_pipeline.skills.constraints import LearningConfig
 
 
 class PerceptionResource(dg.ConfigurableResource):
@@ -31,3 +32,10 @@ class SegmentsConfig(dg.Config, SegmentConfig):
 
 class InteractionsConfig(dg.Config, InteractionConfig):
     """Keypoints per trajectory and ICP settings."""
+
+
+class ConstraintLearningConfig(dg.Config, LearningConfig):
+    """Grasp grouping and constraint representation (the paper's Table 4 (a), (b) variants)."""
+
+    def learning(self) -> LearningConfig:
+        return LearningConfig(**self.model_dump())

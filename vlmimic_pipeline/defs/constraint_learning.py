@@ -3,6 +3,7 @@
 import dagster as dg
 import pandas as pd
 
+from vlmimic_pipeline.defs.common import ConstraintLearningConfig
 from vlmimic_pipeline.defs.partitions import videos
 from vlmimic_pipeline.defs.resources import ReasonerResource
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
@@ -15,26 +16,28 @@ REPRODUCTION_LIMIT_M = 0.02
 
 @dg.asset(partitions_def=videos, group_name="constraint_learning", kinds={"parquet", "png"},
           code_version=f"grasp-constraints-1+{GraspGrouping.template_version()}")
-def grasp_constraints(context: dg.AssetExecutionContext, interactions, subtasks, reasoner: ReasonerResource) -> dg.Output:
+def grasp_constraints(context: dg.AssetExecutionContext, interactions, subtasks, reasoner: ReasonerResource,
+                      config: ConstraintLearningConfig) -> dg.Output:
     """Bounded grasp regions (normalised object coordinates) with the indexed grasp picture."""
     items = grasp_demos(interactions.tables["interactions"], subtasks.tables["subtasks"], context.partition_key)
-    learned = learn_grasp_constraints(items, reasoner.get())
+    learned = learn_grasp_constraints(items, reasoner.get(), config.learning())
     summary = pd.DataFrame([{"object": c.object, "description": c.description, "semantic": c.semantic,
                              "demos": len(c.demos), "groups": len(c.groups), "cone_deg": c.region.cone_deg}
                             for c, _ in learned])
     bundle = ArtifactBundle(tables={"grasp_constraints": summary},
                             files={f"grasp_{i}.png": png for i, (_, png) in enumerate(learned)},
                             doc={"constraints": [c.as_dict() for c, _ in learned]})
-    return dg.Output(bundle, metadata={"constraints": len(learned),
+    return dg.Output(bundle, metadata={"constraints": len(learned), "grasp_grouping": config.grasp_grouping,
                                        "semantic": dg.MetadataValue.json([c.semantic for c, _ in learned])})
 
 
 @dg.asset(partitions_def=videos, group_name="constraint_learning", kinds={"parquet", "python"},
           code_version=f"manipulation-constraints-2+{ManipulationConstraint.template_version()}")
-def manipulation_constraints(context: dg.AssetExecutionContext, interactions, reasoner: ReasonerResource) -> dg.Output:
+def manipulation_constraints(context: dg.AssetExecutionContext, interactions, reasoner: ReasonerResource,
+                             config: ConstraintLearningConfig) -> dg.Output:
     """Semantic constraint and sandbox-checked trajectory code per manipulation subtask."""
     items = manipulation_demos(interactions.tables["interactions"], context.partition_key)
-    learned = learn_manipulation_constraints(items, reasoner.get())
+    learned = learn_manipulation_constraints(items, reasoner.get(), config.learning())
     summary = pd.DataFrame([{"slave": r.slave, "master": r.master, "description": r.description,
                              "semantic": r.semantic, "family": r.family, "demos": len(r.demos),
                              "reproduction_error_m": r.reproduction_error_m, "path_deviation_m": r.path_deviation_m}
@@ -47,7 +50,8 @@ def manipulation_constraints(context: dg.AssetExecutionContext, interactions, re
                             doc={"constraints": [r.as_dict() for r, _ in learned]})
     worst = float(summary["reproduction_error_m"].max()) if len(summary) else 0.0
     return dg.Output(bundle, metadata={"constraints": len(learned), "worst_reproduction_error_m": worst,
-                                       "families": ", ".join(summary["family"]) if len(summary) else ""})
+                                       "families": ", ".join(summary["family"]) if len(summary) else "",
+                                       "representation": config.representation})
 
 
 @dg.asset_check(asset=manipulation_constraints)

@@ -6,7 +6,7 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
 from vlmimic_pipeline.skills.constraints import (
-    GraspConstraint, GraspDemo, ManipulationConstraintRecord, ManipulationDemo,
+    GraspConstraint, GraspDemo, LearningConfig, ManipulationConstraintRecord, ManipulationDemo,
     learn_grasp_constraints, learn_manipulation_constraints)
 from vlmimic_pipeline.skills.embedding import cosine, embed_text
 
@@ -46,7 +46,8 @@ class KnowledgeBank:
                    {k: ManipulationConstraintRecord.from_dict(v) for k, v in doc["manipulation"].items()})
 
 
-def build_knowledge_bank(videos: list[VideoKnowledge], reasoner) -> KnowledgeBank:
+def build_knowledge_bank(videos: list[VideoKnowledge], reasoner,
+                         config: LearningConfig = LearningConfig()) -> KnowledgeBank:
     bank = KnowledgeBank()
     by_task: dict[str, list[VideoKnowledge]] = defaultdict(list)
     for video in videos:
@@ -62,11 +63,11 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner) -> KnowledgeBan
                       for d, p, m, s in steps],
             "objects": objects, "videos": sorted(v.video for v in group), "support": support})
     grasps = [item for video in videos for item in video.grasps]
-    for constraint, picture in learn_grasp_constraints(grasps, reasoner):
+    for constraint, picture in learn_grasp_constraints(grasps, reasoner, config):
         bank.grasp[constraint.description] = constraint
         bank.pictures[f"grasp/{constraint.description}.png"] = picture
     manipulations = [item for video in videos for item in video.manipulations]
-    for record, picture in learn_manipulation_constraints(manipulations, reasoner):
+    for record, picture in learn_manipulation_constraints(manipulations, reasoner, config):
         bank.manipulation[record.description] = record
         bank.pictures[f"manipulation/{record.description}.png"] = picture
     return bank

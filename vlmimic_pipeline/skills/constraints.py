@@ -7,14 +7,36 @@ subtask (the knowledge bank); the inputs are plain demonstration records.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Literal
 
 import numpy as np
+from pydantic import BaseModel
 
 from vlmimic_pipeline.reasoning.queries import GraspGrouping, ManipulationConstraint
 from vlmimic_pipeline.reasoning.render import render_grasps, render_trajectory
+from vlmimic_pipeline.skills import families
 from vlmimic_pipeline.skills.families import props_for
-from vlmimic_pipeline.skills.grasp import GraspRegion, fit_region, grasp_features
+from vlmimic_pipeline.skills.grasp import GraspRegion, dbscan, fit_region, grasp_features
 from vlmimic_pipeline.skills.sandbox import run_trajectory_code
+
+
+GRASP_GROUPINGS = ("reasoner", "dbscan", "value")
+REPRESENTATIONS = ("hierarchical", "geometric_only", "semantic_only")
+DBSCAN_EPS = 0.6
+
+
+class LearningConfig(BaseModel):
+    """The paper's Table 4 (a), (b) choices.
+
+    grasp_grouping: `reasoner` groups the rendered indexed grasps (the default), `dbscan` clusters their
+    features without asking, `value` fits one region over every demonstrated grasp (direct value
+    prediction, no grouping). representation: `hierarchical` keeps the semantic constraint and the
+    trajectory code, `geometric_only` the code alone, `semantic_only` the semantic constraint alone,
+    executed with the family's default parameters (the demonstrated geometry unused).
+    """
+
+    grasp_grouping: Literal["reasoner", "dbscan", "value"] = "reasoner"
+    representation: Literal["hierarchical", "geometric_only", "semantic_only"] = "hierarchical"
 
 
 @dataclass
@@ -85,19 +107,30 @@ class ManipulationConstraintRecord:
         return cls(**{**doc, "demos": [ManipulationDemo.from_dict(d) for d in doc["demos"]]})
 
 
-def learn_grasp_constraint(object_label: str, description: str, demos: list[GraspDemo],
-                           reasoner) -> tuple[GraspConstraint, bytes]:
-    """Group the demonstrated grasps (the reasoner), fit the largest group's region; with its picture."""
+def learn_grasp_constraint(object_label: str, description: str, demos: list[GraspDemo], reasoner,
+                           grouping: str = "reasoner") -> tuple[GraspConstraint, bytes]:
+    """Group the demonstrated grasps (by ``grouping``), fit the largest group's region; with its picture."""
     transforms = [np.asarray(d.T_object_tcp, float) for d in demos]
     mean_extents = np.mean([d.extents for d in demos], axis=0)
     picture = render_grasps(mean_extents, [_scaled(T, d.extents, mean_extents) for T, d in zip(transforms, demos)],
                             object_label)
     features = [grasp_features(T, d.extents).round(5).tolist() for T, d in zip(transforms, demos)]
-    answer = reasoner.answer(GraspGrouping(numbers={"features": features}, images=[picture], object=object_label))
-    main = answer.groups[0]
+    if grouping == "reasoner":
+        answer = reasoner.answer(GraspGrouping(numbers={"features": features}, images=[picture], object=object_label))
+        groups, semantic = answer.groups, answer.semantic
+    elif grouping == "dbscan":
+        labels = dbscan(np.asarray(features), DBSCAN_EPS)
+        groups = sorted((np.nonzero(labels == k)[0].tolist() for k in range(labels.max() + 1)), key=len, reverse=True)
+        semantic = f"grasp the {object_label} as the largest DBSCAN cluster of demonstrated grasps does"
+    elif grouping == "value":
+        groups = [list(range(len(demos)))]
+        semantic = f"grasp the {object_label} within the span of all demonstrated grasps"
+    else:
+        raise ValueError(f"unknown grasp grouping {grouping!r}; known: {', '.join(GRASP_GROUPINGS)}")
+    main = groups[0]
     region = fit_region([transforms[i] for i in main], [demos[i].extents for i in main],
                         [demos[i].width_m for i in main])
-    return GraspConstraint(object_label, description, answer.semantic, region, answer.groups, demos), picture
+    return GraspConstraint(object_label, description, semantic, region, groups, demos), picture
 
 
 def _scaled(T: np.ndarray, extents, target_extents) -> np.ndarray:
@@ -124,18 +157,40 @@ def reproduction_errors(code: str, demos: list[ManipulationDemo], timeout_s: flo
     return float(np.mean(ends)), float(np.mean(paths))
 
 
+# What a subtask's words alone imply, without the demonstrated numbers: "put X on Y" lands X on Y's
+# centre after a 10 cm lift; "pull X out of Y" moves X half of Y's depth toward the robot (+x of the
+# object frame faces the robot base); families the words cannot parameterise keep their fitted values.
+SEMANTIC_DEFAULTS = {
+    "lift_carry_place": {"goal_xy_normalised": [0.0, 0.0], "place_clearance_m": 0.0, "lift_m": 0.10},
+    "prismatic": {"direction": [1.0, 0.0, 0.0], "distance_ratio": 0.5},
+}
+
+
+def semantic_only_parameters(family: str, fitted: dict) -> dict:
+    return dict(SEMANTIC_DEFAULTS.get(family, fitted))
+
+
 def learn_manipulation_constraint(slave: str, master: str, description: str, demos: list[ManipulationDemo],
-                                  reasoner) -> tuple[ManipulationConstraintRecord, bytes]:
+                                  reasoner, representation: str = "hierarchical"
+                                  ) -> tuple[ManipulationConstraintRecord, bytes]:
     """Semantic constraint and trajectory code from the keypoints of all demos of a subtask."""
+    if representation not in REPRESENTATIONS:
+        raise ValueError(f"unknown representation {representation!r}; known: {', '.join(REPRESENTATIONS)}")
     master_extents = np.mean([d.master_extents for d in demos], axis=0)
     picture = render_trajectory(master_extents, [np.asarray(d.keypoints) for d in demos], f"{slave} in {master}")
     numbers = {"demos": [{"keypoints": d.keypoints, "slave_extents": d.slave_extents,
                           "master_extents": d.master_extents} for d in demos]}
     answer = reasoner.answer(ManipulationConstraint(numbers=numbers, images=[picture], description=description,
                                                     master=master, slave=slave))
-    end_error, deviation = reproduction_errors(answer.code, demos)
-    return ManipulationConstraintRecord(slave, master, description, answer.semantic, answer.family,
-                                        answer.parameters, answer.code, end_error, deviation, demos), picture
+    semantic, parameters, code = answer.semantic, answer.parameters, answer.code
+    if representation == "geometric_only":
+        semantic = ""
+    elif representation == "semantic_only":
+        parameters = semantic_only_parameters(answer.family, answer.parameters)
+        code = families.trajectory_code(answer.family, parameters)
+    end_error, deviation = reproduction_errors(code, demos)
+    return ManipulationConstraintRecord(slave, master, description, semantic, answer.family,
+                                        parameters, code, end_error, deviation, demos), picture
 
 
 def grasp_demos(interactions, subtasks, source: str) -> list[tuple[str, str, GraspDemo]]:
@@ -156,20 +211,22 @@ def manipulation_demos(interactions, source: str) -> list[tuple[str, str, str, M
             for row in interactions.itertuples()]
 
 
-def learn_grasp_constraints(items: list[tuple[str, str, GraspDemo]], reasoner) -> list[tuple[GraspConstraint, bytes]]:
+def learn_grasp_constraints(items: list[tuple[str, str, GraspDemo]], reasoner,
+                            config: LearningConfig = LearningConfig()) -> list[tuple[GraspConstraint, bytes]]:
     """One constraint per (object, grasp description) over all its demos."""
     groups: dict[tuple[str, str], list[GraspDemo]] = {}
     for obj, description, demo in items:
         groups.setdefault((obj, description), []).append(demo)
-    return [learn_grasp_constraint(obj, description, demos, reasoner)
+    return [learn_grasp_constraint(obj, description, demos, reasoner, config.grasp_grouping)
             for (obj, description), demos in sorted(groups.items())]
 
 
-def learn_manipulation_constraints(items: list[tuple[str, str, str, ManipulationDemo]],
-                                   reasoner) -> list[tuple[ManipulationConstraintRecord, bytes]]:
+def learn_manipulation_constraints(items: list[tuple[str, str, str, ManipulationDemo]], reasoner,
+                                   config: LearningConfig = LearningConfig()
+                                   ) -> list[tuple[ManipulationConstraintRecord, bytes]]:
     """One constraint per (slave, master, description) over all its demos."""
     groups: dict[tuple[str, str, str], list[ManipulationDemo]] = {}
     for slave, master, description, demo in items:
         groups.setdefault((slave, master, description), []).append(demo)
-    return [learn_manipulation_constraint(slave, master, description, demos, reasoner)
+    return [learn_manipulation_constraint(slave, master, description, demos, reasoner, config.representation)
             for (slave, master, description), demos in sorted(groups.items())]
