@@ -182,13 +182,13 @@ def cmd_run(args) -> None:
 def _load_bank():
     from vlmimic_pipeline.defs.runner import artifact_folder
     from vlmimic_pipeline.io.artifacts import load_bundle
-    from vlmimic_pipeline.skills.bank import KnowledgeBank
+    from vlmimic_pipeline.io.records import bank_from_bundle
 
     folder = artifact_folder("knowledge_bank")
     if not folder.exists():
         raise CommandError(f"{folder}: no knowledge bank yet; run `vlmimic run --videos DIR` first")
     try:
-        return KnowledgeBank.from_doc(load_bundle(folder).doc)
+        return bank_from_bundle(load_bundle(folder))
     except (KeyError, TypeError) as error:
         raise CommandError(f"{folder}: the knowledge bank was written by an older version ({error}); "
                            "run `vlmimic run --videos DIR` to rebuild it") from None

@@ -95,7 +95,7 @@ def test_motion_features_as_dict_round_trips():
     (lift_carry_place([0.1, 0.0, 0.0], [0.0, 0.0, 0.0], 0.021), "lift_carry_place"),  # 2.1 cm is
     (PULL_DEMO["keypoints"], "prismatic"),
     (straight([0.0, 0.0, 0.0], [0.0, 0.2, -0.01]), "prismatic"),
-    (arc(0.1, 90.0, turn_with_it=True), "keypoint_replay"),       # straight enough (0.90) but turns 90 deg
+    (arc(0.1, 90.0, turn_with_it=True), "revolute"),              # an arc whose orientation turns with it
     (arc(0.1, 180.0, turn_with_it=False), "keypoint_replay"),     # no turn but a chord of 0.64 of the path
     (arc(0.1, 20.0, turn_with_it=False), "prismatic"),            # a slight curve still counts as straight
 ])

@@ -9,9 +9,9 @@ from vlmimic_pipeline.defs.partitions import parse_scenario, scenarios
 from vlmimic_pipeline.defs.resources import EvaluationSettings, ReasonerResource
 from vlmimic_pipeline.evaluation.episodes import evaluation_seeds, observe_scenario
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
+from vlmimic_pipeline.io.records import bank_from_bundle
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.sim.tasks import get_task
-from vlmimic_pipeline.skills.bank import KnowledgeBank
 
 
 @dg.asset(partitions_def=scenarios, group_name="adaptation", kinds={"json", "pybullet"},
@@ -22,7 +22,7 @@ def adapted_skills(context: dg.AssetExecutionContext, knowledge_bank, reasoner: 
     task_id, env = parse_scenario(context.partition_key)
     probe_seed = evaluation_seeds(task_id, env, 1, evaluation.seed)[0]
     frame, objects = observe_scenario(task_id, env, probe_seed, perception.segmenter, evaluation.object_pool)
-    skill = adapt_skill(KnowledgeBank.from_doc(knowledge_bank.doc), get_task(task_id).description,
+    skill = adapt_skill(bank_from_bundle(knowledge_bank), get_task(task_id).description,
                         sorted(objects), reasoner.get())
     _, png = cv2.imencode(".png", cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
     doc = {**skill.as_dict(), "task": task_id, "env": env, "scene_objects": sorted(objects),

@@ -6,6 +6,7 @@ import pandas as pd
 from vlmimic_pipeline.defs.common import ConstraintLearningConfig
 from vlmimic_pipeline.defs.resources import ReasonerResource
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
+from vlmimic_pipeline.io.records import bank_from_bundle, bank_index_table
 from vlmimic_pipeline.skills.bank import KnowledgeBank, VideoKnowledge, build_knowledge_bank
 from vlmimic_pipeline.skills.constraints import GraspConstraint, ManipulationConstraintRecord
 
@@ -33,7 +34,7 @@ def bank_entries(bank: KnowledgeBank) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["level", "key", "kind", "semantic", "demos"])
 
 
-@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-2",
+@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-3",
           ins={name: dg.AssetIn(partition_mapping=ALL_VIDEOS)
                for name in ("task_recognition", "subtasks", "grasp_constraints", "manipulation_constraints")})
 def knowledge_bank(task_recognition, subtasks, grasp_constraints, manipulation_constraints,
@@ -44,9 +45,9 @@ def knowledge_bank(task_recognition, subtasks, grasp_constraints, manipulation_c
                                  manipulation_constraints[k]) for k in keys]
     bank = build_knowledge_bank(knowledge, reasoner.get(), config.learning())
     entries = bank_entries(bank)
-    bundle = ArtifactBundle(tables={"entries": entries}, files=dict(bank.pictures),
+    bundle = ArtifactBundle(tables={"entries": entries, "index": bank_index_table(bank)}, files=dict(bank.pictures),
                             doc={**bank.to_doc(), "videos": keys})
-    return dg.Output(bundle, metadata={"videos": len(keys), "upstream_partitions": len(keys),
+    return dg.Output(bundle, metadata={"videos": len(keys), "upstream_partitions": len(keys), "encoder": bank.index.encoder,
                                        "tasks": len(bank.high_level),
                                        "low_level_entries": len(bank.grasp) + len(bank.manipulation),
                                        "entries": dg.MetadataValue.json(entries.drop(columns="semantic").to_dict("records"))})
@@ -54,7 +55,7 @@ def knowledge_bank(task_recognition, subtasks, grasp_constraints, manipulation_c
 
 @dg.asset_check(asset=knowledge_bank)
 def bank_covers_every_plan_step(knowledge_bank) -> dg.AssetCheckResult:
-    bank = KnowledgeBank.from_doc(knowledge_bank.doc)
+    bank = bank_from_bundle(knowledge_bank)
     missing = [s["knowledge_key"] for e in bank.high_level for s in e["steps"]
                if s["knowledge_key"] not in bank.grasp and s["knowledge_key"] not in bank.manipulation]
     return dg.AssetCheckResult(passed=bool(bank.high_level) and not missing,

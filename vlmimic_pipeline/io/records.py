@@ -52,3 +52,19 @@ def interactions_bundle(result) -> ArtifactBundle:
         tables={"interactions": interactions_table(result), "pose_tracks": result.pose_tracks,
                 "hand_track": result.hand_track},
         files=files, doc={"perception": result.perception, "models": sorted(files)})
+
+
+def bank_index_table(bank) -> pd.DataFrame:
+    """The bank's retrieval index as a table (its encoder name travels in the bundle's doc)."""
+    return bank.index.to_arrow().to_pandas()
+
+
+def bank_from_bundle(bundle: ArtifactBundle):
+    """The knowledge bank of a `knowledge_bank` bundle, with its retrieval index."""
+    from vlmimic_pipeline.skills.bank import KnowledgeBank
+    from vlmimic_pipeline.skills.retrieval import BankIndex
+
+    table = bundle.tables["index"]
+    index = BankIndex(table[["key", "level", "kind", "text"]].to_dict("records"),
+                      np.stack([np.asarray(e, np.float32) for e in table["embedding"]]), bundle.doc["encoder"])
+    return KnowledgeBank.from_doc(bundle.doc, index)

@@ -42,6 +42,8 @@ MANIPULATION_CONSTRAINTS = pa.schema([("slave", pa.string()), ("master", pa.stri
                                       ("reproduction_error_m", pa.float64()), ("path_deviation_m", pa.float64())])
 BANK_ENTRIES = pa.schema([("level", pa.string()), ("key", pa.string()), ("kind", pa.string()),
                           ("semantic", pa.string()), ("demos", pa.int64())])
+BANK_INDEX = pa.schema([("key", pa.string()), ("level", pa.string()), ("kind", pa.string()), ("text", pa.string()),
+                        ("embedding", pa.list_(pa.float32()))])
 EPISODES = pa.schema([("task", pa.string()), ("env", pa.string()), ("variant", pa.string()), ("seed", pa.int64()),
                       ("success", pa.bool_()), ("failure_reason", pa.string()), ("planning_time_s", pa.float64()),
                       ("steps", pa.int64()), ("attempts", pa.int64()), ("reasoner", pa.string()),
@@ -55,6 +57,6 @@ SCHEMAS: dict[str, dict[str, pa.Schema]] = {
     "interactions": {"interactions": INTERACTIONS, "pose_tracks": POSE_TRACKS, "hand_track": HAND_TRACK},
     "grasp_constraints": {"grasp_constraints": GRASP_CONSTRAINTS},
     "manipulation_constraints": {"manipulation_constraints": MANIPULATION_CONSTRAINTS},
-    "knowledge_bank": {"entries": BANK_ENTRIES},
+    "knowledge_bank": {"entries": BANK_ENTRIES, "index": BANK_INDEX},
     "sim_evaluation": {"episodes": EPISODES},
 }

@@ -119,10 +119,15 @@ class GeometricReasoner:
         master = min(n["end_distances"], key=n["end_distances"].get)
         family = families.classify_motion(families.MotionFeatures(**{
             k: tuple(v) if k == "displacement" else v for k, v in n["motion"].items()}))
-        verb = {"lift_carry_place": f"put the {slave} on the {master}",
-                "prismatic": f"pull the {slave} out of the {master}"
-                if n["moved_away_from_master"] else f"push the {slave} into the {master}",
-                "keypoint_replay": f"move the {slave} relative to the {master}"}[family]
+        verbs = {"lift_carry_place": f"put the {slave} on the {master}",
+                 "prismatic": f"pull the {slave} out of the {master}"
+                 if n["moved_away_from_master"] else f"push the {slave} into the {master}",
+                 "revolute": f"swing the {slave} open about its hinge on the {master}",
+                 "screw": f"turn the {slave} about its axis on the {master}",
+                 "tilt_pour": f"pour the {slave} into the {master}",
+                 "press": f"press the {master} with the {slave}",
+                 "approach_retreat": f"bring the {slave} to the {master} and back"}
+        verb = verbs.get(family, f"move the {slave} relative to the {master}")
         return {"subtasks": [
             {"description": f"grasp the {slave}", "phase": "grasp", "master": slave, "slave": n["hand"]},
             {"description": verb, "phase": "manipulation", "master": master, "slave": slave}]}

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from vlmimic_pipeline.skills.constraints import (
     GraspConstraint, GraspDemo, LearningConfig, ManipulationConstraintRecord, ManipulationDemo,
     learn_grasp_constraints, learn_manipulation_constraints)
-from vlmimic_pipeline.skills.embedding import cosine, embed_text
+from vlmimic_pipeline.skills.retrieval import DEFAULT_ENCODER, BankIndex
 
 
 @dataclass
@@ -28,26 +28,37 @@ class KnowledgeBank:
     grasp: dict[str, GraspConstraint] = field(default_factory=dict)
     manipulation: dict[str, ManipulationConstraintRecord] = field(default_factory=dict)
     pictures: dict[str, bytes] = field(default_factory=dict)
+    index: BankIndex | None = None           # text embeddings of every entry, for retrieval
+
+    def build_index(self, encoder: str = DEFAULT_ENCODER) -> BankIndex:
+        rows = [{"key": e["task"], "level": "high", "kind": "task", "text": e["task"]} for e in self.high_level]
+        rows += [{"key": k, "level": "low", "kind": "grasp", "text": k} for k in self.grasp]
+        rows += [{"key": k, "level": "low", "kind": m.family, "text": k} for k, m in self.manipulation.items()]
+        self.index = BankIndex.build(rows, encoder)
+        return self.index
 
     def retrieve_tasks(self, instruction: str) -> list[dict]:
         """High-level entries ranked by similarity of their task description to ``instruction``."""
-        query = embed_text(instruction)
-        ranked = [{**entry, "similarity": cosine(query, entry["embedding"])} for entry in self.high_level]
-        return sorted(ranked, key=lambda e: -e["similarity"])
+        index = self.index or self.build_index()
+        by_task = {e["task"]: e for e in self.high_level}
+        hits = index.search(instruction, k=len(by_task), level="high")
+        return [{**by_task[hit.key], "similarity": float(hit.score)} for hit in hits]
 
     def to_doc(self) -> dict:
         return {"high_level": self.high_level,
                 "grasp": {k: v.as_dict() for k, v in self.grasp.items()},
-                "manipulation": {k: v.as_dict() for k, v in self.manipulation.items()}}
+                "manipulation": {k: v.as_dict() for k, v in self.manipulation.items()},
+                "encoder": self.index.encoder if self.index else None}
 
     @classmethod
-    def from_doc(cls, doc: dict) -> "KnowledgeBank":
+    def from_doc(cls, doc: dict, index: BankIndex | None = None) -> "KnowledgeBank":
         return cls(doc["high_level"], {k: GraspConstraint.from_dict(v) for k, v in doc["grasp"].items()},
-                   {k: ManipulationConstraintRecord.from_dict(v) for k, v in doc["manipulation"].items()})
+                   {k: ManipulationConstraintRecord.from_dict(v) for k, v in doc["manipulation"].items()},
+                   index=index)
 
 
-def build_knowledge_bank(videos: list[VideoKnowledge], reasoner,
-                         config: LearningConfig = LearningConfig()) -> KnowledgeBank:
+def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: LearningConfig = LearningConfig(),
+                         encoder: str = DEFAULT_ENCODER) -> KnowledgeBank:
     bank = KnowledgeBank()
     by_task: dict[str, list[VideoKnowledge]] = defaultdict(list)
     for video in videos:
@@ -58,7 +69,7 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner,
         steps, support = sequences.most_common(1)[0]
         objects = sorted({name for step in steps for name in step[2:]})
         bank.high_level.append({
-            "task": instruction, "embedding": embed_text(instruction).round(6).tolist(),
+            "task": instruction,
             "steps": [{"description": d, "phase": p, "master": m, "slave": s, "knowledge_key": d}
                       for d, p, m, s in steps],
             "objects": objects, "videos": sorted(v.video for v in group), "support": support})
@@ -70,4 +81,5 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner,
     for record, picture in learn_manipulation_constraints(manipulations, reasoner, config):
         bank.manipulation[record.description] = record
         bank.pictures[f"manipulation/{record.description}.png"] = picture
+    bank.build_index(encoder)
     return bank

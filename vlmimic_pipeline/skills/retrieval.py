@@ -29,6 +29,7 @@ BANK_INDEX_SCHEMA = pa.schema([
     pa.field("embedding", pa.list_(pa.float32()), nullable=False),
 ])
 _METADATA_KEY = b"vlmimic.bank_index"
+_FEW_QUERIES = 4
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,9 @@ class BankIndex:
                              f"embeddings of shape {embeddings.shape}")
         self.columns = {name: np.array([str(e[name]) for e in entries], dtype=object) for name in ENTRY_COLUMNS}
         norms = np.linalg.norm(embeddings, axis=1, keepdims=True)
-        self.embeddings = np.divide(embeddings, norms, out=np.zeros_like(embeddings), where=norms > 0)
+        # Rescale only rows that are not unit already, so a saved index loads back bit for bit.
+        off_unit = (norms > 0) & (np.abs(norms - 1) > 1e-6)
+        self.embeddings = np.divide(embeddings, norms, out=embeddings.copy(), where=off_unit)
         self.encoder = encoder
 
     @classmethod
@@ -100,7 +103,7 @@ class BankIndex:
             return [[] for _ in vectors]
         norms = np.linalg.norm(vectors, axis=1, keepdims=True)
         vectors = np.divide(vectors, norms, out=np.zeros_like(vectors), where=norms > 0)
-        scores = vectors @ self.embeddings[rows].T if rows.size < len(self) else vectors @ self.embeddings.T
+        scores = similarities(vectors, self.embeddings[rows] if rows.size < len(self) else self.embeddings)
         return [[self._hit(rows[i], score_row[i]) for i in top_k(score_row, k)] for score_row in scores]
 
     def _rows(self, level: str | None, kind: str | None) -> np.ndarray:
@@ -146,6 +149,15 @@ class BankIndex:
         vectors = column.flatten().to_numpy().reshape(len(table), dimensions)
         entries = table.select(list(ENTRY_COLUMNS)).to_pylist()
         return cls(entries, vectors, info["encoder"])
+
+
+def similarities(queries: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """(q, n) dot products of unit queries with unit rows."""
+    if queries.shape[0] <= _FEW_QUERIES:
+        # Not BLAS: OpenBLAS worker threads spin after a call and starve the text encoder's torch threads
+        # on a small machine (measured 7 ms -> 45 ms per query on 2 cores); a plain loop is ~0.6 ms at 10k.
+        return np.einsum("qd,nd->qn", queries, matrix)
+    return queries @ matrix.T
 
 
 def top_k(scores: np.ndarray, k: int) -> np.ndarray:
