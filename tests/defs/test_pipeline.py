@@ -15,6 +15,7 @@ from vlmimic_pipeline.evaluation.tracking import read_runs
 from vlmimic_pipeline.io.artifacts import load_bundle
 from vlmimic_pipeline.io.ingest import video_partition_key
 from vlmimic_pipeline.io.masks import read_mask_video
+from vlmimic_pipeline.io.records import bank_from_bundle
 from vlmimic_pipeline.sim.recorder import record
 
 
@@ -94,6 +95,17 @@ def test_knowledge_bank_holds_both_tasks(pipeline):
     bank = bundle(pipeline, "knowledge_bank").doc
     assert sorted(e["task"] for e in bank["high_level"]) == ["open the drawer", "put the block on the plate"]
     assert set(bank["grasp"]) == {"grasp the block", "grasp the drawer"}
+    assert {"block", "plate", "cabinet", "drawer"} <= set(bank["object_descriptors"])
+
+
+def test_bank_retrieves_by_paraphrase_and_by_object_image(pipeline):
+    bank = bank_from_bundle(bundle(pipeline, "knowledge_bank"))
+    assert bank.index.encoder == "minilm"
+    assert bank.retrieve_tasks("slide the drawer out")[0]["task"] == "open the drawer"
+    assert bank.retrieve_tasks("set the cube onto the dish")[0]["task"] == "put the block on the plate"
+    # a vague description, disambiguated by what the object looks like
+    block = bank.object_descriptors["block"]
+    assert bank.entry_object(bank.retrieve_low_level("grasp it", block, k=1)[0][0]) == "block"
 
 
 def test_evaluation_rows_and_mlflow_runs(pipeline):

@@ -6,14 +6,14 @@ import pandas as pd
 from vlmimic_pipeline.defs.common import ConstraintLearningConfig
 from vlmimic_pipeline.defs.resources import ReasonerResource
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
-from vlmimic_pipeline.io.records import bank_from_bundle, bank_index_table
+from vlmimic_pipeline.io.records import bank_from_bundle, bank_index_table, object_descriptors
 from vlmimic_pipeline.skills.bank import KnowledgeBank, VideoKnowledge, build_knowledge_bank
 from vlmimic_pipeline.skills.constraints import GraspConstraint, ManipulationConstraintRecord
 
 ALL_VIDEOS = dg.AllPartitionMapping()
 
 
-def video_knowledge(key: str, task, steps, grasps, manipulations) -> VideoKnowledge:
+def video_knowledge(key: str, task, steps, grasps, manipulations, frames, segments) -> VideoKnowledge:
     """What one video's artifacts contribute to the bank."""
     grasp_items = [(c.object, c.description, d) for c in map(GraspConstraint.from_dict, grasps.doc["constraints"])
                    for d in c.demos]
@@ -21,7 +21,8 @@ def video_knowledge(key: str, task, steps, grasps, manipulations) -> VideoKnowle
                           for r in map(ManipulationConstraintRecord.from_dict, manipulations.doc["constraints"])
                           for d in r.demos]
     step_rows = steps.tables["subtasks"][["description", "phase", "master", "slave"]].to_dict("records")
-    return VideoKnowledge(key, task.doc["instruction"], step_rows, grasp_items, manipulation_items)
+    return VideoKnowledge(key, task.doc["instruction"], step_rows, grasp_items, manipulation_items,
+                          object_descriptors(frames, segments))
 
 
 def bank_entries(bank: KnowledgeBank) -> pd.DataFrame:
@@ -34,15 +35,16 @@ def bank_entries(bank: KnowledgeBank) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["level", "key", "kind", "semantic", "demos"])
 
 
-@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-3",
+@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-4",
           ins={name: dg.AssetIn(partition_mapping=ALL_VIDEOS)
-               for name in ("task_recognition", "subtasks", "grasp_constraints", "manipulation_constraints")})
-def knowledge_bank(task_recognition, subtasks, grasp_constraints, manipulation_constraints,
+               for name in ("keyframes", "task_recognition", "video_segments", "subtasks", "grasp_constraints",
+                            "manipulation_constraints")})
+def knowledge_bank(keyframes, task_recognition, video_segments, subtasks, grasp_constraints, manipulation_constraints,
                    reasoner: ReasonerResource, config: ConstraintLearningConfig) -> dg.Output:
     """High-level task knowledge and low-level constraints learned over all demos, with text embeddings."""
-    keys = sorted(set(task_recognition) & set(subtasks) & set(grasp_constraints) & set(manipulation_constraints))
-    knowledge = [video_knowledge(k, task_recognition[k], subtasks[k], grasp_constraints[k],
-                                 manipulation_constraints[k]) for k in keys]
+    inputs = (task_recognition, subtasks, grasp_constraints, manipulation_constraints, keyframes, video_segments)
+    keys = sorted(set.intersection(*(set(i) for i in inputs)))
+    knowledge = [video_knowledge(k, *(i[k] for i in inputs)) for k in keys]
     bank = build_knowledge_bank(knowledge, reasoner.get(), config.learning())
     entries = bank_entries(bank)
     bundle = ArtifactBundle(tables={"entries": entries, "index": bank_index_table(bank)}, files=dict(bank.pictures),

@@ -68,3 +68,19 @@ def bank_from_bundle(bundle: ArtifactBundle):
     index = BankIndex(table[["key", "level", "kind", "text"]].to_dict("records"),
                       np.stack([np.asarray(e, np.float32) for e in table["embedding"]]), bundle.doc["encoder"])
     return KnowledgeBank.from_doc(bundle.doc, index)
+
+
+def object_descriptors(keyframes: ArtifactBundle, segments: ArtifactBundle) -> dict[str, list[float]]:
+    """Image descriptor of each object as the first keyframe shows it (colour and shape of its mask)."""
+    import cv2
+
+    from vlmimic_pipeline.io.masks import read_mask_video
+    from vlmimic_pipeline.perception.segmentation import HAND_LABELS
+    from vlmimic_pipeline.skills.retrieval import describe_image
+
+    first = keyframes.tables["keyframes"].iloc[0]
+    rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(first["jpeg"], np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    masks, labels = read_mask_video(segments.file_path("masks.mcap"))
+    mask = masks[int(first["frame"])]
+    return {label: describe_image(rgb, mask == instance).round(6).tolist() for instance, label in labels.items()
+            if label not in HAND_LABELS and (mask == instance).any()}

@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from vlmimic_pipeline.skills.constraints import (
     GraspConstraint, GraspDemo, LearningConfig, ManipulationConstraintRecord, ManipulationDemo,
     learn_grasp_constraints, learn_manipulation_constraints)
@@ -20,6 +22,7 @@ class VideoKnowledge:
     steps: list[dict]                                   # description, phase, master, slave (in order)
     grasps: list[tuple[str, str, GraspDemo]]            # (object, description, demo)
     manipulations: list[tuple[str, str, str, ManipulationDemo]]   # (slave, master, description, demo)
+    object_descriptors: dict[str, list[float]] = field(default_factory=dict)   # label -> image descriptor
 
 
 @dataclass
@@ -29,6 +32,7 @@ class KnowledgeBank:
     manipulation: dict[str, ManipulationConstraintRecord] = field(default_factory=dict)
     pictures: dict[str, bytes] = field(default_factory=dict)
     index: BankIndex | None = None           # text embeddings of every entry, for retrieval
+    object_descriptors: dict[str, list[float]] = field(default_factory=dict)   # label -> mean image descriptor
 
     def build_index(self, encoder: str = DEFAULT_ENCODER) -> BankIndex:
         rows = [{"key": e["task"], "level": "high", "kind": "task", "text": e["task"]} for e in self.high_level]
@@ -44,8 +48,29 @@ class KnowledgeBank:
         hits = index.search(instruction, k=len(by_task), level="high")
         return [{**by_task[hit.key], "similarity": float(hit.score)} for hit in hits]
 
+    def entry_object(self, key: str) -> str | None:
+        """The object a low-level entry is about: the grasped object, or the manipulated slave."""
+        if key in self.grasp:
+            return self.grasp[key].object
+        return self.manipulation[key].slave if key in self.manipulation else None
+
+    def retrieve_low_level(self, description: str, descriptor=None, k: int = 3,
+                           image_weight: float = 0.5) -> list[tuple[str, str, float]]:
+        """(key, kind, score) of the low-level entries best matching a subtask description and, when
+        given, the image descriptor of the object in view (object image + description, as in the paper)."""
+        index = self.index or self.build_index()
+        hits = index.search(description, k=len(index), level="low")
+        scored = []
+        for hit in hits:
+            score = float(hit.score)
+            stored = self.object_descriptors.get(self.entry_object(hit.key) or "")
+            if descriptor is not None and stored is not None:
+                score = (1 - image_weight) * score + image_weight * float(np.dot(descriptor, stored))
+            scored.append((hit.key, hit.kind, score))
+        return sorted(scored, key=lambda item: -item[2])[:k]
+
     def to_doc(self) -> dict:
-        return {"high_level": self.high_level,
+        return {"high_level": self.high_level, "object_descriptors": self.object_descriptors,
                 "grasp": {k: v.as_dict() for k, v in self.grasp.items()},
                 "manipulation": {k: v.as_dict() for k, v in self.manipulation.items()},
                 "encoder": self.index.encoder if self.index else None}
@@ -54,7 +79,7 @@ class KnowledgeBank:
     def from_doc(cls, doc: dict, index: BankIndex | None = None) -> "KnowledgeBank":
         return cls(doc["high_level"], {k: GraspConstraint.from_dict(v) for k, v in doc["grasp"].items()},
                    {k: ManipulationConstraintRecord.from_dict(v) for k, v in doc["manipulation"].items()},
-                   index=index)
+                   index=index, object_descriptors=doc.get("object_descriptors", {}))
 
 
 def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: LearningConfig = LearningConfig(),
@@ -82,4 +107,18 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: Learnin
         bank.manipulation[record.description] = record
         bank.pictures[f"manipulation/{record.description}.png"] = picture
     bank.build_index(encoder)
+    bank.object_descriptors = mean_descriptors(videos)
     return bank
+
+
+def mean_descriptors(videos: list[VideoKnowledge]) -> dict[str, list[float]]:
+    """Per object label, the normalised mean of its image descriptors over the videos showing it."""
+    by_label: dict[str, list] = defaultdict(list)
+    for video in videos:
+        for label, descriptor in video.object_descriptors.items():
+            by_label[label].append(descriptor)
+    out = {}
+    for label, descriptors in sorted(by_label.items()):
+        mean = np.mean(descriptors, axis=0)
+        out[label] = (mean / (np.linalg.norm(mean) or 1.0)).round(6).tolist()
+    return out
