@@ -1,7 +1,8 @@
 # Embedded default instance: SQLite storage under dagster_home/, a bounded run queue, retries.
 storage:
   sqlite:
-    base_dir: storage
+    base_dir:
+      env: DAGSTER_HOME     # absolute, so the databases land here whatever the working directory
 run_coordinator:
   module: dagster.core.run_coordinator
   class: QueuedRunCoordinator
