@@ -10,17 +10,11 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
+from timing import best_of  # noqa: E402  (bench/ is on sys.path when a script runs)
 
-def best_of(repeat: int, fn):
-    times, result = [], None
-    for _ in range(repeat):
-        started = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - started)
-    return min(times), result
+
 
 
 def main() -> None:
