@@ -14,7 +14,7 @@ from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.sim.tasks import get_task
 
 
-@dg.asset(partitions_def=scenarios, group_name="adaptation", kinds={"json", "pybullet"},
+@dg.asset(automation_condition=dg.AutomationCondition.eager(), partitions_def=scenarios, group_name="adaptation", kinds={"json", "pybullet"},
           code_version=f"adapted-skills-1+{HighLevelPlan.template_version()}")
 def adapted_skills(context: dg.AssetExecutionContext, knowledge_bank, reasoner: ReasonerResource,
                    perception: PerceptionResource, evaluation: EvaluationSettings) -> dg.Output:
