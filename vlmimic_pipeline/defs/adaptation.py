@@ -14,7 +14,8 @@ from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.sim.tasks import get_task
 
 
-@dg.asset(automation_condition=dg.AutomationCondition.eager(), partitions_def=scenarios, group_name="adaptation", kinds={"json", "pybullet"},
+@dg.asset(partitions_def=scenarios, group_name="adaptation", kinds={"json", "pybullet"},
+          automation_condition=dg.AutomationCondition.eager(),
           code_version=f"adapted-skills-1+{HighLevelPlan.template_version()}")
 def adapted_skills(context: dg.AssetExecutionContext, knowledge_bank, reasoner: ReasonerResource,
                    perception: PerceptionResource, evaluation: EvaluationSettings) -> dg.Output:

@@ -26,8 +26,9 @@ def video_knowledge(key: str, task, steps, grasps, manipulations, frames, segmen
 
 
 def bank_entries(bank: KnowledgeBank) -> pd.DataFrame:
-    rows = [{"level": "high", "key": e["task"], "kind": "task", "semantic": " -> ".join(s["description"] for s in e["steps"]),
-             "demos": len(e["videos"])} for e in bank.high_level]
+    rows = [{"level": "high", "key": e["task"], "kind": "task",
+             "semantic": " -> ".join(s["description"] for s in e["steps"]), "demos": len(e["videos"])}
+            for e in bank.high_level]
     rows += [{"level": "low", "key": k, "kind": "grasp", "semantic": c.semantic, "demos": len(c.demos)}
              for k, c in bank.grasp.items()]
     rows += [{"level": "low", "key": k, "kind": m.family, "semantic": m.semantic, "demos": len(m.demos)}
@@ -52,7 +53,8 @@ def knowledge_bank(keyframes, task_recognition, video_segments, subtasks, grasp_
     return dg.Output(bundle, metadata={"videos": len(keys), "upstream_partitions": len(keys), "encoder": bank.index.encoder,
                                        "tasks": len(bank.high_level),
                                        "low_level_entries": len(bank.grasp) + len(bank.manipulation),
-                                       "entries": dg.MetadataValue.json(entries.drop(columns="semantic").to_dict("records"))})
+                                       "entries": dg.MetadataValue.json(
+                                           entries.drop(columns="semantic").to_dict("records"))})
 
 
 @dg.asset_check(asset=knowledge_bank)

@@ -130,7 +130,8 @@ class GraphRunner:
         return True
 
     def run_all(self, video_keys: list[str], variant: str = "default") -> RunSummary:
-        self.instance.add_dynamic_partitions(videos.name, [k for k in video_keys if not self.instance.has_dynamic_partition(videos.name, k)])
+        missing = [k for k in video_keys if not self.instance.has_dynamic_partition(videos.name, k)]
+        self.instance.add_dynamic_partitions(videos.name, missing)
         for index, key in enumerate(video_keys):
             self.materialise(list(VIDEO_ASSETS), key, f"video {index + 1}/{len(video_keys)} {key}")
         self.materialise(["knowledge_bank"], None, "knowledge bank")

@@ -25,7 +25,8 @@ with warnings.catch_warnings():
     ONE_SCENARIO = dg.MultiToSingleDimensionPartitionMapping(partition_dimension_name="scenario")
 
 
-@dg.asset(automation_condition=dg.AutomationCondition.eager(), partitions_def=evaluations, group_name="sim_evaluation", kinds={"pybullet", "ompl", "mlflow"},
+@dg.asset(partitions_def=evaluations, group_name="sim_evaluation", kinds={"pybullet", "ompl", "mlflow"},
+          automation_condition=dg.AutomationCondition.eager(),
           code_version=SIM_EVALUATION_VERSION,
           ins={"adapted_skills": dg.AssetIn(partition_mapping=ONE_SCENARIO)})
 def sim_evaluation(context: dg.AssetExecutionContext, adapted_skills, evaluation: EvaluationSettings,
@@ -61,7 +62,8 @@ def every_trial_recorded(sim_evaluation, evaluation: EvaluationSettings) -> dg.A
                                          "failures_without_reason": unexplained})
 
 
-@dg.asset(automation_condition=dg.AutomationCondition.eager(), group_name="sim_evaluation", kinds={"html", "mlflow"}, code_version="evaluation-report-1",
+@dg.asset(group_name="sim_evaluation", kinds={"html", "mlflow"}, code_version="evaluation-report-1",
+          automation_condition=dg.AutomationCondition.eager(),
           ins={"sim_evaluation": dg.AssetIn(partition_mapping=dg.AllPartitionMapping())})
 def evaluation_report(context: dg.AssetExecutionContext, sim_evaluation, tracker: MlflowTracker) -> dg.Output:
     """HTML and Markdown report with the per-task success tables and plots, logged to MLflow."""
