@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 
 import dagster as dg
 import pytest
 from distributed import Client, LocalCluster
 
-from tests.defs.dask_definitions import reconstructable_dask_job
+from tests.defs.dask_definitions import run_partition_on_dask
 
 from vlmimic_pipeline.defs.io_managers import BundleIOManager
 from vlmimic_pipeline.defs.runner import QUIET, VIDEO_ASSETS
@@ -45,31 +46,31 @@ def most_steps_running_at_once(intervals: list[tuple[float, float]]) -> int:
 def dask_runs(tiny_demos, tmp_path_factory):
     root = tmp_path_factory.mktemp("dask")
     artifacts = str(root / "artifacts")
+    (root / "dagster_home").mkdir()
     keys = {task: video_partition_key(path) for task, path in tiny_demos.items()}
-    job = reconstructable_dask_job(artifacts, sorted({str(p.parent) for p in tiny_demos.values()}))
+    roots = sorted({str(p.parent) for p in tiny_demos.values()})
     with dg.instance_for_test(temp_dir=str(root / "dagster_home")) as instance, \
             LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                          dashboard_address=None) as cluster, Client(cluster) as client:
         worker_pids = set(client.run(os.getpid).values())
         instance.add_dynamic_partitions("videos", list(keys.values()))
-        run_config = {"execution": {"config": {"cluster": {"existing": {"address": cluster.scheduler_address}}}},
-                      **QUIET}
-
-        def run(partition: str) -> dg.JobExecutionResult:
-            # one run per partition (a bundle holds one partition); each run orchestrates from its own thread
-            with dg.DagsterInstance.from_ref(instance.get_ref()) as own_instance:
-                return dg.execute_job(job, own_instance, run_config=run_config,
-                                      tags={"dagster/partition": partition})
-
-        with ThreadPoolExecutor(max_workers=len(keys)) as pool:
-            results = dict(zip(keys, pool.map(run, keys.values())))
-        yield {"instance": instance, "keys": keys, "results": results, "worker_pids": worker_pids,
+        # one run per partition (a bundle holds one partition), each orchestrated from its own process,
+        # as a run launcher would; the steps of both go to the same two workers
+        with ProcessPoolExecutor(max_workers=len(keys), mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {task: pool.submit(run_partition_on_dask, instance.get_ref(), artifacts, roots,
+                                         cluster.scheduler_address, key, QUIET) for task, key in keys.items()}
+            runs = {task: future.result(timeout=240) for task, future in futures.items()}
+        yield {"instance": instance, "keys": keys, "runs": runs, "worker_pids": worker_pids,
                "store": BundleIOManager(root=artifacts),
-               "steps": {task: step_intervals(instance, r.run_id) for task, r in results.items()}}
+               "steps": {task: step_intervals(instance, run_id) for task, (run_id, _) in runs.items()}}
 
 
 def test_both_runs_succeed_with_every_step_on_a_dask_worker(dask_runs):
-    assert {task: r.success for task, r in dask_runs["results"].items()} == {task: True for task in dask_runs["keys"]}
+    assert {task: ok for task, (_, ok) in dask_runs["runs"].items()} == {task: True for task in dask_runs["keys"]}
+    first, second = dask_runs["steps"].values()
+    # both runs executed the whole plan (every asset and its checks), each step to its end
+    assert set(first) == set(second) and set(first) > set(VIDEO_ASSETS)
+    assert all("end" in step for steps in (first, second) for step in steps.values())
     pids = {step["pid"] for steps in dask_runs["steps"].values() for step in steps.values()}
     assert os.getpid() not in pids and pids == dask_runs["worker_pids"] and len(pids) == 2
 
@@ -85,7 +86,7 @@ def test_the_two_partitions_ran_in_parallel(dask_runs):
 
 @pytest.mark.parametrize("task", ["put_block_on_plate", "open_drawer"])
 def test_every_per_video_asset_materialised(dask_runs, task):
-    instance, key, run_id = dask_runs["instance"], dask_runs["keys"][task], dask_runs["results"][task].run_id
+    instance, key, run_id = dask_runs["instance"], dask_runs["keys"][task], dask_runs["runs"][task][0]
     materialised = {(e.dagster_event.asset_key.to_user_string(), e.dagster_event.partition)
                     for e in instance.all_logs(run_id, of_type=dg.DagsterEventType.ASSET_MATERIALIZATION)}
     assert materialised == {(asset, key) for asset in VIDEO_ASSETS}
