@@ -12,6 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from vlmimic_pipeline.perception.pointcloud import backproject_world
+from vlmimic_pipeline.registry import Registry
 
 HAND_LABELS = ("gripper", "hand")
 IGNORED_LABELS = ("robot",)
@@ -24,21 +25,12 @@ class Segmenter(Protocol):
     def masks(self, frame, labels: dict[int, str]) -> dict[str, np.ndarray]: ...
 
 
-SEGMENTERS: dict[str, type] = {}
-
-
-def register_segmenter(name: str):
-    def add(cls):
-        cls.name = name
-        SEGMENTERS[name] = cls
-        return cls
-    return add
+SEGMENTERS = Registry("segmenter")
+register_segmenter = SEGMENTERS.register
 
 
 def make_segmenter(name: str, **config) -> Segmenter:
-    if name not in SEGMENTERS:
-        raise ValueError(f"unknown segmenter {name!r}; known: {', '.join(sorted(SEGMENTERS))}")
-    return SEGMENTERS[name](**config)
+    return SEGMENTERS.make(name, **config)
 
 
 @register_segmenter("instances")

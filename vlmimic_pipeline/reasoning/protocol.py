@@ -7,6 +7,7 @@ from typing import Protocol, runtime_checkable
 from pydantic import BaseModel
 
 from vlmimic_pipeline.reasoning.queries import Query
+from vlmimic_pipeline.registry import Registry
 
 
 @runtime_checkable
@@ -17,15 +18,8 @@ class Reasoner(Protocol):
     def answer(self, query: Query) -> BaseModel: ...
 
 
-REASONERS: dict[str, type] = {}
-
-
-def register_reasoner(name: str):
-    def add(cls):
-        cls.name = name
-        REASONERS[name] = cls
-        return cls
-    return add
+REASONERS = Registry("reasoner")
+register_reasoner = REASONERS.register
 
 
 def make_reasoner(name: str, **config) -> Reasoner:
@@ -33,9 +27,7 @@ def make_reasoner(name: str, **config) -> Reasoner:
     from vlmimic_pipeline.reasoning import geometric  # noqa: F401
     from vlmimic_pipeline.reasoning import openai_backend  # noqa: F401  (standard library only)
 
-    if name not in REASONERS:
-        raise ValueError(f"unknown reasoner {name!r}; known: {', '.join(sorted(REASONERS))}")
-    return REASONERS[name](**config)
+    return REASONERS.make(name, **config)
 
 
 def describe_reasoner(reasoner: Reasoner) -> str:
