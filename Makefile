@@ -13,6 +13,8 @@ export DO_NOT_TRACK := 1
 $(STAMP): pyproject.toml
 	@# the sandbox's seccomp filter needs the system's libseccomp (present on Debian; installed if missing)
 	@ldconfig -p | grep -q libseccomp.so.2 || (apt-get update -qq && apt-get install -y -qq libseccomp2)
+	@# the UI test drives Debian's chromium (Playwright never downloads a browser here)
+	@test -x /usr/bin/chromium || (apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
