@@ -263,17 +263,33 @@ def cmd_report(args) -> None:
 
 
 def cmd_ui(args) -> None:
+    import signal
     import subprocess
 
     env = {**os.environ, "DAGSTER_HOME": str(DAGSTER_HOME)}
-    mlflow = subprocess.Popen([sys.executable, "-m", "mlflow", "ui", "--host", "127.0.0.1", "--port", "5000",
-                               "--backend-store-uri", f"sqlite:///{DAGSTER_HOME / 'mlflow.db'}"], env=env)
-    progress("MLflow UI on http://127.0.0.1:5000 ; Dagster UI on http://127.0.0.1:3000")
+    # each server in a process group of its own, so stopping it stops its children (webserver, daemon) too
+    servers = [
+        subprocess.Popen([sys.executable, "-m", "mlflow", "ui", "--host", "127.0.0.1", "--port", "5000",
+                          "--backend-store-uri", f"sqlite:///{DAGSTER_HOME / 'mlflow.db'}"],
+                         env=env, start_new_session=True),
+        subprocess.Popen([sys.executable, "-m", "dagster", "dev", "-h", "127.0.0.1", "-p", "3000",
+                          "-w", str(Path(__file__).resolve().parents[1] / "workspace.yaml")],
+                         env=env, start_new_session=True),
+    ]
+    progress("MLflow UI on http://127.0.0.1:5000 ; Dagster UI on http://127.0.0.1:3000 (Ctrl-C stops both)")
     try:
-        subprocess.run([sys.executable, "-m", "dagster", "dev", "-h", "127.0.0.1", "-p", "3000",
-                        "-w", str(Path(__file__).resolve().parents[1] / "workspace.yaml")], env=env, check=False)
+        servers[1].wait()
+    except KeyboardInterrupt:
+        pass
     finally:
-        mlflow.terminate()
+        for server in servers:
+            if server.poll() is None:
+                os.killpg(server.pid, signal.SIGINT)
+        for server in servers:
+            try:
+                server.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(server.pid, signal.SIGKILL)
 
 
 def parser() -> argparse.ArgumentParser:
