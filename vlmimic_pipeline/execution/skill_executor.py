@@ -74,12 +74,6 @@ def slave_trajectory(code: str, slave: ObjectProperties, master: ObjectPropertie
     return [pose_to_matrix(p) for p in run_trajectory_code(code, props)]
 
 
-def end_effector_trajectory(code: str, slave: ObjectProperties, master: ObjectProperties,
-                            T_slave_tcp: np.ndarray) -> list[np.ndarray]:
-    """Run the trajectory code (sandboxed) for this scene; map slave-in-master poses to TCP poses."""
-    return _tcp_poses(slave_trajectory(code, slave, master), master, T_slave_tcp)
-
-
 def _tcp_poses(slave_in_master: list[np.ndarray], master: ObjectProperties,
                T_slave_tcp: np.ndarray) -> list[np.ndarray]:
     return [matrix_to_pose(master.T_world_object @ T @ T_slave_tcp) for T in slave_in_master]

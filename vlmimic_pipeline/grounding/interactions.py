@@ -11,7 +11,8 @@ from pydantic import BaseModel
 from vlmimic_pipeline.geometry import interpolate_poses, invert, matrix_to_pose, pose_to_matrix
 from vlmimic_pipeline.grounding.observation import VideoObservation
 from vlmimic_pipeline.perception.objects import (
-    ObjectProperties, convex_hull_mesh, estimate_properties, model_points_in_object, track_object)
+    ObjectProperties, convex_hull_mesh, estimate_properties, model_points_in_object, relative_pose,
+    track_object)
 
 class InteractionConfig(BaseModel):
     keypoints: int = 10                  # V_k per trajectory
@@ -84,7 +85,7 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
                 slave_track[i] = pose_to_matrix(hand[start + i]) @ invert(T_slave_tcp)
         in_slave = [(invert(slave_track[i - start]) @ pose_to_matrix(hand[i]))[:3, 3]
                     for i in range(start, end + 1) if hand[i] is not None]
-        relative = np.array([matrix_to_pose(invert(m) @ s) for m, s in zip(master_track, slave_track)])
+        relative = np.array([matrix_to_pose(relative_pose(m, s)) for m, s in zip(master_track, slave_track)])
         slave_props.T_world_object = slave_track[0]
         master_props.T_world_object = master_track[0]
         interactions.append(Interaction(

@@ -11,6 +11,7 @@ import os
 import shutil
 import tempfile
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
@@ -49,36 +50,36 @@ def _replace_into(temp: Path, path: Path) -> Path:
     return path
 
 
-def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write `data` to `path` atomically (temp in the same folder, fsync, os.replace, fsync folder)."""
-    path = Path(path)
+@contextmanager
+def atomic_stream(path: Path):
+    """A binary stream to a temp sibling of ``path``; on success fsynced and moved into place, else removed."""
     path.parent.mkdir(parents=True, exist_ok=True)
     temp = _temp_sibling(path)
     try:
         with open(temp, "wb") as stream:
-            stream.write(data)
+            yield stream
             stream.flush()
             os.fsync(stream.fileno())
-        return _replace_into(temp, path)
+        _replace_into(temp, path)
     except BaseException:
         temp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path, data: bytes) -> Path:
+    """Write `data` to `path` atomically (temp in the same folder, fsync, os.replace, fsync folder)."""
+    path = Path(path)
+    with atomic_stream(path) as stream:
+        stream.write(data)
+    return path
 
 
 def atomic_copy(src, dst) -> Path:
     """Copy a file to `dst` atomically."""
     src, dst = Path(src), Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    temp = _temp_sibling(dst)
-    try:
-        with open(src, "rb") as source, open(temp, "wb") as target:
-            shutil.copyfileobj(source, target, 1 << 20)
-            target.flush()
-            os.fsync(target.fileno())
-        return _replace_into(temp, dst)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
+    with open(src, "rb") as source, atomic_stream(dst) as target:
+        shutil.copyfileobj(source, target, 1 << 20)
+    return dst
 
 
 def to_arrow(table: pa.Table | pd.DataFrame, schema: pa.Schema | None = None) -> pa.Table:
@@ -107,16 +108,9 @@ def atomic_write_parquet(table: pa.Table | pd.DataFrame, path, schema: pa.Schema
     """Write a Parquet file atomically; with `schema`, the table must have exactly its columns."""
     path = Path(path)
     arrow = to_arrow(table, schema)  # convert first: a table that fails to serialise leaves no trace
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temp = _temp_sibling(path)
-    try:
-        pq.write_table(arrow, temp)
-        with open(temp, "rb+") as stream:
-            os.fsync(stream.fileno())
-        return _replace_into(temp, path)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
+    with atomic_stream(path) as stream:
+        pq.write_table(arrow, stream)
+    return path
 
 
 def read_parquet(path) -> pd.DataFrame:

@@ -32,7 +32,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from vlmimic_pipeline.geometry import matrix_to_pose, pose_to_matrix
-from vlmimic_pipeline.io.artifacts import fsync_dir
+from vlmimic_pipeline.io.artifacts import atomic_stream, fsync_dir
 
 TOPIC_COLOR = "/camera/color"
 TOPIC_DEPTH = "/camera/depth"
@@ -674,43 +674,32 @@ def read_ground_truth(path) -> dict | None:
 def copy_without_ground_truth(src, dst) -> None:
     """Copy every schema, channel, message, attachment and metadata record except `ground_truth`."""
     src, dst = Path(src), Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, temp_name = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
-    temp_path = Path(temp_name)
-    try:
-        with os.fdopen(fd, "wb") as out, open(src, "rb") as stream:
-            try:
-                reader = _open_reader(stream)
-                writer = McapWriter(out, compression=CompressionType.ZSTD, enable_crcs=True)
-                header = reader.get_header()
-                writer.start(profile=header.profile, library=header.library)
-                schema_ids: dict[int, int] = {}
-                channel_ids: dict[int, int] = {}
-                for schema, channel, message in reader.iter_messages(log_time_order=False):
-                    if channel.id not in channel_ids:
-                        schema_id = 0
-                        if schema is not None:
-                            if schema.id not in schema_ids:
-                                schema_ids[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
-                            schema_id = schema_ids[schema.id]
-                        channel_ids[channel.id] = writer.register_channel(
-                            channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
-                        )
-                    writer.add_message(channel_ids[channel.id], message.log_time, message.data,
-                                       message.publish_time, message.sequence)
-                for record in reader.iter_metadata():
-                    if record.name != METADATA_GROUND_TRUTH:
-                        writer.add_metadata(record.name, dict(record.metadata))
-                for attachment in reader.iter_attachments():
-                    writer.add_attachment(attachment.create_time, attachment.log_time, attachment.name,
-                                          attachment.media_type, attachment.data)
-                writer.finish()
-            except Exception as error:
-                raise VideoFormatError(src, f"cannot copy ({type(error).__name__}: {error})") from error
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(temp_path, dst)
-        fsync_dir(dst.parent)
-    except BaseException:
-        temp_path.unlink(missing_ok=True)
-        raise
+    with atomic_stream(dst) as out, open(src, "rb") as stream:
+        try:
+            reader = _open_reader(stream)
+            writer = McapWriter(out, compression=CompressionType.ZSTD, enable_crcs=True)
+            header = reader.get_header()
+            writer.start(profile=header.profile, library=header.library)
+            schema_ids: dict[int, int] = {}
+            channel_ids: dict[int, int] = {}
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                if channel.id not in channel_ids:
+                    schema_id = 0
+                    if schema is not None:
+                        if schema.id not in schema_ids:
+                            schema_ids[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+                        schema_id = schema_ids[schema.id]
+                    channel_ids[channel.id] = writer.register_channel(
+                        channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
+                    )
+                writer.add_message(channel_ids[channel.id], message.log_time, message.data,
+                                   message.publish_time, message.sequence)
+            for record in reader.iter_metadata():
+                if record.name != METADATA_GROUND_TRUTH:
+                    writer.add_metadata(record.name, dict(record.metadata))
+            for attachment in reader.iter_attachments():
+                writer.add_attachment(attachment.create_time, attachment.log_time, attachment.name,
+                                      attachment.media_type, attachment.data)
+            writer.finish()
+        except Exception as error:
+            raise VideoFormatError(src, f"cannot copy ({type(error).__name__}: {error})") from error
