@@ -57,11 +57,12 @@ def build_episode_world(task_id: str, env: str, seed: int, object_pool=None):
     """World, scene, Panda and camera of one evaluation episode (the robot at its home pose)."""
     from vlmimic_pipeline.sim.camera import Camera
     from vlmimic_pipeline.sim.panda import Panda
-    from vlmimic_pipeline.sim.tasks import get_task
+    from vlmimic_pipeline.sim.tasks import build_scene, get_task
     from vlmimic_pipeline.sim.world import World
 
     world = World()
-    scene = get_task(task_id).build(world, np.random.default_rng(seed), env, object_pool=object_pool)
+    scene = build_scene(get_task(task_id), world, np.random.default_rng(seed), env, seed=seed,
+                        object_pool=object_pool)
     panda = Panda(world.client)
     panda.reset()
     world.set_instance(panda.body, "robot")
@@ -91,7 +92,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 object_pool=None) -> EpisodeResult:
     from vlmimic_pipeline.execution.controller import Controller
     from vlmimic_pipeline.execution.planner import JointSpacePlanner
-    from vlmimic_pipeline.sim.tasks import get_task
+    from vlmimic_pipeline.sim.tasks import build_scene, get_task
 
     task = get_task(task_id)
     rng = np.random.default_rng([seed, 1])     # the executor's own stream; the scene uses `seed`

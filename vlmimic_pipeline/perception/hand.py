@@ -7,9 +7,13 @@ finger pads, placed at the hand pose and opening. With `/hand/pose` this is priv
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from typing import Protocol
+
 import numpy as np
 
 from vlmimic_pipeline.geometry import pose_to_matrix, transform_points
+from vlmimic_pipeline.registry import Registry
 
 # the inner faces of a parallel-jaw gripper in its TCP frame (+z approach, +y closing axis)
 PAD_HALF_WIDTH_M = 0.01
@@ -29,3 +33,53 @@ def hand_model_points(hand_pose7, aperture_m: float | None, default_aperture_m: 
     """World-frame finger-pad points of the gripper at ``hand_pose7``."""
     opening = default_aperture_m if aperture_m is None or not np.isfinite(aperture_m) else aperture_m
     return transform_points(pose_to_matrix(hand_pose7), finger_pad_points(opening))
+
+
+# -- hand trackers: where the hand's pose comes from, selected by name ------------------------------
+
+@dataclass
+class HandEstimate:
+    """The demonstrator's hand in one frame, as a parallel gripper.
+
+    ``pose7`` is the TCP pose in the world frame (+z approach, +y closing axis), ``aperture_m`` the
+    opening; ``mask`` (H, W bool) the hand's pixels when the tracker knows them, so hand-object
+    distances can use the observed hand points; ``details`` anything tracker-specific (landmarks,
+    ICP fitness) for reports.
+    """
+
+    pose7: np.ndarray
+    aperture_m: float
+    mask: np.ndarray | None = None
+    details: dict = field(default_factory=dict)
+
+
+class HandTracker(Protocol):
+    """Estimates the hand per frame of a video; ``kind`` is "gripper" or "human" (for metadata)."""
+
+    name: str
+    privileged: bool
+    kind: str
+
+    def track(self, frames) -> list[HandEstimate | None]: ...
+
+
+HAND_TRACKERS = Registry("hand tracker")
+register_hand_tracker = HAND_TRACKERS.register
+
+
+def make_hand_tracker(name: str, **config) -> HandTracker:
+    return HAND_TRACKERS.make(name, **config)
+
+
+@register_hand_tracker("recorded")
+class RecordedHandTracker:
+    """The recording's /hand/pose and /hand/aperture channels (privileged: a simulator or mocap)."""
+
+    privileged = True
+    kind = "gripper"
+
+    def track(self, frames) -> list[HandEstimate | None]:
+        return [None if f.hand_pose is None else
+                HandEstimate(np.asarray(f.hand_pose, float),
+                             float(f.hand_aperture_m) if f.hand_aperture_m is not None else float("nan"))
+                for f in frames]

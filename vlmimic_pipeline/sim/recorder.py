@@ -9,7 +9,7 @@ import numpy as np
 
 from vlmimic_pipeline.sim.camera import Camera
 from vlmimic_pipeline.sim.demonstrator import DemoFrame, FloatingGripper, run_demonstration
-from vlmimic_pipeline.sim.tasks import Waypoint, get_task
+from vlmimic_pipeline.sim.tasks import Waypoint, build_scene, get_task
 from vlmimic_pipeline.sim.world import World
 
 GRIPPER_LABEL = "gripper"
@@ -55,8 +55,7 @@ def record(task_id: str, env: str, seed: int, out_path, *, fps: float = 15.0, wi
     T_world_camera = camera.T_world_camera
     rng = np.random.default_rng(seed)
     with World() as world:
-        scene = task.build(world, rng, env, object_pool=object_pool)
-        scene.seed = int(seed)
+        scene = build_scene(task, world, rng, env, seed=seed, object_pool=object_pool)
         gripper = FloatingGripper(world, GRIPPER_LABEL)
         waypoints = task.demonstration(scene, world, rng)
         frames: list[DemoFrame] = []
@@ -70,6 +69,7 @@ def record(task_id: str, env: str, seed: int, out_path, *, fps: float = 15.0, wi
             document = {
                 "task": task_id, "env": env, "seed": int(seed), "instruction": task.description,
                 "segments": ground_truth_segments(frames, waypoints),
+                "scene": scene.description(),
                 "objects": [{"name": label, "urdf": scene.urdfs[label],
                              "poses": [[float(v) for v in f.object_poses[label]] for f in frames]}
                             for label in scene.urdfs],

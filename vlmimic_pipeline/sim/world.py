@@ -34,6 +34,8 @@ class World:
         self._link_instances: dict[tuple[int, int], int] = {}
         self._body_instances: dict[int, int] = {}
         self._names: dict[int, tuple[dict[str, int], dict[str, int]]] = {}
+        # Every call that shaped the scene, in order: replaying it rebuilds the scene exactly.
+        self.build_log: list[dict] = []
 
     # -- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
@@ -58,6 +60,9 @@ class World:
         body = p.loadURDF(str(path), pose7[:3].tolist(), pose7[3:7].tolist(), useFixedBase=fixed,
                           globalScaling=scale, flags=p.URDF_USE_INERTIA_FROM_FILE,
                           physicsClientId=self.client)
+        self.build_log.append({"op": "load", "body": int(body), "label": label, "urdf": str(path),
+                               "pose": pose7.tolist(), "fixed": bool(fixed), "scale": float(scale),
+                               "rgba": None if rgba is None else [float(v) for v in rgba]})
         if rgba is not None:
             for link in range(-1, p.getNumJoints(body, physicsClientId=self.client)):
                 p.changeVisualShape(body, link, rgbaColor=list(rgba), physicsClientId=self.client)
@@ -68,6 +73,21 @@ class World:
                 p.setJointMotorControl2(body, joint, p.VELOCITY_CONTROL, targetVelocity=0.0,
                                         force=float(info[7]), physicsClientId=self.client)
         return body
+
+    def replay(self, build_log: list[dict]) -> dict[int, int]:
+        """Rebuild a scene from another world's ``build_log``; returns old body id -> new body id."""
+        bodies: dict[int, int] = {}
+        for op in build_log:
+            if op["op"] == "load":
+                bodies[op["body"]] = self.load_object(op["label"], op["urdf"], op["pose"], fixed=op["fixed"],
+                                                      scale=op["scale"], rgba=op["rgba"])
+            elif op["op"] == "instance":
+                self.set_instance(bodies[op["body"]], op["label"], op["links"])
+            elif op["op"] == "joint":
+                self.set_joint_position(bodies[op["body"]], op["joint"], op["position"], initial=True)
+            else:
+                raise ValueError(f"unknown scene operation {op['op']!r}")
+        return bodies
 
     def remove_object(self, body: int) -> None:
         p.removeBody(body, physicsClientId=self.client)
@@ -82,6 +102,8 @@ class World:
 
         ``links=None`` covers every link not registered separately; links may be indices or names.
         """
+        self.build_log.append({"op": "instance", "body": int(body), "label": label,
+                               "links": None if links is None else [l if isinstance(l, str) else int(l) for l in links]})
         instance = len(self._labels) + 1
         if instance > np.iinfo(np.uint16).max:
             raise ValueError("too many instances for a uint16 mask")
@@ -179,7 +201,12 @@ class World:
     def joint_position(self, body: int, joint) -> float:
         return float(p.getJointState(body, self.joint_index(body, joint), physicsClientId=self.client)[0])
 
-    def set_joint_position(self, body: int, joint, position: float, velocity: float = 0.0) -> None:
+    def set_joint_position(self, body: int, joint, position: float, velocity: float = 0.0, *,
+                           initial: bool = False) -> None:
+        """Reset a joint; ``initial=True`` marks it part of the scene's set-up (kept in ``build_log``)."""
+        if initial:
+            self.build_log.append({"op": "joint", "body": int(body), "joint": joint if isinstance(joint, str) else int(joint),
+                                   "position": float(position)})
         p.resetJointState(body, self.joint_index(body, joint), position, velocity,
                           physicsClientId=self.client)
 

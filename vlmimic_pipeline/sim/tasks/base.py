@@ -25,6 +25,51 @@ class Scene:
     parts: dict[str, tuple[int, str]] = field(default_factory=dict)   # label -> (body, link name)
     joints: dict[str, tuple[int, str]] = field(default_factory=dict)  # label -> (body, joint name)
     params: dict[str, Any] = field(default_factory=dict)
+    build_log: list[dict] = field(default_factory=list)  # the World calls that built it (see World.replay)
+
+    def description(self) -> dict:
+        """The scene as JSON-able data (objects, poses, joints, seed) that `replay_scene` rebuilds exactly."""
+        return {"task_id": self.task_id, "env": self.env, "seed": self.seed,
+                "objects": dict(self.objects), "urdfs": dict(self.urdfs),
+                "parts": {k: list(v) for k, v in self.parts.items()},
+                "joints": {k: list(v) for k, v in self.joints.items()},
+                "params": _jsonable(self.params), "build_log": list(self.build_log)}
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def build_scene(task: "Task", world: World, rng: np.random.Generator, env: str = "seen", *,
+                seed: int | None = None, object_pool=None) -> Scene:
+    """``task.build`` with the scene's seed and build log recorded, so it can be saved and replayed."""
+    start = len(world.build_log)
+    scene = task.build(world, rng, env, object_pool=object_pool)
+    scene.seed = None if seed is None else int(seed)
+    scene.build_log = [dict(op) for op in world.build_log[start:]]
+    return scene
+
+
+def replay_scene(world: World, description: dict) -> Scene:
+    """Rebuild a saved scene (`Scene.description`) in an empty world; body ids are remapped."""
+    bodies = world.replay(description["build_log"])
+    return Scene(
+        task_id=description["task_id"], env=description["env"], seed=description["seed"],
+        objects={k: bodies[int(v)] for k, v in description["objects"].items()},
+        urdfs=dict(description["urdfs"]),
+        parts={k: (bodies[int(v[0])], v[1]) for k, v in description["parts"].items()},
+        joints={k: (bodies[int(v[0])], v[1]) for k, v in description["joints"].items()},
+        params=dict(description["params"]),
+        build_log=[dict(op, body=bodies[op["body"]]) for op in description["build_log"]],
+    )
 
 
 @dataclass

@@ -41,7 +41,7 @@ class OpenDrawer(Task):
                                     fixed=True)
         world.set_instance(cabinet, "cabinet", links=[-1])
         world.set_instance(cabinet, "drawer", links=["drawer", "drawer_handle"])
-        world.set_joint_position(cabinet, "drawer_joint", 0.0)
+        world.set_joint_position(cabinet, "drawer_joint", 0.0, initial=True)
         return Scene(
             task_id=self.id, env=env, seed=None,
             objects={"cabinet": cabinet, "drawer": cabinet},
