@@ -118,7 +118,7 @@ def run_demonstration(world: World, scene: Scene, waypoints: list[Waypoint], gri
     held: str | None = None
     T_tcp_object = None
     joint_grip: tuple[float, np.ndarray, np.ndarray] | None = None   # q at grasp, TCP position, axis
-    physics = False
+    physics = scene.dynamic
     labels = list(scene.urdfs)
     for index in range(frame_count):
         t = index / fps

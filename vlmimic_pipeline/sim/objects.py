@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pybullet_data
 
 # The repository's assets/ folder: vlmimic_pipeline/sim/objects.py -> ../../assets
@@ -51,3 +52,76 @@ BLOCK_SIZE_M = 0.045
 PLATE_RADIUS_M = 0.09
 PLATE_HEIGHT_M = 0.015
 DRAWER_TRAVEL_M = 0.18
+
+
+# -- object pools: any URDF folder (e.g. the YCB models) as unseen instances and distractors -------
+
+@dataclass(frozen=True)
+class PoolObject:
+    """One URDF of an object pool; ``name`` is its folder (or file stem).
+
+    ``extents`` is the size (m) of its visual mesh along the URDF base axes, ``bounds_min`` the mesh's
+    lowest corner in the base frame: loaded at z = -bounds_min[2] it rests on the table.
+    """
+
+    name: str
+    urdf: Path
+    extents: tuple[float, float, float]
+    bounds_min: tuple[float, float, float]
+
+
+def _urdf_mesh_bounds(urdf: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the union of a single-link URDF's visual meshes (scale and origin applied)."""
+    import xml.etree.ElementTree as ElementTree
+
+    import trimesh
+
+    root = ElementTree.parse(urdf).getroot()
+    corners = []
+    for visual in root.iter("visual"):
+        mesh = visual.find("geometry/mesh")
+        if mesh is None:
+            continue
+        loaded = trimesh.load(urdf.parent / mesh.get("filename"), force="mesh")
+        scale = np.array([float(v) for v in (mesh.get("scale") or "1 1 1").split()])
+        origin = visual.find("origin")
+        offset = np.array([float(v) for v in origin.get("xyz", "0 0 0").split()]) if origin is not None else 0.0
+        corners.append(loaded.bounds * scale + offset)
+    if not corners:
+        raise ValueError(f"{urdf}: no visual mesh to measure (object pools take mesh URDFs)")
+    stacked = np.concatenate(corners)
+    return stacked.min(axis=0), stacked.max(axis=0)
+
+
+def load_object_pool(folder) -> list[PoolObject]:
+    """Every URDF under ``folder`` (``*/model.urdf`` or ``*.urdf``), sorted by name for reproducibility."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"object pool {folder} is not a directory")
+    urdfs = sorted(set(folder.glob("*/*.urdf")) | set(folder.glob("*.urdf")))
+    if not urdfs:
+        raise ValueError(f"object pool {folder} holds no URDF files (looked for */*.urdf and *.urdf)")
+    objects = []
+    for urdf in urdfs:
+        lo, hi = _urdf_mesh_bounds(urdf)
+        name = urdf.parent.name if urdf.parent != folder else urdf.stem
+        objects.append(PoolObject(name=name, urdf=urdf.resolve(), extents=tuple(float(v) for v in hi - lo),
+                                  bounds_min=tuple(float(v) for v in lo)))
+    return objects
+
+
+def pool_object_pose(obj: PoolObject, xy, yaw: float) -> list[float]:
+    """pose7 that rests ``obj`` on the table with its mesh's footprint centred at ``xy``, turned by ``yaw``."""
+    from scipy.spatial.transform import Rotation
+
+    lo, hi = np.asarray(obj.bounds_min), np.asarray(obj.bounds_min) + np.asarray(obj.extents)
+    centre = Rotation.from_euler("z", yaw).apply([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])
+    return [float(xy[0] - centre[0]), float(xy[1] - centre[1]), float(-lo[2] + 0.001),
+            *Rotation.from_euler("z", yaw).as_quat().tolist()]
+
+
+def pick_pool_objects(pool: list[PoolObject], rng, count: int, max_footprint_m: float = 0.2) -> list[PoolObject]:
+    """``count`` distinct pool objects whose footprint fits ``max_footprint_m`` (fewer if the pool is small)."""
+    fitting = [o for o in pool if max(o.extents[:2]) <= max_footprint_m]
+    order = rng.permutation(len(fitting))
+    return [fitting[i] for i in order[:count]]

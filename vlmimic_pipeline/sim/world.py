@@ -190,6 +190,14 @@ class World:
     def set_body_velocity(self, body: int, linear=(0, 0, 0), angular=(0, 0, 0)) -> None:
         p.resetBaseVelocity(body, list(linear), list(angular), physicsClientId=self.client)
 
+    def aabb(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """World axis-aligned bounds over all links of a body (PyBullet's collision AABB, with margin)."""
+        lo, hi = (np.array(v) for v in p.getAABB(body, -1, physicsClientId=self.client))
+        for link in range(p.getNumJoints(body, physicsClientId=self.client)):
+            link_lo, link_hi = p.getAABB(body, link, physicsClientId=self.client)
+            lo, hi = np.minimum(lo, link_lo), np.maximum(hi, link_hi)
+        return lo, hi
+
     def link_pose(self, body: int, link) -> np.ndarray:
         """World pose of a link's URDF frame (not its centre of mass); link -1 is the base."""
         index = self.link_index(body, link)

@@ -25,6 +25,7 @@ class Scene:
     parts: dict[str, tuple[int, str]] = field(default_factory=dict)   # label -> (body, link name)
     joints: dict[str, tuple[int, str]] = field(default_factory=dict)  # label -> (body, joint name)
     params: dict[str, Any] = field(default_factory=dict)
+    dynamic: bool = False   # physics runs from the first demo frame (particles, objects pushed while held)
     build_log: list[dict] = field(default_factory=list)  # the World calls that built it (see World.replay)
 
     def description(self) -> dict:
@@ -33,7 +34,7 @@ class Scene:
                 "objects": dict(self.objects), "urdfs": dict(self.urdfs),
                 "parts": {k: list(v) for k, v in self.parts.items()},
                 "joints": {k: list(v) for k, v in self.joints.items()},
-                "params": _jsonable(self.params), "build_log": list(self.build_log)}
+                "params": _jsonable(self.params), "dynamic": self.dynamic, "build_log": list(self.build_log)}
 
 
 def _jsonable(value):
@@ -67,7 +68,7 @@ def replay_scene(world: World, description: dict) -> Scene:
         urdfs=dict(description["urdfs"]),
         parts={k: (bodies[int(v[0])], v[1]) for k, v in description["parts"].items()},
         joints={k: (bodies[int(v[0])], v[1]) for k, v in description["joints"].items()},
-        params=dict(description["params"]),
+        params=dict(description["params"]), dynamic=bool(description.get("dynamic", False)),
         build_log=[dict(op, body=bodies[op["body"]]) for op in description["build_log"]],
     )
 
@@ -122,6 +123,7 @@ class Task:
     horizon: str = "single"
     description: str = ""
     subtasks: tuple[str, ...] = ()
+    environments: tuple[str, ...] = ("seen",)   # the environments build() implements
 
     def build(self, world: World, rng: np.random.Generator, env: str = "seen", *,
               object_pool=None) -> Scene:
@@ -136,8 +138,8 @@ class Task:
     def check_env(self, env: str) -> None:
         if env not in ENVIRONMENTS:
             raise ValueError(f"unknown environment {env!r}; known: {', '.join(ENVIRONMENTS)}")
-        if env != "seen":
-            raise NotImplementedError(f"task {self.id!r}: only the 'seen' environment is implemented so far")
+        if env not in self.environments:
+            raise NotImplementedError(f"task {self.id!r} implements only {', '.join(self.environments)}, not {env!r}")
 
 
 TASKS: dict[str, type[Task]] = {}
