@@ -59,3 +59,38 @@ def test_hand_pose_projects_onto_the_gripper_pixels(recorded):
         u, v, _ = camera.project(frame.hand_pose[:3])[0]
         rows, cols = np.nonzero(frame.instances == 3)
         assert np.hypot(cols - u, rows - v).min() < 3.0
+
+
+def test_failed_demonstration_leaves_no_file_and_is_replaced(tmp_path, monkeypatch):
+    from vlmimic_pipeline.sim import demos as demos_module
+    from vlmimic_pipeline.sim.recorder import DemoFailed
+    from vlmimic_pipeline.sim.tasks import get_task
+
+    task_cls = type(get_task("put_block_on_plate"))
+    calls = []
+
+    def fail_first(self, world, scene):
+        calls.append(scene.seed)
+        return len(calls) > 1
+
+    monkeypatch.setattr(task_cls, "success", fail_first)
+    lines = []
+    paths = demos_module.generate_demos(["put_block_on_plate"], 1, "seen", 0, tmp_path, progress=lines.append)
+    assert len(paths) == 1 and paths[0].name.endswith("_1.mcap")
+    assert not (tmp_path / "put_block_on_plate" / "put_block_on_plate_seen_0_0.mcap").exists()
+    assert any("attempt 0 discarded" in line and "success condition" in line for line in lines)
+    assert [p.name for p in (tmp_path / "put_block_on_plate").iterdir()] == [paths[0].name]   # no temp left
+    with pytest.raises(DemoFailed, match="seed"):
+        monkeypatch.setattr(task_cls, "success", lambda self, world, scene: False)
+        demos_module.record("put_block_on_plate", "seen", 5, tmp_path / "x.mcap")
+    assert not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("task_id", ["put_block_on_plate", "open_drawer"])
+def test_simulated_demo_without_camera_succeeds_and_describes_its_scene(task_id):
+    from vlmimic_pipeline.sim.demos import simulate_demo
+
+    outcome = simulate_demo(task_id, "seen", 4)
+    assert outcome.success, outcome.reason
+    assert outcome.scene["seed"] == 4 and outcome.scene["build_log"]
+    assert len(outcome.frames) > 20

@@ -56,8 +56,8 @@ def test_same_seed_same_scene(task_id):
     assert poses[0] == pytest.approx(poses[1])
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
-def test_unseen_is_not_implemented_yet(task_id):
+@pytest.mark.parametrize("task_id", [t for t in task_ids() if "unseen" not in get_task(t).environments])
+def test_an_environment_a_task_lacks_is_refused(task_id):
     with World() as world, pytest.raises(NotImplementedError, match="seen"):
         get_task(task_id).build(world, np.random.default_rng(0), env="unseen")
 

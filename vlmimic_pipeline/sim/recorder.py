@@ -15,6 +15,10 @@ from vlmimic_pipeline.sim.world import World
 GRIPPER_LABEL = "gripper"
 
 
+class DemoFailed(RuntimeError):
+    """The scripted demonstration did not reach the task's success condition; nothing was written."""
+
+
 @dataclass
 class RecordingSummary:
     path: Path
@@ -45,8 +49,11 @@ def ground_truth_segments(frames: list[DemoFrame], waypoints: list[Waypoint]) ->
 
 
 def record(task_id: str, env: str, seed: int, out_path, *, fps: float = 15.0, width: int = 320,
-           height: int = 240, object_pool=None) -> RecordingSummary:
-    """Build the scene for ``seed``, run the demonstrator and write every frame to ``out_path``."""
+           height: int = 240, object_pool=None, keep_failed: bool = False) -> RecordingSummary:
+    """Build the scene for ``seed``, run the demonstrator and write every frame to ``out_path``.
+
+    A demonstration that fails raises `DemoFailed` and leaves no file (unless ``keep_failed``).
+    """
     from vlmimic_pipeline.io.mcap_video import DemoVideoWriter   # io is a sibling package; keep sim importable alone
 
     out_path = Path(out_path)
@@ -75,7 +82,9 @@ def record(task_id: str, env: str, seed: int, out_path, *, fps: float = 15.0, wi
                             for label in scene.urdfs],
             }
             writer.set_ground_truth(document)
-        success = task.success(world, scene)
+            success = task.success(world, scene)
+            if not success and not keep_failed:     # raising inside the writer's block discards its file
+                raise DemoFailed(f"{task_id} ({env}, seed {seed}): {task.failure_reason(world, scene)}")
     return RecordingSummary(out_path, len(frames), len(frames) / fps, bool(success), document)
 
 

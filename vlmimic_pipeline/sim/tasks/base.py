@@ -135,6 +135,10 @@ class Task:
     def demonstration(self, scene: Scene, world: World, rng: np.random.Generator) -> list[Waypoint]:
         raise NotImplementedError
 
+    def failure_reason(self, world: World, scene: Scene) -> str:
+        """Why `success` is false, in words (tasks say which condition failed, with the numbers)."""
+        return "the success condition was not met"
+
     def check_env(self, env: str) -> None:
         if env not in ENVIRONMENTS:
             raise ValueError(f"unknown environment {env!r}; known: {', '.join(ENVIRONMENTS)}")
