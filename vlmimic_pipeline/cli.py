@@ -64,10 +64,13 @@ def cmd_tasks(args) -> None:
 
 
 def cmd_demos(args) -> None:
-    from vlmimic_pipeline.sim.demos import generate_demos
+    from vlmimic_pipeline.sim.demos import generate_demos, write_state_only_demos
 
     if args.state_only:
-        raise CommandError("--state-only demonstrations are not available yet (behaviour-cloning baseline)")
+        paths = write_state_only_demos(_task_list(args.tasks), args.per_task, args.env, args.seed, Path(args.out),
+                                       object_pool=args.object_pool, progress=progress)
+        print(f"wrote {len(paths)} state-only obs-action datasets under {args.out}")
+        return
     paths = generate_demos(_task_list(args.tasks), args.per_task, args.env, args.seed, Path(args.out),
                            object_pool=args.object_pool, progress=progress)
     print(f"wrote {len(paths)} demonstration videos under {args.out}")

@@ -87,3 +87,68 @@ def generate_demos(task_ids: Iterable[str], per_task: int, env: str, seed: int, 
                    f"{time.perf_counter() - started:.1f} s)")
             paths.append(path)
     return paths
+
+
+def state_vector(tcp_pose, opening: float, object_poses: dict, labels: list[str]) -> list[float]:
+    """The state a learned baseline observes: TCP pose7, finger opening, then each object's pose7 in ``labels`` order."""
+    values = [float(v) for v in tcp_pose] + [float(opening)]
+    for label in labels:
+        values += [float(v) for v in object_poses[label]]
+    return values
+
+
+def state_only_trajectories(task_id: str, env: str, count: int, seed: int, object_pool=None,
+                            progress: Callable[[str], None] | None = None):
+    """``count`` successful demonstrations as obs-action rows, no rendering (the learned baselines' data).
+
+    One row per video-rate step: ``observation`` = `state_vector` of the step, ``action`` = the next
+    step's TCP pose7 and opening. Failed demonstrations are skipped (and said so) like rendered ones.
+    """
+    import pandas as pd
+
+    report = progress or (lambda line: print(line, file=sys.stderr, flush=True))
+    rows, kept, attempt = [], 0, 0
+    while kept < count:
+        if attempt >= count + MAX_EXTRA_ATTEMPTS:
+            raise RuntimeError(f"{task_id} ({env}): only {kept} of {count} state-only demonstrations succeeded")
+        demo = simulate_demo(task_id, env, demo_seed(seed, task_id, attempt), object_pool=object_pool)
+        attempt += 1
+        if not demo.success:
+            report(f"{task_id} state-only attempt {attempt - 1} discarded: {demo.reason}")
+            continue
+        labels = sorted(demo.frames[0].object_poses)
+        for current, following in zip(demo.frames[:-1], demo.frames[1:]):
+            rows.append({"episode": kept, "seed": demo.seed, "step": current.index, "time_s": current.time_s,
+                         "observation": state_vector(current.tcp_pose, current.opening, current.object_poses, labels),
+                         "action": [float(v) for v in following.tcp_pose] + [float(following.opening)],
+                         "held": current.attached or ""})
+        kept += 1
+    table = pd.DataFrame(rows)
+    table.attrs["objects"] = labels
+    return table
+
+
+def write_state_only_demos(task_ids: Iterable[str], per_task: int, env: str, seed: int, out_dir,
+                           object_pool=None, progress: Callable[[str], None] | None = None) -> list[Path]:
+    """Write ``out_dir/<task>/<task>_<env>_<seed>_state.parquet`` with ``per_task`` obs-action trajectories."""
+    import json
+
+    import pyarrow as pa
+
+    from vlmimic_pipeline.io.artifacts import atomic_write_parquet
+
+    report = progress or (lambda line: print(line, file=sys.stderr, flush=True))
+    paths = []
+    for task_id in task_ids:
+        started = time.perf_counter()
+        table = state_only_trajectories(task_id, env, per_task, seed, object_pool, report)
+        arrow = pa.Table.from_pandas(table, preserve_index=False)
+        arrow = arrow.replace_schema_metadata({**(arrow.schema.metadata or {}), b"vlmimic": json.dumps({
+            "task": task_id, "env": env, "seed": seed, "objects": table.attrs["objects"],
+            "observation": "tcp pose7, opening, then pose7 per object in 'objects' order",
+            "action": "next tcp pose7, next opening"}).encode()})
+        path = atomic_write_parquet(arrow, Path(out_dir) / task_id / f"{task_id}_{env}_{seed}_state.parquet")
+        report(f"{task_id}: {per_task} state-only demos, {len(table)} steps -> {path} "
+               f"({time.perf_counter() - started:.1f} s)")
+        paths.append(path)
+    return paths
