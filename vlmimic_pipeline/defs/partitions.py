@@ -3,10 +3,7 @@
 import dagster as dg
 
 from vlmimic_pipeline.evaluation.variants import VARIANTS
-from vlmimic_pipeline.sim.tasks import task_ids
-
-# environments whose scenes the task modules build so far (DESIGN §7); "unseen" joins with issue 3
-ENVIRONMENTS = ("seen",)
+from vlmimic_pipeline.sim.tasks import get_task, task_ids
 
 videos = dg.DynamicPartitionsDefinition(name="videos")
 
@@ -20,6 +17,7 @@ def parse_scenario(key: str) -> tuple[str, str]:
     return task_id, env
 
 
-scenarios = dg.StaticPartitionsDefinition([scenario_key(t, e) for t in task_ids() for e in ENVIRONMENTS])
+# every environment each task builds (DESIGN §7)
+scenarios = dg.StaticPartitionsDefinition([scenario_key(t, e) for t in task_ids() for e in get_task(t).environments])
 variants = dg.StaticPartitionsDefinition(sorted(VARIANTS))
 evaluations = dg.MultiPartitionsDefinition({"scenario": scenarios, "variant": variants})

@@ -1,7 +1,8 @@
 """Demonstration videos as MCAP (DESIGN §4.1): protobuf messages with foxglove schemas.
 
 The writer produces chunked, zstd-compressed, CRC-protected files atomically; the reader validates a
-file on opening (CRC-checked pass over every message) and decodes frames lazily, aligned by index:
+file on opening (McapScan: one bounded, CRC-enforcing pass over every record, then the §4.1 checks
+on topics, encodings, sizes and timestamps) and decodes frames lazily, aligned by index:
 the n-th colour message (in log-time order) is frame n, and the other per-frame topics are matched
 to it by equal log_time.
 """
@@ -9,9 +10,13 @@ to it by equal log_time.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
+import math
 import os
+import struct
 import tempfile
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +31,12 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.timestamp_pb2 import Timestamp
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message,
+                          MessageIndex, Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -59,6 +69,7 @@ _APERTURE_SCHEMA = json.dumps(
 ).encode()
 _MM_PER_M = 1000.0
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_BYTES = 1 + 8 + 20          # opcode, length, summary_start, summary_offset_start, summary_crc
 
 
 class VideoFormatError(ValueError):
@@ -115,6 +126,33 @@ def depth_to_millimetres(depth_m: np.ndarray) -> np.ndarray:
     return np.clip(millimetres, 0, 65535).astype(np.uint16)
 
 
+def seal_data_section_crc(stream) -> int:
+    """Fill in the DataEnd CRC of a finished MCAP in a readable, writable stream; returns it.
+
+    The mcap writer leaves it 0, which would leave metadata records (fps, instance labels) and any
+    message outside a chunk unprotected; the summary and footer are covered by their own CRC.
+    """
+    stream.flush()
+    size = stream.seek(0, io.SEEK_END)
+    footer_at = size - len(MCAP_MAGIC) - _FOOTER_BYTES
+    stream.seek(footer_at + 9)
+    summary_start = struct.unpack("<Q", stream.read(8))[0]
+    data_end = (summary_start or footer_at) - 13          # DataEnd: opcode, length 4, crc
+    stream.seek(data_end)
+    opcode, length = struct.unpack("<BQ", stream.read(9))
+    if opcode != Opcode.DATA_END or length != 4:
+        raise ValueError("not a finished MCAP: no DataEnd record before the summary")
+    stream.seek(0)
+    crc, left = 0, data_end
+    while left:
+        block = stream.read(min(left, 1 << 20))
+        crc, left = zlib.crc32(block, crc), left - len(block)
+    stream.seek(data_end + 9)
+    stream.write(struct.pack("<I", crc))
+    stream.seek(0, io.SEEK_END)
+    return crc
+
+
 class DemoVideoWriter:
     """Writes one demonstration MCAP; the file appears at `path` only when `close()` succeeds."""
 
@@ -148,7 +186,7 @@ class DemoVideoWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, temp_name = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
         self._temp_path = Path(temp_name)
-        self._stream = os.fdopen(fd, "wb")
+        self._stream = os.fdopen(fd, "w+b")     # readable too: close() seals the data-section CRC
         self._writer = McapWriter(self._stream, compression=CompressionType.ZSTD, enable_crcs=True)
         self._writer.start(profile="", library="vlmimic-pipeline")
         self._channels: dict[str, int] = {}
@@ -321,6 +359,7 @@ class DemoVideoWriter:
             if self._ground_truth is not None:
                 self._writer.add_metadata(METADATA_GROUND_TRUTH, {"json": json.dumps(self._ground_truth)})
             self._writer.finish()
+            seal_data_section_crc(self._stream)
             self._stream.flush()
             os.fsync(self._stream.fileno())
             self._stream.close()
@@ -353,15 +392,322 @@ class DemoVideoWriter:
 
 
 # ----------------------------------------------------------------------------------------------
+# validated scan
+#
+# The mcap package's SeekingReader checks chunk CRCs only for files with chunk indexes; without them
+# it falls back to a reader that checks nothing, it never checks the summary or attachment CRCs, and
+# a corrupt length makes it try to allocate that many bytes. So opening a video makes one
+# sequential pass of its own: every record length is bounded by the bytes left and by
+# MAX_RECORD_BYTES, every CRC the format defines is present (REQUIRE_CRCS) and right, and every
+# reference (message -> channel -> schema, chunk index -> chunk) resolves.
+
+MAX_RECORD_BYTES = 1 << 28          # 256 MiB: far above a chunk or a 4K depth frame, far below RAM
+MAX_IMAGE_PIXELS = 1 << 26          # 8192 x 8192: a larger claimed size is corruption, not a camera
+REQUIRE_CRCS = True                 # our writer always writes them; a zeroed CRC hides corruption
+_KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
+_DATA_OPCODES = frozenset({Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK, Opcode.MESSAGE_INDEX,
+                           Opcode.ATTACHMENT, Opcode.METADATA})
+_SUMMARY_OPCODES = frozenset({Opcode.SCHEMA, Opcode.CHANNEL, Opcode.CHUNK_INDEX, Opcode.ATTACHMENT_INDEX,
+                              Opcode.METADATA_INDEX, Opcode.STATISTICS, Opcode.SUMMARY_OFFSET})
+_CHUNK_OPCODES = frozenset({Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE})
+_RECORD_TYPES = {Opcode.HEADER: Header, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.CHUNK: Chunk,
+                 Opcode.MESSAGE_INDEX: MessageIndex, Opcode.ATTACHMENT: Attachment, Opcode.METADATA: Metadata,
+                 Opcode.DATA_END: DataEnd, Opcode.CHUNK_INDEX: ChunkIndex, Opcode.ATTACHMENT_INDEX: AttachmentIndex,
+                 Opcode.METADATA_INDEX: MetadataIndex, Opcode.STATISTICS: Statistics,
+                 Opcode.SUMMARY_OFFSET: SummaryOffset, Opcode.FOOTER: Footer}
+
+
+class _Malformed(Exception):
+    """A record that does not parse; turned into a VideoFormatError with its offset."""
+
+
+class _StrictStream(ReadDataStream):
+    """A record body reader that refuses short reads (the base class returns them silently)."""
+
+    def read(self, length: int) -> bytes:
+        data = super().read(length)
+        if len(data) != length:
+            raise _Malformed(f"a field claims {length} bytes but only {len(data)} remain in the record")
+        return data
+
+
+def _parse(opcode: int, body: bytes):
+    """Parse one record body; returns (record, bytes consumed)."""
+    stream = _StrictStream(io.BytesIO(body))
+    try:
+        if opcode == Opcode.MESSAGE:
+            record = Message.read(stream, len(body))
+        else:
+            record = _RECORD_TYPES[opcode].read(stream)
+    except (_Malformed, EndOfFile, struct.error, UnicodeDecodeError, ValueError) as error:
+        raise _Malformed(f"{Opcode(opcode).name.lower()} record does not parse ({error or type(error).__name__})") \
+            from None
+    return record, stream.count
+
+
+@dataclass(frozen=True)
+class ScannedMessage:
+    schema: Schema | None
+    channel: Channel
+    message: Message
+
+
+class McapScan:
+    """One sequential pass over an MCAP file that enforces its structure and CRCs.
+
+    Iterating yields ScannedMessage and Metadata records in file order; afterwards ``sha256`` holds
+    the digest of the whole file and ``chunk_indexed`` says whether the summary indexes the chunks.
+    Every problem raises VideoFormatError naming the file, the byte offset and what is wrong.
+    """
+
+    def __init__(self, path, *, require_crcs: bool = REQUIRE_CRCS, max_record_bytes: int = MAX_RECORD_BYTES):
+        self.path = Path(path)
+        self.require_crcs = require_crcs
+        self.max_record_bytes = int(max_record_bytes)
+        self.sha256: str | None = None
+        self.chunk_indexed = False
+        self.messages = 0
+
+    def _fail(self, reason: str):
+        raise VideoFormatError(self.path, reason)
+
+    def _footer(self, stream, size: int) -> Footer:
+        stream.seek(size - len(MCAP_MAGIC) - _FOOTER_BYTES)
+        raw = stream.read(_FOOTER_BYTES)
+        opcode, length = struct.unpack("<BQ", raw[:9])
+        if opcode != Opcode.FOOTER or length != _FOOTER_BYTES - 9:
+            self._fail(f"no footer record before the closing magic (found opcode 0x{opcode:02x}, length {length}); "
+                       "the file is truncated or its end is corrupt")
+        footer, _ = _parse(Opcode.FOOTER, raw[9:])
+        data_end = size - len(MCAP_MAGIC) - _FOOTER_BYTES
+        if footer.summary_start and not len(MCAP_MAGIC) < footer.summary_start <= data_end:
+            self._fail(f"footer summary_start {footer.summary_start} lies outside the file ({size} bytes)")
+        if footer.summary_offset_start and not footer.summary_start <= footer.summary_offset_start <= data_end:
+            self._fail(f"footer summary_offset_start {footer.summary_offset_start} lies outside the summary")
+        if footer.summary_start and footer.summary_crc == 0 and self.require_crcs:
+            self._fail("the footer carries no summary CRC (0); refusing a summary that cannot be checked")
+        return footer
+
+    def __iter__(self) -> Iterator[ScannedMessage | Metadata]:
+        path = self.path
+        if not path.is_file():
+            self._fail("no such file")
+        size = path.stat().st_size
+        if size == 0:
+            self._fail("empty file")
+        digest = hashlib.sha256()
+        with open(path, "rb") as stream:
+            head = stream.read(len(MCAP_MAGIC))
+            if head != MCAP_MAGIC:
+                self._fail("not an MCAP file (bad magic at start)")
+            stream.seek(max(size - len(MCAP_MAGIC), 0))
+            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC or size < 2 * len(MCAP_MAGIC) + _FOOTER_BYTES:
+                self._fail(f"truncated MCAP file: no footer magic at the end ({size} bytes); was the writer killed?")
+            footer = self._footer(stream, size)
+            stream.seek(0)
+            digest.update(stream.read(len(MCAP_MAGIC)))
+            yield from self._records(stream, size, footer, digest)
+            digest.update(stream.read())       # the footer's closing magic
+        self.sha256 = digest.hexdigest()
+
+    def _records(self, stream, size: int, footer: Footer, digest) -> Iterator[ScannedMessage | Metadata]:
+        footer_at = size - len(MCAP_MAGIC) - _FOOTER_BYTES
+        offset = len(MCAP_MAGIC)
+        data_crc = zlib.crc32(MCAP_MAGIC)
+        summary_crc = 0
+        section = "header"                       # header -> data -> summary -> footer
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        chunk_offsets: set[int] = set()
+        statistics: Statistics | None = None
+        loose_messages = False
+        while True:
+            if section in ("data", "summary") and offset == footer_at:
+                if section == "data":
+                    self._fail(f"the data section ends without a DataEnd record (byte {offset})")
+                break
+            if footer.summary_start and offset == footer.summary_start:
+                if section != "summary":
+                    self._fail(f"footer summary_start {offset} points into the data section")
+            if offset + 9 > footer_at:
+                self._fail(f"record at byte {offset} runs into the footer")
+            header = stream.read(9)
+            opcode, length = struct.unpack("<BQ", header)
+            where = f"byte {offset}"
+            if opcode not in _KNOWN_OPCODES and opcode < 0x80:
+                self._fail(f"unknown record opcode 0x{opcode:02x} at {where} (corrupt or not MCAP)")
+            if length > footer_at - offset - 9:
+                self._fail(f"record at {where} claims {length} bytes but only {footer_at - offset - 9} remain "
+                           "before the footer (truncated or corrupt length)")
+            if length > self.max_record_bytes:
+                self._fail(f"record at {where} claims {length} bytes, over the {self.max_record_bytes}-byte limit")
+            body = stream.read(length)
+            if len(body) != length:
+                self._fail(f"truncated MCAP file: record at {where} is cut short")
+            digest.update(header)
+            digest.update(body)
+            if section == "summary":
+                summary_crc = zlib.crc32(body, zlib.crc32(header, summary_crc))
+            elif opcode != Opcode.DATA_END:
+                data_crc = zlib.crc32(body, zlib.crc32(header, data_crc))
+            start, offset = offset, offset + 9 + length
+            if opcode >= 0x80:
+                continue                          # a private record: skipped, as the format says
+            try:
+                record, used = _parse(opcode, body)
+            except _Malformed as error:
+                self._fail(f"at {where}: {error}")
+            if section == "header":
+                if opcode != Opcode.HEADER:
+                    self._fail(f"the file does not start with a Header record (found {Opcode(opcode).name})")
+                section = "data"
+                continue
+            if section == "data":
+                if opcode == Opcode.DATA_END:
+                    # Writers may omit it (the Python mcap writer does); then only messages outside
+                    # chunks would go unchecked, so those are refused.
+                    if record.data_section_crc == 0 and self.require_crcs and loose_messages:
+                        self._fail("messages outside chunks but DataEnd carries no data-section CRC (0); "
+                                   "refusing data that cannot be checked")
+                    if record.data_section_crc not in (0, data_crc):
+                        self._fail(f"data section CRC mismatch (stored {record.data_section_crc:#010x}, computed "
+                                   f"{data_crc:#010x}): the file is corrupt")
+                    section = "summary"
+                    if footer.summary_start and offset != footer.summary_start and offset != footer_at:
+                        self._fail(f"footer summary_start {footer.summary_start} is not where the summary starts "
+                                   f"(byte {offset})")
+                    continue
+                if opcode not in _DATA_OPCODES:
+                    self._fail(f"{Opcode(opcode).name} record at {where} does not belong in the data section")
+            elif opcode not in _SUMMARY_OPCODES:
+                self._fail(f"{Opcode(opcode).name} record at {where} does not belong in the summary section")
+
+            if opcode == Opcode.CHUNK:
+                chunk_offsets.add(start)
+                yield from self._chunk(record, where, schemas, channels)
+            elif opcode == Opcode.SCHEMA:
+                self._define(schemas, record.id, record, "schema", where)
+            elif opcode == Opcode.CHANNEL:
+                self._define_channel(channels, schemas, record, where)
+            elif opcode == Opcode.MESSAGE:
+                loose_messages = True
+                yield self._message(record, where, schemas, channels)
+            elif opcode == Opcode.METADATA:
+                yield record
+            elif opcode == Opcode.ATTACHMENT:
+                stored = struct.unpack("<I", body[used - 4:used])[0]
+                computed = zlib.crc32(body[:used - 4])
+                if stored == 0 and self.require_crcs:
+                    self._fail(f"attachment {record.name!r} at {where} carries no CRC (0)")
+                if stored not in (0, computed):
+                    self._fail(f"attachment {record.name!r} at {where}: CRC mismatch, the file is corrupt")
+            elif opcode == Opcode.CHUNK_INDEX:
+                if record.chunk_start_offset not in chunk_offsets:
+                    self._fail(f"chunk index at {where} points at byte {record.chunk_start_offset}, where no chunk is")
+                self.chunk_indexed = True
+            elif opcode == Opcode.STATISTICS:
+                statistics = record
+
+        if footer.summary_start:
+            summary_crc = zlib.crc32(stream.read(_FOOTER_BYTES - 4), summary_crc)
+            stream.seek(-(_FOOTER_BYTES - 4), io.SEEK_CUR)
+            if summary_crc != footer.summary_crc and footer.summary_crc != 0:
+                self._fail(f"summary CRC mismatch (stored {footer.summary_crc:#010x}, computed {summary_crc:#010x}): "
+                           "the summary or footer is corrupt")
+        digest.update(stream.read(_FOOTER_BYTES))
+        if statistics is not None and statistics.message_count != self.messages:
+            self._fail(f"summary statistics count {statistics.message_count} messages, the file holds {self.messages}")
+
+    def _define(self, table: dict, key: int, record, what: str, where: str) -> None:
+        if key in table and table[key] != record:
+            self._fail(f"{what} id {key} at {where} is redefined with different content")
+        table[key] = record
+
+    def _define_channel(self, channels: dict, schemas: dict, channel: Channel, where: str) -> None:
+        if channel.schema_id != 0 and channel.schema_id not in schemas:
+            self._fail(f"channel {channel.topic!r} at {where} refers to unknown schema id {channel.schema_id}")
+        self._define(channels, channel.id, channel, "channel", where)
+
+    def _message(self, message: Message, where: str, schemas: dict, channels: dict) -> ScannedMessage:
+        channel = channels.get(message.channel_id)
+        if channel is None:
+            self._fail(f"message at {where} is on channel id {message.channel_id}, which was never defined")
+        self.messages += 1
+        return ScannedMessage(schemas.get(channel.schema_id), channel, message)
+
+    def _chunk(self, chunk: Chunk, where: str, schemas: dict, channels: dict) -> Iterator[ScannedMessage]:
+        if chunk.uncompressed_size > self.max_record_bytes:
+            self._fail(f"chunk at {where} claims {chunk.uncompressed_size} uncompressed bytes, over the "
+                       f"{self.max_record_bytes}-byte limit")
+        data = self._decompress(chunk, where)
+        if chunk.uncompressed_crc == 0 and self.require_crcs:
+            self._fail(f"chunk at {where} carries no CRC (0); refusing data that cannot be checked")
+        if chunk.uncompressed_crc not in (0, zlib.crc32(data)):
+            self._fail(f"chunk at {where}: CRC mismatch, the chunk is corrupt")
+        offset = 0
+        while offset < len(data):
+            if offset + 9 > len(data):
+                self._fail(f"chunk at {where} ends inside a record header")
+            opcode, length = struct.unpack_from("<BQ", data, offset)
+            inner = f"{where} (+{offset} in the chunk)"
+            if length > len(data) - offset - 9:
+                self._fail(f"record at {inner} claims {length} bytes, more than the chunk holds")
+            body = data[offset + 9: offset + 9 + length]
+            offset += 9 + length
+            if opcode not in _CHUNK_OPCODES:
+                if opcode in _KNOWN_OPCODES or opcode == 0:
+                    self._fail(f"opcode 0x{opcode:02x} at {inner} does not belong inside a chunk")
+                continue
+            try:
+                record, _ = _parse(opcode, body)
+            except _Malformed as error:
+                self._fail(f"at {inner}: {error}")
+            if opcode == Opcode.SCHEMA:
+                self._define(schemas, record.id, record, "schema", inner)
+            elif opcode == Opcode.CHANNEL:
+                self._define_channel(channels, schemas, record, inner)
+            else:
+                if not chunk.message_start_time <= record.log_time <= chunk.message_end_time:
+                    self._fail(f"message at {inner} has log_time {record.log_time} outside its chunk's range "
+                               f"[{chunk.message_start_time}, {chunk.message_end_time}]")
+                yield self._message(record, inner, schemas, channels)
+
+    def _decompress(self, chunk: Chunk, where: str) -> bytes:
+        """The chunk's records, never producing more than its declared size (no decompression bomb)."""
+        expected = chunk.uncompressed_size
+        try:
+            if chunk.compression == "":
+                data = chunk.data
+            elif chunk.compression == "zstd":
+                import zstandard
+
+                reader = zstandard.ZstdDecompressor().stream_reader(chunk.data)
+                parts, total = [], 0
+                while total <= expected:
+                    part = reader.read(min(1 << 20, expected + 1 - total))
+                    if not part:
+                        break
+                    parts.append(part)
+                    total += len(part)
+                data = b"".join(parts)
+            elif chunk.compression == "lz4":
+                import lz4.frame
+
+                data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=expected + 1)
+            else:
+                self._fail(f"chunk at {where} uses unknown compression {chunk.compression!r}")
+        except VideoFormatError:
+            raise
+        except Exception as error:  # zstd/lz4 raise their own types on corrupt frames
+            self._fail(f"chunk at {where} does not decompress ({chunk.compression}: {error}); the chunk is corrupt")
+        if len(data) != expected:
+            self._fail(f"chunk at {where} decompresses to {'more than ' if len(data) > expected else ''}"
+                       f"{min(len(data), expected)} bytes, not the {expected} it declares")
+        return data
+
+
+# ----------------------------------------------------------------------------------------------
 # reading
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as stream:
-        for block in iter(lambda: stream.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _open_reader(stream):
@@ -410,6 +756,84 @@ def _decode_color(schema_name: str, data: bytes) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
+# What each topic of §4.1 must carry: (message encoding, schema encoding, schema names).
+_PROTOBUF = "protobuf"
+EXPECTED_ENCODINGS = {
+    TOPIC_COLOR: (_PROTOBUF, _PROTOBUF, ("foxglove.CompressedImage", "foxglove.RawImage")),
+    TOPIC_DEPTH: (_PROTOBUF, _PROTOBUF, ("foxglove.RawImage",)),
+    TOPIC_INSTANCES: (_PROTOBUF, _PROTOBUF, ("foxglove.RawImage",)),
+    TOPIC_CALIBRATION: (_PROTOBUF, _PROTOBUF, ("foxglove.CameraCalibration",)),
+    TOPIC_TF: (_PROTOBUF, _PROTOBUF, ("foxglove.FrameTransforms",)),
+    TOPIC_HAND_POSE: (_PROTOBUF, _PROTOBUF, ("foxglove.PoseInFrame",)),
+    TOPIC_HAND_APERTURE: ("json", "jsonschema", None),
+}
+# One message per frame: their log times must strictly increase in file order.
+_PER_FRAME_TOPICS = (TOPIC_COLOR, TOPIC_DEPTH, TOPIC_INSTANCES, TOPIC_HAND_POSE, TOPIC_HAND_APERTURE)
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def compressed_image_size(data: bytes, declared_format: str = "") -> tuple[str, int, int]:
+    """(format, width, height) from a PNG or JPEG header, without decoding; ValueError otherwise."""
+    declared = declared_format.lower().removeprefix("image/")
+    declared = {"jpg": "jpeg"}.get(declared, declared)
+    if declared not in ("", "jpeg", "png"):
+        raise ValueError(f"unknown colour encoding {declared_format!r} (expected jpeg or png)")
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24 and data[12:16] == b"IHDR":
+        found, (width, height) = "png", struct.unpack(">II", data[16:24])
+    elif data[:2] == b"\xff\xd8":
+        found, width, height = "jpeg", None, None
+        position = 2
+        while position + 4 <= len(data):
+            if data[position] != 0xFF:
+                raise ValueError("colour JPEG has a corrupt marker sequence")
+            marker = data[position + 1]
+            if marker == 0xFF:                          # fill byte
+                position += 1
+                continue
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+                position += 2
+                continue
+            (segment,) = struct.unpack(">H", data[position + 2: position + 4])
+            if marker in _JPEG_SOF:
+                if position + 9 > len(data):
+                    break
+                height, width = struct.unpack(">HH", data[position + 5: position + 9])
+                break
+            if marker == 0xDA or segment < 2:          # start of scan before a frame header: corrupt
+                break
+            position += 2 + segment
+        if width is None:
+            raise ValueError("colour JPEG has no frame header")
+    else:
+        raise ValueError(f"colour image data is neither PNG nor JPEG (format {declared_format!r})")
+    if declared and declared != found:
+        raise ValueError(f"colour image says format {declared_format!r} but holds {found} data")
+    return found, int(width), int(height)
+
+
+def _check_pixels(what: str, width: int, height: int) -> None:
+    if width <= 0 or height <= 0 or width * height > MAX_IMAGE_PIXELS:
+        raise ValueError(f"{what} claims an absurd size {width}x{height}")
+
+
+def _color_size(schema_name: str, data: bytes) -> tuple[int, int]:
+    """(width, height) of a colour message, checked for encoding and byte count, without decoding."""
+    if schema_name == "foxglove.RawImage":
+        message = RawImage.FromString(data)
+        if message.encoding not in ("rgb8", "bgr8"):
+            raise ValueError(f"colour RawImage has unsupported encoding {message.encoding!r}")
+        _check_pixels("colour RawImage", message.width, message.height)
+        step = message.step or message.width * 3
+        if step < message.width * 3 or len(message.data) < step * message.height:
+            raise ValueError(f"colour RawImage holds {len(message.data)} bytes, inconsistent with "
+                             f"{message.width}x{message.height} step {step}")
+        return message.width, message.height
+    message = CompressedImage.FromString(data)
+    _, width, height = compressed_image_size(message.data, message.format)
+    _check_pixels("colour image", width, height)
+    return width, height
+
+
 def _camera_in_world(message: FrameTransforms) -> np.ndarray | None:
     for transform in message.transforms:
         if transform.parent_frame_id == WORLD_FRAME and transform.child_frame_id == CAMERA_FRAME:
@@ -427,7 +851,7 @@ def _latest_at_or_before(stamps: list[int], values: list, stamp: int):
 
 
 class DemoVideo:
-    """Reader of a demonstration MCAP; opening it validates the whole file."""
+    """Reader of a demonstration MCAP; opening it validates the whole file (McapScan + §4.1 checks)."""
 
     def __init__(self, path):
         self.path = Path(path)
@@ -435,82 +859,96 @@ class DemoVideo:
             self._index()
         except VideoFormatError:
             raise
-        except Exception as error:  # any reader, decoder or CRC failure names the file
+        except MemoryError:  # the scan bounds every allocation; say so if something still slipped through
+            raise VideoFormatError(self.path, "reading it ran out of memory (corrupt sizes?)") from None
+        except Exception as error:  # any decoder failure names the file
             raise VideoFormatError(self.path, f"not a readable demonstration MCAP ({type(error).__name__}: {error})") from error
 
     def _fail(self, reason: str):
         raise VideoFormatError(self.path, reason)
 
+    def _check_channel(self, item: ScannedMessage, checked: set[int]) -> None:
+        channel, schema = item.channel, item.schema
+        if channel.id in checked or channel.topic not in EXPECTED_ENCODINGS:
+            return
+        message_encoding, schema_encoding, names = EXPECTED_ENCODINGS[channel.topic]
+        if channel.message_encoding != message_encoding:
+            self._fail(f"{channel.topic} has message encoding {channel.message_encoding!r}, expected {message_encoding!r}")
+        if schema is None or schema.encoding != schema_encoding:
+            found = schema.encoding if schema is not None else None
+            self._fail(f"{channel.topic} has schema encoding {found!r}, expected {schema_encoding!r}")
+        if names is not None and schema.name not in names:
+            self._fail(f"{channel.topic} has schema {schema.name!r}, expected {' or '.join(names)}")
+        checked.add(channel.id)
+
     def _index(self) -> None:
-        if not self.path.is_file():
-            self._fail("no such file")
-        size = self.path.stat().st_size
-        if size == 0:
-            self._fail("empty file")
-        with open(self.path, "rb") as stream:
-            head = stream.read(len(MCAP_MAGIC))
-            stream.seek(max(size - len(MCAP_MAGIC), 0))
-            tail = stream.read(len(MCAP_MAGIC))
-        if head != MCAP_MAGIC:
-            self._fail("not an MCAP file (bad magic at start)")
-        if tail != MCAP_MAGIC or size < 2 * len(MCAP_MAGIC):
-            self._fail(f"truncated MCAP file: no footer magic at the end ({size} bytes); was the writer killed?")
         color_stamps: list[int] = []
         color_schemas: dict[int, str] = {}
+        color_sizes: dict[tuple[int, int], int] = {}      # (width, height) -> first stamp with it
+        image_sizes: dict[tuple[str, int, int], int] = {}  # (topic, width, height) -> first stamp
         depth_stamps: set[int] = set()
         instance_stamps: set[int] = set()
         calibrations: list[tuple[int, CameraCalibration]] = []
         transforms: list[tuple[int, np.ndarray]] = []
         hand_poses: dict[int, np.ndarray] = {}
         apertures: dict[int, float] = {}
-        depth_shapes: set[tuple[int, int]] = set()
         first_color: tuple[str, bytes] | None = None
-        first_color_stamp: int | None = None
         topics: set[str] = set()
+        last_stamp: dict[str, int] = {}
+        checked: set[int] = set()
+        metadata: dict[str, dict[str, str]] = {}
 
-        with open(self.path, "rb") as stream:
-            reader = _open_reader(stream)
-            metadata = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
-            # File order keeps the pass cheap; it decompresses and CRC-checks every chunk.
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                topic, stamp = channel.topic, message.log_time
-                topics.add(topic)
-                schema_name = schema.name if schema is not None else ""
+        stat = self.path.stat() if self.path.is_file() else None
+        scan = McapScan(self.path)
+        for item in scan:
+            if isinstance(item, Metadata):
+                metadata[item.name] = dict(item.metadata)
+                continue
+            topic, stamp, data = item.channel.topic, item.message.log_time, item.message.data
+            topics.add(topic)
+            self._check_channel(item, checked)
+            if topic in _PER_FRAME_TOPICS:
+                if topic in last_stamp and stamp <= last_stamp[topic]:
+                    self._fail(f"{topic} timestamps out of order: log_time {stamp} comes after {last_stamp[topic]} "
+                               "in the file (each frame must be later than the one before)")
+                last_stamp[topic] = stamp
+            try:
                 if topic == TOPIC_COLOR:
+                    schema_name = item.schema.name
                     color_stamps.append(stamp)
                     color_schemas[stamp] = schema_name
-                    if first_color_stamp is None or stamp < first_color_stamp:
-                        first_color, first_color_stamp = (schema_name, message.data), stamp
+                    color_sizes.setdefault(_color_size(schema_name, data), stamp)
+                    if first_color is None:
+                        first_color = (schema_name, data)
                 elif topic in (TOPIC_DEPTH, TOPIC_INSTANCES):
-                    raw = RawImage.FromString(message.data)
+                    raw = RawImage.FromString(data)
+                    _check_pixels(topic, raw.width, raw.height)
                     image = _decode_raw_image(raw, "depth image" if topic == TOPIC_DEPTH else "instance image")
-                    if topic == TOPIC_DEPTH:
-                        depth_stamps.add(stamp)
-                        depth_shapes.add(image.shape)
-                    else:
-                        if image.dtype != np.uint16:
-                            self._fail(f"{TOPIC_INSTANCES} must be 16UC1, got {raw.encoding}")
-                        instance_stamps.add(stamp)
-                        depth_shapes.add(image.shape)
+                    if topic == TOPIC_INSTANCES and image.dtype != np.uint16:
+                        self._fail(f"{TOPIC_INSTANCES} must be 16UC1, got {raw.encoding}")
+                    (depth_stamps if topic == TOPIC_DEPTH else instance_stamps).add(stamp)
+                    image_sizes.setdefault((topic, image.shape[1], image.shape[0]), stamp)
                 elif topic == TOPIC_CALIBRATION:
-                    calibrations.append((stamp, CameraCalibration.FromString(message.data)))
+                    calibrations.append((stamp, CameraCalibration.FromString(data)))
                 elif topic == TOPIC_TF:
-                    matrix = _camera_in_world(FrameTransforms.FromString(message.data))
+                    matrix = _camera_in_world(FrameTransforms.FromString(data))
                     if matrix is not None:
                         transforms.append((stamp, matrix))
                 elif topic == TOPIC_HAND_POSE:
-                    pose = PoseInFrame.FromString(message.data).pose
+                    pose = PoseInFrame.FromString(data).pose
                     p, q = pose.position, pose.orientation
                     hand_poses[stamp] = np.array([p.x, p.y, p.z, q.x, q.y, q.z, q.w])
                 elif topic == TOPIC_HAND_APERTURE:
-                    apertures[stamp] = float(json.loads(message.data)["width_m"])
+                    apertures[stamp] = float(json.loads(data)["width_m"])
+            except VideoFormatError:
+                raise
+            except Exception as error:  # protobuf/JSON decode errors, bad sizes: name topic and time
+                self._fail(f"{topic} message at log_time {stamp} is malformed ({type(error).__name__}: {error})")
 
         missing = [topic for topic in REQUIRED_TOPICS if topic not in topics]
         if missing:
             self._fail(f"missing required topic(s) {', '.join(missing)}")
-        stamps = np.sort(np.array(color_stamps, dtype=np.int64))
-        if len(stamps) > 1 and np.any(np.diff(stamps) <= 0):
-            self._fail(f"{TOPIC_COLOR} stamps are not strictly increasing (duplicate log times)")
+        stamps = np.array(color_stamps, dtype=np.int64)      # strictly increasing: checked above
         unmatched = [int(s) for s in stamps if int(s) not in depth_stamps]
         if unmatched:
             self._fail(f"{len(unmatched)} colour frame(s) have no {TOPIC_DEPTH} with the same log_time "
@@ -518,19 +956,28 @@ class DemoVideo:
 
         calibrations.sort(key=lambda item: item[0])
         calibration = calibrations[0][1]
-        if len(calibration.K) != 9:
-            self._fail(f"{TOPIC_CALIBRATION} K has {len(calibration.K)} values, expected 9")
+        if len(calibration.K) != 9 or not all(math.isfinite(v) for v in calibration.K):
+            self._fail(f"{TOPIC_CALIBRATION} K has {len(calibration.K)} values, expected 9 finite ones")
         width, height = int(calibration.width), int(calibration.height)
+        try:
+            _check_pixels(TOPIC_CALIBRATION, width, height)
+        except ValueError as error:
+            self._fail(str(error))
         demo = metadata.get(METADATA_DEMO, {})
-        if "width" in demo and "height" in demo and (int(demo["width"]), int(demo["height"])) != (width, height):
+        if "width" in demo and "height" in demo and (demo["width"], demo["height"]) != (str(width), str(height)):
             self._fail(f"metadata demo size {demo['width']}x{demo['height']} != calibration {width}x{height}")
-        wrong = [shape for shape in depth_shapes if shape != (height, width)]
-        if wrong:
-            self._fail(f"depth/instance image size {wrong[0][1]}x{wrong[0][0]} != calibration {width}x{height}")
+        for (w, h), stamp in color_sizes.items():
+            if (w, h) != (width, height):
+                self._fail(f"colour image size {w}x{h} (at log_time {stamp}) != calibration {width}x{height}")
+        for (topic, w, h), stamp in image_sizes.items():
+            if (w, h) != (width, height):
+                what = "depth" if topic == TOPIC_DEPTH else "instance"
+                self._fail(f"{what} image size {w}x{h} (at log_time {stamp}) != colour/calibration {width}x{height}")
         first_image = _decode_color(*first_color)
         if first_image.shape[:2] != (height, width):
             self._fail(f"colour image size {first_image.shape[1]}x{first_image.shape[0]} != calibration {width}x{height}")
 
+        self._stat = (stat.st_size, stat.st_mtime_ns)
         self._stamps = stamps
         self._color_schemas = color_schemas
         self._instance_stamps = instance_stamps
@@ -550,7 +997,7 @@ class DemoVideo:
             self._fail(f"metadata {METADATA_INSTANCE_LABELS} has a non-integer id")
 
         fps = _parse_float(demo.get("fps"))
-        if fps is None:
+        if fps is None or not math.isfinite(fps) or fps <= 0:
             fps = float(1e9 / np.median(np.diff(stamps))) if len(stamps) > 1 else 0.0
         self.info = VideoInfo(
             path=str(self.path),
@@ -559,7 +1006,7 @@ class DemoVideo:
             width=width,
             height=height,
             channels=tuple(sorted(topics)),
-            sha256=_sha256(self.path),
+            sha256=scan.sha256,
             source=demo.get("source", "unknown"),
             has_hand_pose=bool(hand_poses),
             has_instances=bool(instance_stamps),
@@ -598,6 +1045,9 @@ class DemoVideo:
     def _iter_frames(self, wanted: list[int]) -> Iterator[VideoFrame]:
         if not wanted:
             return
+        stat = self.path.stat() if self.path.is_file() else None
+        if stat is None or (stat.st_size, stat.st_mtime_ns) != self._stat:
+            raise VideoFormatError(self.path, "the file changed or vanished since it was opened and validated")
         index_of = {int(self._stamps[i]): i for i in wanted}
         topics = [TOPIC_COLOR, TOPIC_DEPTH] + ([TOPIC_INSTANCES] if self._instance_stamps else [])
         try:

@@ -1,7 +1,9 @@
 """Instance segmentation components, selected by name.
 
 `instances` reads the recording's `/camera/instances` channel: privileged perception (the simulator's
-masks), which reports say they used. Pixel-only segmenters register here under their own names.
+masks), which reports say they used. Pixel-only segmenters register here under their own names:
+`pixels` (perception/pixel_segmentation.py, colour and depth alone) is imported at the end of this
+module so that every `make_segmenter` caller can name it.
 """
 
 from __future__ import annotations
@@ -67,10 +69,18 @@ class FrameObservation:
 
 
 def observe_frame(frame, segmenter: Segmenter, labels: dict[int, str], stride: int = 1) -> FrameObservation:
-    masks = segmenter.masks(frame, labels)
+    return observation_from_masks(frame, segmenter.masks(frame, labels), stride)
+
+
+def observation_from_masks(frame, masks: dict[str, np.ndarray], stride: int = 1) -> FrameObservation:
+    """Back-project each labelled mask of ``frame`` into its world-frame (or camera-frame) cloud."""
     points = {label: backproject_world(frame.depth_m, frame.K, frame.T_world_camera, mask, stride)
               for label, mask in masks.items()}
     instances = np.zeros(frame.depth_m.shape, np.uint16)
     for instance_id, label in enumerate(masks, start=1):
         instances[masks[label]] = instance_id
     return FrameObservation(frame.index, points, {label: int(m.sum()) for label, m in masks.items()}, instances)
+
+
+# registers "pixels"; imported last because it uses `register_segmenter` above
+from vlmimic_pipeline.perception import pixel_segmentation  # noqa: E402,F401

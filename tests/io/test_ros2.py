@@ -120,7 +120,7 @@ def write_bag(path: Path, *, color="rgb8", depth="16UC1", frames=FRAMES, depth_o
                 array = rgb[:, :, ::-1] if color == "bgr8" else rgb
                 writer.write_message("/camera/color/image_raw", image_schema, image_msg(stamp, "color", array, color),
                                      log_time=stamp)
-            dstamp = stamp + depth_offset_ns
+            dstamp = T0 + i * PERIOD + depth_offset_ns   # depth keeps its own clock
             if depth_size is not None:
                 depth_m = cv2.resize(depth_m, depth_size, interpolation=cv2.INTER_NEAREST)
             depth_mm = np.round(depth_m * 1000 * depth_scale).astype(np.uint16)
@@ -140,3 +140,116 @@ def write_bag(path: Path, *, color="rgb8", depth="16UC1", frames=FRAMES, depth_o
                                      image_msg(dstamp, "depth", depth_mm, "16UC1"), log_time=dstamp)
         writer.finish()
     return path
+
+
+# ----------------------------------------------------------------------------------------------
+# tests
+
+import pytest  # noqa: E402
+
+from vlmimic_pipeline.io.convert import RecordingFormatError, convert_recording, recording_kind  # noqa: E402
+from vlmimic_pipeline.io.mcap_video import DemoVideo, VideoFormatError  # noqa: E402
+from vlmimic_pipeline.io.ros2 import Ros2FormatError, convert_ros2, pair_stamps  # noqa: E402
+
+
+@pytest.mark.parametrize("color,depth", [
+    ("rgb8", "16UC1"), ("bgr8", "mono16"), ("rgb8", "32FC1"), ("jpeg", "16UC1"), ("png", "compressedDepth"),
+    ("rgb8", "mono16be"),
+])
+def test_good_bags_round_trip(tmp_path, color, depth):
+    bag = write_bag(tmp_path / "bag" / "bag_0.mcap", color=color, depth=depth)
+    out = convert_recording(bag.parent, tmp_path / "demo.mcap")    # the rosbag2 folder
+    video = DemoVideo(out)
+    assert len(video) == FRAMES
+    np.testing.assert_allclose(video.K.reshape(-1), K)
+    assert (video.info.width, video.info.height) == (W, H)
+    assert video.info.fps == pytest.approx(1e9 / PERIOD, rel=1e-6)
+    np.testing.assert_array_equal(video.stamps_ns(), [T0 + i * PERIOD for i in range(FRAMES)])
+    for frame in video.frames():
+        rgb, depth_m = scene(frame.index)
+        assert np.abs(frame.depth_m - depth_m).max() <= 0.0005 + 1e-6     # within 1 mm (mm quantisation)
+        assert frame.depth_m[0, 0] == 0.0
+        error = np.abs(frame.color.astype(int) - rgb)
+        if color == "jpeg":   # lossy twice (bag, then demo MCAP) on a 16x12 image with chroma subsampling
+            assert error.mean() < 6
+        else:
+            assert error.max() == 0
+        assert frame.T_world_camera is None                                # ROS bags carry no camera pose
+
+
+def test_single_file_and_kind(tmp_path):
+    bag = write_bag(tmp_path / "one.mcap")
+    assert recording_kind(bag) == "ros2"
+    result = convert_ros2(bag, tmp_path / "out.mcap")
+    assert (result.color_topic, result.depth_topic, result.info_topic) == (
+        "/camera/color/image_raw", "/camera/aligned_depth_to_color/image_raw", "/camera/color/camera_info")
+    assert result.frames == FRAMES and result.dropped_color == 0 and result.depth_units == "mm"
+    assert recording_kind(result.path) == "demo"
+
+
+def test_aligned_depth_preferred_over_raw_depth(tmp_path):
+    result = convert_ros2(write_bag(tmp_path / "b.mcap", extra_depth_topic=True), tmp_path / "o.mcap")
+    assert result.depth_topic == "/camera/aligned_depth_to_color/image_raw"
+
+
+def test_unpaired_colour_frames_are_dropped(tmp_path):
+    # the third colour frame has a stamp 15 ms off the 30 Hz grid: its depth is 17 ms away (> half a period)
+    stamps = [T0, T0 + PERIOD, T0 + 2 * PERIOD + 15_000_000, T0 + 3 * PERIOD]
+    bag = write_bag(tmp_path / "b.mcap", color_stamps=stamps, depth_offset_ns=0)
+    result = convert_ros2(bag, tmp_path / "o.mcap", tolerance_ms=10)
+    assert result.frames == 3 and result.dropped_color == 1
+    np.testing.assert_array_equal(DemoVideo(result.path).stamps_ns(), [stamps[0], stamps[1], stamps[3]])
+
+
+def test_pairing_uses_each_depth_once():
+    assert pair_stamps([0, 10, 20], [1, 19], tolerance_ns=5) == [(0, 0), (2, 1)]
+    assert pair_stamps([0, 4], [3], tolerance_ns=5) == [(1, 0)]
+
+
+BAD_BAGS = [
+    (dict(color="yuv422"), "no colour image topic"),
+    (dict(depth="16SC1"), "no depth image topic found; unsupported image topics"),
+    (dict(info=False), "no sensor_msgs/CameraInfo topic"),
+    (dict(info_kwargs={"k": [0.0, 0, 8, 0, 12, 6, 0, 0, 1]}), "not a pinhole intrinsic matrix"),
+    (dict(info_kwargs={"k": [12.0, 0, 80, 0, 12, 6, 0, 0, 1]}), "principal point (80, 6) lies outside"),
+    (dict(info_kwargs={"width": 32, "height": 24}), "CameraInfo on /camera/color/camera_info is 32x24"),
+    (dict(depth="16UC1", depth_scale=0.001), "values look like metres stored as integers"),
+    (dict(depth="32FC1", depth_scale=1000.0), "values look like millimetres"),
+    (dict(depth_size=(8, 6)), "record depth aligned to colour"),
+    (dict(depth_offset_ns=10 * 10**9), "only 0 of 4 colour frames")   # clocks 10 s apart,
+]
+
+
+@pytest.mark.parametrize("kwargs,message", BAD_BAGS, ids=[m for _, m in BAD_BAGS])
+def test_bad_bags_give_one_clear_error(tmp_path, kwargs, message):
+    bag = write_bag(tmp_path / "bad.mcap", **kwargs)
+    out = tmp_path / "out.mcap"
+    with pytest.raises(Ros2FormatError) as caught:
+        convert_recording(bag, out)
+    assert message in str(caught.value)
+    assert str(bag) in str(caught.value)                  # names the file
+    assert isinstance(caught.value, VideoFormatError)     # the ingestion sensor's quarantine path catches it
+    assert not out.exists() and not list(tmp_path.glob(".out.mcap.*"))   # nothing half-written is left
+
+
+def test_truncated_bag_is_refused(tmp_path):
+    bag = write_bag(tmp_path / "b.mcap")
+    data = bag.read_bytes()
+    bag.write_bytes(data[: len(data) // 2])
+    with pytest.raises(RecordingFormatError, match="b.mcap"):
+        convert_recording(bag, tmp_path / "o.mcap")
+
+
+def test_sqlite_bag_is_refused(tmp_path):
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "bag_0.db3").write_bytes(b"SQLite format 3\x00")
+    with pytest.raises(RecordingFormatError, match="sqlite3 storage"):
+        convert_recording(tmp_path / "bag", tmp_path / "o.mcap")
+
+
+def test_choose_topic_explicitly(tmp_path):
+    bag = write_bag(tmp_path / "b.mcap", extra_depth_topic=True)
+    result = convert_ros2(bag, tmp_path / "o.mcap", depth_topic="/camera/depth/image_rect_raw")
+    assert result.depth_topic == "/camera/depth/image_rect_raw"
+    with pytest.raises(Ros2FormatError, match="does not carry depth images"):
+        convert_ros2(bag, tmp_path / "o2.mcap", depth_topic="/camera/color/image_raw")

@@ -1,0 +1,374 @@
+"""Object masks from RGB-D pixels alone: the "pixels" segmenter.
+
+Per frame: the support plane is found by RANSAC on the depth points and removed; what stands on it
+is cut into parts of one colour class that are continuous in depth; parts of neutral colour
+(white, gray, black: decals, rims, handles) join the coloured part they touch, so a plate with a
+white centre or a drawer with a dark handle stays one object. Parts are associated over time with
+the tracks of earlier frames by colour and nearest centroid, so an object that is hidden (by the
+hand, at contact) keeps its track and its name when it shows again.
+
+Names come from what the pixels show: the dominant colour and a coarse shape from the object's
+first sighting ("red_box", "blue_disc", "tan_panel"). The rule needs no history, so an evaluation
+scene observed once gives its objects the names the demonstration gave them. The recording's
+instance labels are never read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from vlmimic_pipeline.perception.pointcloud import backproject
+from vlmimic_pipeline.perception.segmentation import register_segmenter
+
+# -- colour classes -------------------------------------------------------------------------------
+
+NEUTRAL = ("white", "gray", "black")
+CHROMATIC = ("red", "orange", "yellow", "green", "cyan", "blue", "purple", "pink", "brown", "tan")
+COLOURS = NEUTRAL + CHROMATIC
+_INDEX = {name: i for i, name in enumerate(COLOURS)}
+# OpenCV hue (0..180) upper bounds of the chromatic hue bands, in order
+_HUE_BANDS = ((7, "red"), (20, "orange"), (34, "yellow"), (85, "green"), (100, "cyan"), (130, "blue"),
+              (150, "purple"), (170, "pink"), (181, "red"))
+BLACK_V = 0.22           # darker than this reads as black whatever the hue
+NEUTRAL_S = 0.25         # less saturated than this reads as white or gray
+BROWN_V = 0.6            # dark, saturated orange/yellow is brown
+TAN_S = 0.545            # pale orange/yellow is tan; saturation survives shading, brightness does not
+
+
+def colour_classes(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 index into COLOURS for every pixel of an RGB image."""
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2HSV)
+    h = hsv[..., 0].astype(np.int16)
+    s = hsv[..., 1] / 255.0
+    v = hsv[..., 2] / 255.0
+    out = np.full(h.shape, _INDEX["red"], np.uint8)
+    low = 0
+    for high, name in _HUE_BANDS:
+        out[(h >= low) & (h < high)] = _INDEX[name]
+        low = high
+    warm = np.isin(out, [_INDEX["orange"], _INDEX["yellow"]])
+    out[warm & (s >= TAN_S) & (v < BROWN_V)] = _INDEX["brown"]
+    out[warm & (s < TAN_S)] = _INDEX["tan"]
+    neutral = s < NEUTRAL_S
+    out[neutral] = np.where(v[neutral] > 0.6, _INDEX["white"], _INDEX["gray"])
+    out[v < BLACK_V] = _INDEX["black"]
+    return out
+
+
+def is_neutral(index) -> np.ndarray:
+    return np.asarray(index) < len(NEUTRAL)
+
+
+# -- the support plane ----------------------------------------------------------------------------
+
+@dataclass
+class SupportPlane:
+    """n . p + d = 0 in the camera frame, n of unit length pointing toward the camera (d > 0)."""
+
+    normal: np.ndarray
+    offset: float
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance of points above the plane (toward the camera)."""
+        return points @ self.normal + self.offset
+
+    def basis(self) -> np.ndarray:
+        """3x3 rows e1, e2, n: in-plane axes and the normal (for footprints and heights)."""
+        n = self.normal
+        helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 = np.cross(n, helper)
+        e1 /= np.linalg.norm(e1)
+        return np.stack([e1, np.cross(n, e1), n])
+
+
+def fit_support_plane(points: np.ndarray, threshold_m: float = 0.004, iterations: int = 150,
+                      sample: int = 4000, seed: int = 0) -> SupportPlane:
+    """The dominant plane of a camera-frame cloud by RANSAC, refined by least squares on its inliers."""
+    if len(points) < 3:
+        raise ValueError(f"support plane: only {len(points)} valid depth points")
+    rng = np.random.default_rng(seed)
+    pts = points[rng.choice(len(points), min(sample, len(points)), replace=False)]
+    best, best_count = None, -1
+    triples = rng.integers(0, len(pts), (iterations, 3))
+    a, b, c = pts[triples[:, 0]], pts[triples[:, 1]], pts[triples[:, 2]]
+    normals = np.cross(b - a, c - a)
+    norms = np.linalg.norm(normals, axis=1)
+    for k in np.nonzero(norms > 1e-9)[0]:
+        n = normals[k] / norms[k]
+        count = int(np.count_nonzero(np.abs(pts @ n - n @ a[k]) < threshold_m))
+        if count > best_count:
+            best, best_count = (n, -float(n @ a[k])), count
+    if best is None:
+        raise ValueError("support plane: the depth points are degenerate (collinear)")
+    n, d = best
+    inliers = pts[np.abs(pts @ n + d) < threshold_m]
+    centre = inliers.mean(axis=0)
+    n = np.linalg.svd(inliers - centre, full_matrices=False)[2][-1]
+    d = -float(n @ centre)
+    if d < 0:          # the camera (origin) must lie on the positive side
+        n, d = -n, -d
+    return SupportPlane(n, d)
+
+
+# -- parts of one frame ---------------------------------------------------------------------------
+
+@dataclass
+class Part:
+    """A connected region of one colour class (neutral regions merged in) in one frame."""
+
+    colour: int
+    mask: np.ndarray            # (H, W) bool
+    centroid: np.ndarray        # camera frame
+    pixels: int
+
+
+def depth_edges(depth: np.ndarray, jump_m: float = 0.012) -> np.ndarray:
+    """Pixels next to a depth discontinuity: parts never grow across them."""
+    d = depth.astype(np.float32)
+    edges = np.zeros(d.shape, bool)
+    dx = np.abs(np.diff(d, axis=1)) > jump_m
+    dy = np.abs(np.diff(d, axis=0)) > jump_m
+    edges[:, 1:] |= dx
+    edges[:, :-1] |= dx
+    edges[1:, :] |= dy
+    edges[:-1, :] |= dy
+    return edges
+
+
+@dataclass
+class FrameParts:
+    parts: list[Part]
+    points: np.ndarray          # (H, W, 3) camera-frame points (0 where depth is invalid)
+    foreground: np.ndarray      # (H, W) bool
+
+
+def camera_points(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    h, w = depth.shape
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    z = depth.astype(np.float64)
+    return np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=-1)
+
+
+def foreground_mask(depth: np.ndarray, points: np.ndarray, plane: SupportPlane,
+                    min_height_m: float = 0.005) -> np.ndarray:
+    return (depth > 0) & (plane.height(points.reshape(-1, 3)).reshape(depth.shape) > min_height_m)
+
+
+def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: SupportPlane,
+                exclude: np.ndarray | None = None, min_pixels: int = 8,
+                min_height_m: float = 0.005) -> FrameParts:
+    """Coloured parts of what stands on the support plane, with touching neutral parts merged in."""
+    points = camera_points(depth, K)
+    foreground = foreground_mask(depth, points, plane, min_height_m)
+    if exclude is not None:
+        foreground &= ~exclude
+    usable = foreground & ~depth_edges(depth)
+    classes = colour_classes(color)
+    neutral = is_neutral(classes)
+    # components: each chromatic colour on its own, all neutral shades together (shading turns white gray)
+    group = np.where(neutral, 0, classes.astype(np.int32))
+    raw: list[tuple[int, np.ndarray]] = []
+    for g in np.unique(group[usable]):
+        # a coloured object stays whole across its own depth steps (a drawer's front and inside);
+        # neutral parts are split there, so a dark handle and the dark fingers on it come apart
+        allowed = usable if g == 0 else foreground
+        count, labels = cv2.connectedComponents((allowed & (group == g)).astype(np.uint8), connectivity=8)
+        for k in range(1, count):
+            mask = labels == k
+            if np.count_nonzero(mask) >= min_pixels:
+                raw.append((int(g), mask))
+    chromatic = [(g, m) for g, m in raw if g != 0]
+    merged = [m.copy() for _, m in chromatic]
+    kernel = np.ones((3, 3), np.uint8)
+    neutral_parts = []
+    for g, mask in raw:
+        if g != 0:
+            continue
+        # join the coloured part sharing the longest border, if it is continuous in depth there
+        ring = cv2.dilate(mask.astype(np.uint8), kernel, iterations=2).astype(bool) & ~mask
+        best, best_border = None, 0
+        for i, (_, other) in enumerate(chromatic):
+            border = ring & other
+            n = int(np.count_nonzero(border))
+            if n > best_border and _touches_in_depth(points, mask, border):
+                best, best_border = i, n
+        if best is None:
+            neutral_parts.append(mask)
+        else:
+            merged[best] |= mask
+    parts = []
+    for (g, _), mask in zip(chromatic, merged):
+        parts.append(_part(g, mask, points))
+    for mask in neutral_parts:
+        shades = np.bincount(classes[mask], minlength=len(COLOURS))[:len(NEUTRAL)]
+        parts.append(_part(int(np.argmax(shades)), mask, points))
+    return FrameParts(parts, points, foreground)
+
+
+def _touches_in_depth(points: np.ndarray, mask: np.ndarray, border: np.ndarray, gap_m: float = 0.01) -> bool:
+    if not border.any():
+        return False
+    near = cv2.dilate(border.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=2).astype(bool) & mask
+    if not near.any():
+        return False
+    a, b = points[near], points[border]
+    return float(np.min(np.abs(np.median(a[:, 2]) - b[:, 2]))) < gap_m
+
+
+def _part(colour: int, mask: np.ndarray, points: np.ndarray) -> Part:
+    return Part(colour, mask, points[mask].mean(axis=0), int(np.count_nonzero(mask)))
+
+
+# -- names ----------------------------------------------------------------------------------------
+
+FLAT_RATIO = 0.35        # height below this share of the footprint's long side: a flat object
+THIN_RATIO = 0.35        # footprint's short side below this share of its long side: a thin object
+ROUND_FILL = 0.88        # footprint filling less of its bounding rectangle than this: round
+
+
+def shape_name(points: np.ndarray, plane: SupportPlane) -> str:
+    """A coarse shape word from an object's points: disc, slab, panel, bar, cylinder or box."""
+    if len(points) < 5:
+        return "blob"
+    local = points @ plane.basis().T
+    heights = np.percentile(local[:, 2], [2, 98])
+    height = max(heights[1] - heights[0], 1e-4)
+    footprint = local[:, :2].astype(np.float32)
+    (_, _), (w, h), _ = cv2.minAreaRect(footprint)
+    long_side, short_side = max(w, h, 1e-4), max(min(w, h), 1e-4)
+    hull_area = cv2.contourArea(cv2.convexHull(footprint))
+    round_ = hull_area / (long_side * short_side) < ROUND_FILL
+    if height < FLAT_RATIO * long_side and short_side >= THIN_RATIO * long_side:
+        return "disc" if round_ else "slab"
+    if short_side < THIN_RATIO * long_side:
+        return "panel" if height >= THIN_RATIO * long_side else "bar"
+    return "cylinder" if round_ else "box"
+
+
+def object_name(colour: int, points: np.ndarray, plane: SupportPlane) -> str:
+    return f"{COLOURS[colour]}_{shape_name(points, plane)}"
+
+
+SYNONYMS = {"block": "box", "cube": "box", "brick": "box", "crate": "box", "cabinet": "box", "plate": "disc",
+            "dish": "disc", "saucer": "disc", "lid": "disc", "can": "cylinder", "cup": "cylinder",
+            "mug": "cylinder", "bottle": "cylinder", "jar": "cylinder", "board": "slab", "tray": "slab",
+            "drawer": "panel", "door": "panel", "handle": "bar", "stick": "bar"}
+
+
+def resolve_name(phrase: str, labels: list[str]) -> str | None:
+    """The pixel-named label a phrase such as "the red block" means, by colour and shape words.
+
+    Colour words count twice as much as shape words (a colour is what the pixels show best); ties
+    and phrases that share no word with any label give None.
+    """
+    words = [SYNONYMS.get(w, w) for w in phrase.lower().replace("_", " ").split()]
+    scores = {}
+    for label in labels:
+        parts = label.split("_")
+        scores[label] = sum(2 if w in COLOURS else 1 for w in words if w in parts)
+    if not scores:
+        return None
+    best = max(scores.values())
+    winners = [label for label, score in scores.items() if score == best]
+    return winners[0] if best > 0 and len(winners) == 1 else None
+
+
+# -- tracks over time -----------------------------------------------------------------------------
+
+@dataclass
+class Track:
+    label: str
+    colour: int
+    centroid: np.ndarray
+    last_seen: int
+    seen: int = 1
+
+
+@dataclass
+class PixelSegmenterState:
+    plane: SupportPlane | None = None
+    tracks: list[Track] = field(default_factory=list)
+    frames: int = 0
+
+
+@register_segmenter("pixels")
+class PixelSegmenter:
+    """Objects from colour and depth alone (see the module doc). Call ``masks`` on frames in order.
+
+    ``gate_m`` bounds how far an object may move between two sightings and still be the same track;
+    ``min_new_pixels`` keeps fragments (an object peeking between fingers) from starting new tracks.
+    """
+
+    privileged = False
+
+    def __init__(self, gate_m: float = 0.15, min_new_pixels: int = 25, min_pixels: int = 8,
+                 plane_threshold_m: float = 0.004):
+        self.gate_m = gate_m
+        self.min_new_pixels = min_new_pixels
+        self.min_pixels = min_pixels
+        self.plane_threshold_m = plane_threshold_m
+        self.state = PixelSegmenterState()
+
+    def reset(self) -> None:
+        self.state = PixelSegmenterState()
+
+    def plane_for(self, frame) -> SupportPlane:
+        """The support plane, fitted on the first frame and refitted when it stops explaining the depth."""
+        plane = self.state.plane
+        if plane is not None:
+            points = backproject(frame.depth_m, frame.K, stride=8)
+            if len(points) and np.mean(np.abs(plane.height(points)) < self.plane_threshold_m) > 0.3:
+                return plane
+        points = backproject(frame.depth_m, frame.K, stride=2)
+        try:
+            plane = fit_support_plane(points, self.plane_threshold_m)
+        except ValueError as error:
+            raise ValueError(f"frame {frame.index}: {error}") from None
+        self.state.plane = plane
+        return plane
+
+    def masks(self, frame, labels: dict[int, str] | None = None, exclude: np.ndarray | None = None
+              ) -> dict[str, np.ndarray]:
+        """Masks by track label; ``labels`` (the recording's names) is ignored by design."""
+        plane = self.plane_for(frame)
+        found = frame_parts(frame.color, frame.depth_m, frame.K, plane, exclude, self.min_pixels)
+        out: dict[str, np.ndarray] = {}
+        self.state.frames += 1
+        claimed: set[int] = set()
+        for part in sorted(found.parts, key=lambda p: -p.pixels):
+            track = self._match(part, claimed_first=claimed)
+            if track is None:
+                if part.pixels < self.min_new_pixels:
+                    continue
+                track = self._new_track(part, found.points[part.mask], plane, frame.index)
+            else:
+                # the biggest part of a track moves its centroid; fragments only join it
+                if id(track) not in claimed:
+                    track.centroid = part.centroid
+                    track.seen += 1
+                track.last_seen = frame.index
+            claimed.add(id(track))
+            out[track.label] = out[track.label] | part.mask if track.label in out else part.mask
+        return out
+
+    def _match(self, part: Part, claimed_first: set[int]) -> Track | None:
+        candidates = [t for t in self.state.tracks if t.colour == part.colour
+                      or (is_neutral(t.colour) and is_neutral(part.colour))]
+        if not candidates:
+            return None
+        distances = [float(np.linalg.norm(t.centroid - part.centroid)) for t in candidates]
+        k = int(np.argmin(distances))
+        return candidates[k] if distances[k] <= self.gate_m else None
+
+    def _new_track(self, part: Part, points: np.ndarray, plane: SupportPlane, index: int) -> Track:
+        base = object_name(part.colour, points, plane)
+        taken = {t.label for t in self.state.tracks}
+        label, n = base, 2
+        while label in taken:
+            label, n = f"{base}_{n}", n + 1
+        track = Track(label, part.colour, part.centroid, index)
+        self.state.tracks.append(track)
+        return track
