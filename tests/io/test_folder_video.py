@@ -148,3 +148,34 @@ def test_demo_mcap_passes_through_unchanged(tmp_path):
     assert convert_recording(demo, demo) == demo
     copy = convert_recording(demo, tmp_path / "copy.mcap")
     assert copy.read_bytes() == demo.read_bytes()
+
+
+def test_find_and_ingest_recordings(tmp_path):
+    from tests.io.test_ros2 import write_bag
+    from vlmimic_pipeline.io.convert import find_recordings, ingest_recording
+
+    incoming = tmp_path / "incoming"
+    folder = write_folder(incoming / "scan" / "bundle")
+    bag = write_bag(incoming / "bag" / "bag_0.mcap").parent
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    demo = convert_folder(write_folder(tmp_path / "other"), incoming / "demo.mcap").path
+    (incoming / ".converted").mkdir()
+    (incoming / ".converted" / "old.mcap").write_bytes(b"hidden")
+    assert find_recordings([incoming]) == sorted([folder, bag, demo])
+
+    converted = incoming / ".converted"
+    assert ingest_recording(demo, converted) == demo
+    first = ingest_recording(folder, converted)
+    assert first == converted / "bundle.mcap" and len(DemoVideo(first)) == FRAMES
+    again = ingest_recording(folder, converted)                     # reused, not converted again
+    assert again == first and again.stat().st_mtime_ns == first.stat().st_mtime_ns
+    video = DemoVideo(ingest_recording(bag, converted))
+    assert video.info.source == "ros2:bag" and len(video) == 4
+
+
+def test_conversion_is_deterministic(tmp_path):
+    """Partition keys hash the converted file: converting the same recording twice gives the same bytes."""
+    folder = write_folder(tmp_path / "rec", poses=True)
+    a = convert_folder(folder, tmp_path / "a.mcap").path
+    b = convert_folder(folder, tmp_path / "b.mcap").path
+    assert a.read_bytes() == b.read_bytes()

@@ -7,6 +7,15 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
+
+from vlmimic_pipeline.io.convert import (
+    RecordingFormatError,
+    convert_recording,
+    recording_kind,
+)
+from vlmimic_pipeline.io.mcap_video import DemoVideo, VideoFormatError
+from vlmimic_pipeline.io.ros2 import Ros2FormatError, convert_ros2, pair_stamps
 
 SEPARATOR = "=" * 80 + "\n"
 HEADER = """builtin_interfaces/Time stamp
@@ -85,6 +94,20 @@ def compressed_depth_msg(stamp, depth_mm: np.ndarray) -> dict:
     return {"header": header(stamp, "depth"), "format": "16UC1; compressedDepth png", "data": data}
 
 
+QUANT_A, DEPTH_MAX = 100.0, 10.0   # image_transport's defaults for 32FC1 compressedDepth
+
+
+def compressed_inverse_depth_msg(stamp, depth_m: np.ndarray) -> dict:
+    """32FC1 depth as image_transport sends it: quantised inverse depth q = A / d + B in a 16-bit PNG."""
+    quant_b = 1.0 - QUANT_A / DEPTH_MAX
+    with np.errstate(divide="ignore"):
+        q = np.where(depth_m > 0, np.round(QUANT_A / depth_m + quant_b), 0).astype(np.uint16)
+    ok, png = cv2.imencode(".png", q)
+    assert ok
+    data = struct.pack("<iff", 0, QUANT_A, quant_b) + png.tobytes()
+    return {"header": header(stamp, "depth"), "format": "32FC1; compressedDepth png", "data": data}
+
+
 def info_msg(stamp, k=K, width=W, height=H, d=(0.0,) * 5) -> dict:
     return {"header": header(stamp, "camera_color_optical_frame"), "height": height, "width": width,
             "distortion_model": "plumb_bob", "d": list(d), "k": list(k), "r": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
@@ -94,7 +117,7 @@ def info_msg(stamp, k=K, width=W, height=H, d=(0.0,) * 5) -> dict:
 
 def write_bag(path: Path, *, color="rgb8", depth="16UC1", frames=FRAMES, depth_offset_ns=2_000_000,
               info=True, info_kwargs=None, depth_scale=1.0, depth_size=None, extra_depth_topic=False,
-              color_stamps=None) -> Path:
+              color_stamps=None, extra_compressed_color=False) -> Path:
     """One RealSense-style bag; `color`: rgb8 | bgr8 | jpeg | png | an unsupported encoding;
     `depth`: 16UC1 | mono16 | 32FC1 | compressedDepth | mono16be | an unsupported encoding."""
     from mcap_ros2.writer import Writer
@@ -112,13 +135,18 @@ def write_bag(path: Path, *, color="rgb8", depth="16UC1", frames=FRAMES, depth_o
                 writer.write_message("/camera/color/camera_info", info_schema, info_msg(stamp, **(info_kwargs or {})),
                                      log_time=stamp)
             if color in ("jpeg", "png"):
-                ok, data = cv2.imencode(f".{'jpg' if color == 'jpeg' else 'png'}", rgb[:, :, ::-1])
+                _, data = cv2.imencode(f".{'jpg' if color == 'jpeg' else 'png'}", rgb[:, :, ::-1])
                 message = {"header": header(stamp, "color"), "format": f"rgb8; {color} compressed bgr8",
                            "data": data.tobytes()}
                 writer.write_message("/camera/color/image_raw/compressed", compressed_schema, message, log_time=stamp)
             else:
                 array = rgb[:, :, ::-1] if color == "bgr8" else rgb
                 writer.write_message("/camera/color/image_raw", image_schema, image_msg(stamp, "color", array, color),
+                                     log_time=stamp)
+            if extra_compressed_color:   # image_transport's republished copy of the raw topic
+                _, data = cv2.imencode(".jpg", rgb[:, :, ::-1])
+                writer.write_message("/camera/color/image_raw/compressed", compressed_schema,
+                                     {"header": header(stamp, "color"), "format": "jpeg", "data": data.tobytes()},
                                      log_time=stamp)
             dstamp = T0 + i * PERIOD + depth_offset_ns   # depth keeps its own clock
             if depth_size is not None:
@@ -128,12 +156,15 @@ def write_bag(path: Path, *, color="rgb8", depth="16UC1", frames=FRAMES, depth_o
                 message = image_msg(dstamp, "depth", (depth_m * depth_scale).astype(np.float32), "32FC1")
             elif depth == "compressedDepth":
                 message = compressed_depth_msg(dstamp, depth_mm)
+            elif depth == "compressedDepth32":
+                message = compressed_inverse_depth_msg(dstamp, depth_m * depth_scale)
             elif depth == "mono16be":
                 message = image_msg(dstamp, "depth", depth_mm, "mono16", bigendian=True)
             else:
                 message = image_msg(dstamp, "depth", depth_mm, depth)
-            schema = compressed_schema if depth == "compressedDepth" else image_schema
-            topic = "/camera/aligned_depth_to_color/image_raw" + ("/compressedDepth" if depth == "compressedDepth" else "")
+            compressed = depth.startswith("compressedDepth")
+            schema = compressed_schema if compressed else image_schema
+            topic = "/camera/aligned_depth_to_color/image_raw" + ("/compressedDepth" if compressed else "")
             writer.write_message(topic, schema, message, log_time=dstamp)
             if extra_depth_topic:
                 writer.write_message("/camera/depth/image_rect_raw", image_schema,
@@ -145,16 +176,10 @@ def write_bag(path: Path, *, color="rgb8", depth="16UC1", frames=FRAMES, depth_o
 # ----------------------------------------------------------------------------------------------
 # tests
 
-import pytest  # noqa: E402
-
-from vlmimic_pipeline.io.convert import RecordingFormatError, convert_recording, recording_kind  # noqa: E402
-from vlmimic_pipeline.io.mcap_video import DemoVideo, VideoFormatError  # noqa: E402
-from vlmimic_pipeline.io.ros2 import Ros2FormatError, convert_ros2, pair_stamps  # noqa: E402
-
 
 @pytest.mark.parametrize("color,depth", [
     ("rgb8", "16UC1"), ("bgr8", "mono16"), ("rgb8", "32FC1"), ("jpeg", "16UC1"), ("png", "compressedDepth"),
-    ("rgb8", "mono16be"),
+    ("rgb8", "mono16be"), ("bgr8", "compressedDepth32"),
 ])
 def test_good_bags_round_trip(tmp_path, color, depth):
     bag = write_bag(tmp_path / "bag" / "bag_0.mcap", color=color, depth=depth)
@@ -167,7 +192,9 @@ def test_good_bags_round_trip(tmp_path, color, depth):
     np.testing.assert_array_equal(video.stamps_ns(), [T0 + i * PERIOD for i in range(FRAMES)])
     for frame in video.frames():
         rgb, depth_m = scene(frame.index)
-        assert np.abs(frame.depth_m - depth_m).max() <= 0.0005 + 1e-6     # within 1 mm (mm quantisation)
+        # within 1 mm (mm quantisation); quantised inverse depth is coarser: 0.5 d^2 / A, 7 mm at 1.2 m
+        tolerance = 0.5 * depth_m.max() ** 2 / QUANT_A if depth == "compressedDepth32" else 0.0005 + 1e-6
+        assert np.abs(frame.depth_m - depth_m).max() <= tolerance
         assert frame.depth_m[0, 0] == 0.0
         error = np.abs(frame.color.astype(int) - rgb)
         if color == "jpeg":   # lossy twice (bag, then demo MCAP) on a 16x12 image with chroma subsampling
@@ -187,9 +214,11 @@ def test_single_file_and_kind(tmp_path):
     assert recording_kind(result.path) == "demo"
 
 
-def test_aligned_depth_preferred_over_raw_depth(tmp_path):
-    result = convert_ros2(write_bag(tmp_path / "b.mcap", extra_depth_topic=True), tmp_path / "o.mcap")
+def test_aligned_depth_and_raw_colour_preferred(tmp_path):
+    bag = write_bag(tmp_path / "b.mcap", extra_depth_topic=True, extra_compressed_color=True)
+    result = convert_ros2(bag, tmp_path / "o.mcap")
     assert result.depth_topic == "/camera/aligned_depth_to_color/image_raw"
+    assert result.color_topic == "/camera/color/image_raw"
 
 
 def test_unpaired_colour_frames_are_dropped(tmp_path):
@@ -207,16 +236,17 @@ def test_pairing_uses_each_depth_once():
 
 
 BAD_BAGS = [
-    (dict(color="yuv422"), "no colour image topic"),
-    (dict(depth="16SC1"), "no depth image topic found; unsupported image topics"),
-    (dict(info=False), "no sensor_msgs/CameraInfo topic"),
-    (dict(info_kwargs={"k": [0.0, 0, 8, 0, 12, 6, 0, 0, 1]}), "not a pinhole intrinsic matrix"),
-    (dict(info_kwargs={"k": [12.0, 0, 80, 0, 12, 6, 0, 0, 1]}), "principal point (80, 6) lies outside"),
-    (dict(info_kwargs={"width": 32, "height": 24}), "CameraInfo on /camera/color/camera_info is 32x24"),
-    (dict(depth="16UC1", depth_scale=0.001), "values look like metres stored as integers"),
-    (dict(depth="32FC1", depth_scale=1000.0), "values look like millimetres"),
-    (dict(depth_size=(8, 6)), "record depth aligned to colour"),
-    (dict(depth_offset_ns=10 * 10**9), "only 0 of 4 colour frames")   # clocks 10 s apart,
+    ({"color": "yuv422"}, ("no colour image topic found; unsupported image topics: /camera/color/image_raw "
+                            "(encoding 'yuv422')")),
+    ({"depth": "16SC1"}, "no depth image topic found; unsupported image topics"),
+    ({"info": False}, "no sensor_msgs/CameraInfo topic"),
+    ({"info_kwargs": {"k": [0.0, 0, 8, 0, 12, 6, 0, 0, 1]}}, "not a pinhole intrinsic matrix"),
+    ({"info_kwargs": {"k": [12.0, 0, 80, 0, 12, 6, 0, 0, 1]}}, "principal point (80, 6) lies outside"),
+    ({"info_kwargs": {"width": 32, "height": 24}}, "CameraInfo on /camera/color/camera_info is 32x24"),
+    ({"depth": "16UC1", "depth_scale": 0.001}, "values look like metres stored as integers"),
+    ({"depth": "32FC1", "depth_scale": 1000.0}, "values look like millimetres"),
+    ({"depth_size": (8, 6)}, "record depth aligned to colour"),
+    ({"depth_offset_ns": 10 * 10**9}, "only 0 of 4 colour frames")   # clocks 10 s apart,
 ]
 
 
@@ -236,7 +266,7 @@ def test_truncated_bag_is_refused(tmp_path):
     bag = write_bag(tmp_path / "b.mcap")
     data = bag.read_bytes()
     bag.write_bytes(data[: len(data) // 2])
-    with pytest.raises(RecordingFormatError, match="b.mcap"):
+    with pytest.raises(RecordingFormatError, match="b.mcap: truncated MCAP file: no footer magic"):
         convert_recording(bag, tmp_path / "o.mcap")
 
 

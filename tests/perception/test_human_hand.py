@@ -6,6 +6,7 @@ there, never copied. MediaPipe is installed by `make test` (the `hands` extra), 
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -158,3 +159,51 @@ def test_estimate_mask_gives_hand_points_on_the_plane(tracked):
     points = backproject_world(frame.depth_m, frame.K, frame.T_world_camera, estimate.mask)
     assert len(points) > 100
     np.testing.assert_allclose(points[:, 2], 0.8 - PLANE_M, atol=1e-3)
+
+
+# -- the inspection report (`vlmimic hands`) -------------------------------------------------------
+
+def _check_report(summary: dict, out: Path, frames: int, gripper: str) -> None:
+    import cv2
+
+    assert summary["frames"] == frames and summary["detected"] == frames
+    assert summary["gripper"] == gripper
+    assert summary["jitter_px"]["median"] is not None and summary["jitter_px"]["p95"] >= summary["jitter_px"]["median"]
+    sheet = cv2.imread(str(out / "contact_sheet.png"))
+    assert sheet is not None and sheet.shape[0] > 100
+    document = json.loads((out / "hands.json").read_text())
+    assert len(document["per_frame"]) == frames
+    assert all(r["mode"] == gripper for r in document["per_frame"])
+
+
+def test_report_on_an_rgbd_recording_is_3d(rgbd_recording, tmp_path):
+    from vlmimic_pipeline.perception.hand_report import hand_report
+
+    summary = hand_report(rgbd_recording, tmp_path)
+    _check_report(summary, tmp_path, 10, "3d")
+    per_frame = json.loads((tmp_path / "hands.json").read_text())["per_frame"]
+    assert all(len(r["pose7"]) == 7 and r["depth_landmarks"] > 10 for r in per_frame)
+
+
+def test_report_on_an_rgb_mp4_is_2d(tmp_path):
+    import cv2
+
+    from vlmimic_pipeline.perception.hand_report import hand_report
+
+    path = tmp_path / "clip.mp4"
+    frames = real_frames(list(range(400, 406)), width=480)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, frames[0].shape[1::-1])
+    for rgb in frames:
+        writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    writer.release()
+    summary = hand_report(path, tmp_path / "out")
+    _check_report(summary, tmp_path / "out", 6, "2d")
+
+
+def test_report_names_a_file_it_cannot_read(tmp_path):
+    from vlmimic_pipeline.perception.hand_report import HandReportError, hand_report
+
+    bad = tmp_path / "not_a_video.mp4"
+    bad.write_bytes(b"hello")
+    with pytest.raises(HandReportError, match="not_a_video.mp4"):
+        hand_report(bad, tmp_path / "out")

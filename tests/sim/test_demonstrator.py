@@ -84,3 +84,86 @@ def test_demos_vary_between_seeds():
         world.close()
         grasps.append(next(w.pose for w in waypoints if w.name == "grasp"))
     assert np.linalg.norm(grasps[0][:3] - grasps[1][:3]) > 0.002
+
+
+# -- revolute and pressed parts (the articulated tasks) ---------------------------------------------
+
+def _hinge_angle_of(frame_a, frame_b, pivot, axis):
+    ra, rb = (f.tcp_pose[:3] - pivot for f in (frame_a, frame_b))
+    ra, rb = ra - axis * (ra @ axis), rb - axis * (rb @ axis)
+    return np.arctan2(axis @ np.cross(ra, rb), ra @ rb)
+
+
+@pytest.mark.parametrize("task_id,part,local_axis", [("open_door", "door", [0, 0, -1]), ("open_box", "lid", [0, 1, 0])])
+def test_revolute_part_turns_by_the_tcps_rotation_about_the_hinge(task_id, part, local_axis):
+    from scipy.spatial.transform import Rotation
+
+    from vlmimic_pipeline.geometry import invert, pose_to_matrix
+
+    task, world, scene, gripper, waypoints, frames = _run(task_id, 4)
+    try:
+        body, joint = scene.joints[part]
+        held = [f for f in frames if f.attached == part]
+        assert len(held) > 10
+        # The hinge in its closed pose: the part's link frame at q = 0 (the scene starts closed).
+        world.set_joint_position(body, joint, 0.0)
+        hinge = world.link_pose(body, part)
+        pivot, axis = hinge[:3], Rotation.from_quat(hinge[3:7]).apply(local_axis)
+        angle = _hinge_angle_of(held[0], held[-1], pivot, axis)
+        assert np.degrees(angle) > 40
+        # The handle stays where the fingers hold it: rigid in the TCP frame throughout the swing.
+        handle_in_tcp = []
+        for f in held:
+            T = invert(pose_to_matrix(f.tcp_pose)) @ pose_to_matrix(f.object_poses[part])
+            handle_in_tcp.append(T[:3, 3])
+        assert np.ptp(np.array(handle_in_tcp), axis=0).max() < 1e-4
+    finally:
+        world.close()
+
+
+def test_revolute_joint_stops_at_its_limit_and_carries_the_tcp_on_the_circle():
+    from vlmimic_pipeline.sim.tasks import Waypoint
+    from vlmimic_pipeline.sim.tasks._articulated import hinge_of, rotate_about
+
+    task = get_task("open_door")
+    with World() as world:
+        scene = task.build(world, np.random.default_rng(0))
+        plan = task.demonstration(scene, world, np.random.default_rng(0))
+        grasp_index = next(i for i, w in enumerate(plan) if w.attach == "door")
+        grasp = plan[grasp_index].pose
+        pivot, axis = hinge_of(world, scene.objects["door"], "door", [0, 0, -1])
+        too_far = rotate_about(grasp, pivot, axis, np.radians(150))      # the door's limit is 100 deg
+        waypoints = plan[:grasp_index + 1] + [Waypoint(too_far, plan[grasp_index].opening, 2.0, attach="door")]
+        frames = list(run_demonstration(world, scene, waypoints, FloatingGripper(world), settle_s=0.0))
+        body, joint = scene.joints["door"]
+        assert world.joint_position(body, joint) == pytest.approx(world.joint_limits(body, joint)[1])
+        at_limit = rotate_about(grasp, pivot, axis, world.joint_limits(body, joint)[1])
+        assert frames[-1].tcp_pose[:3] == pytest.approx(at_limit[:3], abs=1e-6)
+
+
+def test_pressed_prismatic_part_moves_by_the_push_and_stays_down():
+    task, world, scene, gripper, waypoints, frames = _run("press_button", 2)
+    try:
+        body, joint = scene.joints["button"]
+        touch = next(w for w in waypoints if w.name == "touch")
+        press = next(w for w in waypoints if w.name == "press")
+        pushed = touch.pose[2] - press.pose[2]
+        held = [f for f in frames if f.attached == "button"]
+        assert held[-1].object_poses["button"][2] == pytest.approx(held[0].object_poses["button"][2] - pushed, abs=1e-4)
+        assert frames[-1].attached is None and frames[-1].tcp_pose[2] > press.pose[2] + 0.05   # lifted off
+        assert world.joint_position(body, joint) >= pushed - 1e-4                               # latched
+    finally:
+        world.close()
+
+
+def test_a_grasp_on_the_hinge_line_is_refused():
+    from vlmimic_pipeline.sim.tasks import Waypoint
+
+    task = get_task("open_door")
+    with World() as world:
+        scene = task.build(world, np.random.default_rng(0))
+        hinge = world.link_pose(scene.objects["door"], "door")
+        on_hinge = np.array([*hinge[:3], 0, 0, 0, 1.0])
+        waypoints = [Waypoint(on_hinge, 0.02, 0.0), Waypoint(on_hinge, 0.02, 0.3, attach="door")]
+        with pytest.raises(ValueError, match="hinge line"):
+            list(run_demonstration(world, scene, waypoints, FloatingGripper(world)))

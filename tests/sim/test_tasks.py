@@ -56,10 +56,20 @@ def test_same_seed_same_scene(task_id):
     assert poses[0] == pytest.approx(poses[1])
 
 
-@pytest.mark.parametrize("task_id", [t for t in task_ids() if "unseen" not in get_task(t).environments])
-def test_an_environment_a_task_lacks_is_refused(task_id):
-    with World() as world, pytest.raises(NotImplementedError, match="seen"):
-        get_task(task_id).build(world, np.random.default_rng(0), env="unseen")
+def test_an_environment_a_task_lacks_is_refused():
+    from vlmimic_pipeline.sim.tasks.base import Task
+
+    class SeenOnly(Task):
+        id = "seen_only"
+
+        def build(self, world, rng, env="seen", *, object_pool=None):
+            self.check_env(env)
+
+    with World() as world:
+        with pytest.raises(NotImplementedError, match="implements only seen, not 'unseen'"):
+            SeenOnly().build(world, np.random.default_rng(0), env="unseen")
+        with pytest.raises(ValueError, match="unknown environment"):
+            SeenOnly().build(world, np.random.default_rng(0), env="mars")
 
 
 def test_block_on_plate_counts_only_when_resting_on_it():

@@ -100,9 +100,14 @@ def recording_kind(path) -> str:
         raise RecordingFormatError(path, "no such file or folder")
     if path.suffix == ".db3":
         raise RecordingFormatError(path, "ROS 2 bag in sqlite3 storage; convert it to MCAP first")
+    size = path.stat().st_size
     with open(path, "rb") as stream:
         if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise RecordingFormatError(path, "not an MCAP file (bad magic at start)")
+        stream.seek(max(size - len(MCAP_MAGIC), 0))
+        if size < 2 * len(MCAP_MAGIC) or stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise RecordingFormatError(path, f"truncated MCAP file: no footer magic at the end ({size} bytes); was the "
+                                             "recorder killed? (`mcap recover` can rebuild it)")
     try:
         summary = _mcap_summary(path)
     except Exception as error:
@@ -143,3 +148,56 @@ def convert_recording(path, out_path, **options) -> Path:
         result = convert_folder(path, out_path, **options)
     log.info("converted %s (%s) -> %s: %d frames", path, kind, result.path, result.frames)
     return result.path
+
+
+# ----------------------------------------------------------------------------------------------
+# ingestion helpers (used by the ingestion sensor, `vlmimic run` and `vlmimic ground`)
+
+
+def _is_recording_folder(folder: Path) -> bool:
+    return (folder / "metadata.yaml").is_file() or ((folder / "rgb").is_dir() and (folder / "depth").is_dir())
+
+
+def find_recordings(roots) -> list[Path]:
+    """Every recording under the given folders (or the paths themselves), sorted: *.mcap files,
+    rosbag2 folders (metadata.yaml) and BundleSDF folders (rgb/ + depth/), a folder counting once.
+    Hidden entries (names starting with '.') are skipped: conversions and originals are kept there."""
+    found: list[Path] = []
+
+    def walk(folder: Path) -> None:
+        for entry in sorted(folder.iterdir()):
+            if entry.name.startswith("."):
+                continue
+            if entry.is_dir():
+                if _is_recording_folder(entry):
+                    found.append(entry)
+                else:
+                    walk(entry)
+            elif entry.suffix == ".mcap" and entry.is_file():
+                found.append(entry)
+
+    for root in map(Path, roots):
+        if (root.is_file() and root.suffix == ".mcap") or (root.is_dir() and _is_recording_folder(root)):
+            found.append(root)
+        elif root.is_dir():
+            walk(root)
+    return sorted(set(found))
+
+
+def ingest_recording(path, converted_dir) -> Path:
+    """The demonstration MCAP of a recording: the file itself when it already is one, else its
+    conversion `<converted_dir>/<name>.mcap` (made once; an existing conversion is reused)."""
+    path = Path(path)
+    if recording_kind(path) == KIND_DEMO:
+        return path
+    name = path.name if path.is_dir() else path.stem
+    target = Path(converted_dir) / f"{name}.mcap"
+    if target.is_file() and target.stat().st_mtime >= _newest_mtime(path):
+        return target
+    return convert_recording(path, target)
+
+
+def _newest_mtime(path: Path) -> float:
+    if path.is_file():
+        return path.stat().st_mtime
+    return max((p.stat().st_mtime for p in path.rglob("*") if p.is_file()), default=path.stat().st_mtime)

@@ -23,7 +23,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vlmimic_pipeline.io.convert import DepthUnitsCheck, RecordingFormatError, check_intrinsics
+from vlmimic_pipeline.io.convert import (
+    DepthUnitsCheck,
+    RecordingFormatError,
+    check_intrinsics,
+)
 from vlmimic_pipeline.io.mcap_video import DemoVideoWriter
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")

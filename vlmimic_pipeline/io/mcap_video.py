@@ -35,8 +35,23 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Message,
-                          MessageIndex, Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    MessageIndex,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -126,33 +141,6 @@ def depth_to_millimetres(depth_m: np.ndarray) -> np.ndarray:
     return np.clip(millimetres, 0, 65535).astype(np.uint16)
 
 
-def seal_data_section_crc(stream) -> int:
-    """Fill in the DataEnd CRC of a finished MCAP in a readable, writable stream; returns it.
-
-    The mcap writer leaves it 0, which would leave metadata records (fps, instance labels) and any
-    message outside a chunk unprotected; the summary and footer are covered by their own CRC.
-    """
-    stream.flush()
-    size = stream.seek(0, io.SEEK_END)
-    footer_at = size - len(MCAP_MAGIC) - _FOOTER_BYTES
-    stream.seek(footer_at + 9)
-    summary_start = struct.unpack("<Q", stream.read(8))[0]
-    data_end = (summary_start or footer_at) - 13          # DataEnd: opcode, length 4, crc
-    stream.seek(data_end)
-    opcode, length = struct.unpack("<BQ", stream.read(9))
-    if opcode != Opcode.DATA_END or length != 4:
-        raise ValueError("not a finished MCAP: no DataEnd record before the summary")
-    stream.seek(0)
-    crc, left = 0, data_end
-    while left:
-        block = stream.read(min(left, 1 << 20))
-        crc, left = zlib.crc32(block, crc), left - len(block)
-    stream.seek(data_end + 9)
-    stream.write(struct.pack("<I", crc))
-    stream.seek(0, io.SEEK_END)
-    return crc
-
-
 class DemoVideoWriter:
     """Writes one demonstration MCAP; the file appears at `path` only when `close()` succeeds."""
 
@@ -186,8 +174,10 @@ class DemoVideoWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, temp_name = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
         self._temp_path = Path(temp_name)
-        self._stream = os.fdopen(fd, "w+b")     # readable too: close() seals the data-section CRC
-        self._writer = McapWriter(self._stream, compression=CompressionType.ZSTD, enable_crcs=True)
+        self._stream = os.fdopen(fd, "wb")
+        # Data CRCs too (off by default): they cover the metadata records, which no chunk CRC does.
+        self._writer = McapWriter(self._stream, compression=CompressionType.ZSTD, enable_crcs=True,
+                                  enable_data_crcs=True)
         self._writer.start(profile="", library="vlmimic-pipeline")
         self._channels: dict[str, int] = {}
 
@@ -359,7 +349,6 @@ class DemoVideoWriter:
             if self._ground_truth is not None:
                 self._writer.add_metadata(METADATA_GROUND_TRUTH, {"json": json.dumps(self._ground_truth)})
             self._writer.finish()
-            seal_data_section_crc(self._stream)
             self._stream.flush()
             os.fsync(self._stream.fileno())
             self._stream.close()
@@ -440,7 +429,8 @@ def _parse(opcode: int, body: bytes):
         else:
             record = _RECORD_TYPES[opcode].read(stream)
     except (_Malformed, EndOfFile, struct.error, UnicodeDecodeError, ValueError) as error:
-        raise _Malformed(f"{Opcode(opcode).name.lower()} record does not parse ({error or type(error).__name__})") \
+        detail = "a field runs past the record's end" if isinstance(error, EndOfFile) else str(error)
+        raise _Malformed(f"{Opcode(opcode).name.lower()} record is corrupt ({detail or type(error).__name__})") \
             from None
     return record, stream.count
 
@@ -486,6 +476,16 @@ class McapScan:
             self._fail(f"footer summary_offset_start {footer.summary_offset_start} lies outside the summary")
         if footer.summary_start and footer.summary_crc == 0 and self.require_crcs:
             self._fail("the footer carries no summary CRC (0); refusing a summary that cannot be checked")
+        if footer.summary_start and footer.summary_crc:
+            # checked before anything is parsed, so a corrupt summary is named as such
+            if data_end - footer.summary_start > self.max_record_bytes:
+                self._fail(f"summary of {data_end - footer.summary_start} bytes is over the "
+                           f"{self.max_record_bytes}-byte limit")
+            stream.seek(footer.summary_start)
+            crc = zlib.crc32(stream.read(data_end - footer.summary_start + _FOOTER_BYTES - 4))
+            if crc != footer.summary_crc:
+                self._fail(f"summary CRC mismatch (stored {footer.summary_crc:#010x}, computed {crc:#010x}): "
+                           "the summary or footer is corrupt")
         return footer
 
     def __iter__(self) -> Iterator[ScannedMessage | Metadata]:
@@ -514,21 +514,19 @@ class McapScan:
         footer_at = size - len(MCAP_MAGIC) - _FOOTER_BYTES
         offset = len(MCAP_MAGIC)
         data_crc = zlib.crc32(MCAP_MAGIC)
-        summary_crc = 0
         section = "header"                       # header -> data -> summary -> footer
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
         chunk_offsets: set[int] = set()
         statistics: Statistics | None = None
-        loose_messages = False
+        unchunked = ""                           # messages only the data-section CRC protects
         while True:
             if section in ("data", "summary") and offset == footer_at:
                 if section == "data":
                     self._fail(f"the data section ends without a DataEnd record (byte {offset})")
                 break
-            if footer.summary_start and offset == footer.summary_start:
-                if section != "summary":
-                    self._fail(f"footer summary_start {offset} points into the data section")
+            if footer.summary_start and offset == footer.summary_start and section != "summary":
+                self._fail(f"footer summary_start {offset} points into the data section")
             if offset + 9 > footer_at:
                 self._fail(f"record at byte {offset} runs into the footer")
             header = stream.read(9)
@@ -546,9 +544,7 @@ class McapScan:
                 self._fail(f"truncated MCAP file: record at {where} is cut short")
             digest.update(header)
             digest.update(body)
-            if section == "summary":
-                summary_crc = zlib.crc32(body, zlib.crc32(header, summary_crc))
-            elif opcode != Opcode.DATA_END:
+            if section != "summary" and opcode != Opcode.DATA_END:
                 data_crc = zlib.crc32(body, zlib.crc32(header, data_crc))
             start, offset = offset, offset + 9 + length
             if opcode >= 0x80:
@@ -564,10 +560,11 @@ class McapScan:
                 continue
             if section == "data":
                 if opcode == Opcode.DATA_END:
-                    # Writers may omit it (the Python mcap writer does); then only messages outside
-                    # chunks would go unchecked, so those are refused.
-                    if record.data_section_crc == 0 and self.require_crcs and loose_messages:
-                        self._fail("messages outside chunks but DataEnd carries no data-section CRC (0); "
+                    # Writers may omit it (the Python mcap writer does by default, and DemoVideoWriter did
+                    # before it switched data CRCs on: older demos must still open). It is required only
+                    # for messages outside chunks; metadata of a file without it goes unchecked.
+                    if record.data_section_crc == 0 and self.require_crcs and unchunked:
+                        self._fail(f"DataEnd carries no data-section CRC (0) but {unchunked} lie outside chunks; "
                                    "refusing data that cannot be checked")
                     if record.data_section_crc not in (0, data_crc):
                         self._fail(f"data section CRC mismatch (stored {record.data_section_crc:#010x}, computed "
@@ -590,7 +587,7 @@ class McapScan:
             elif opcode == Opcode.CHANNEL:
                 self._define_channel(channels, schemas, record, where)
             elif opcode == Opcode.MESSAGE:
-                loose_messages = True
+                unchunked = unchunked or "messages"
                 yield self._message(record, where, schemas, channels)
             elif opcode == Opcode.METADATA:
                 yield record
@@ -608,12 +605,6 @@ class McapScan:
             elif opcode == Opcode.STATISTICS:
                 statistics = record
 
-        if footer.summary_start:
-            summary_crc = zlib.crc32(stream.read(_FOOTER_BYTES - 4), summary_crc)
-            stream.seek(-(_FOOTER_BYTES - 4), io.SEEK_CUR)
-            if summary_crc != footer.summary_crc and footer.summary_crc != 0:
-                self._fail(f"summary CRC mismatch (stored {footer.summary_crc:#010x}, computed {summary_crc:#010x}): "
-                           "the summary or footer is corrupt")
         digest.update(stream.read(_FOOTER_BYTES))
         if statistics is not None and statistics.message_count != self.messages:
             self._fail(f"summary statistics count {statistics.message_count} messages, the file holds {self.messages}")
@@ -700,9 +691,10 @@ class McapScan:
             raise
         except Exception as error:  # zstd/lz4 raise their own types on corrupt frames
             self._fail(f"chunk at {where} does not decompress ({chunk.compression}: {error}); the chunk is corrupt")
-        if len(data) != expected:
-            self._fail(f"chunk at {where} decompresses to {'more than ' if len(data) > expected else ''}"
-                       f"{min(len(data), expected)} bytes, not the {expected} it declares")
+        if len(data) > expected:
+            self._fail(f"chunk at {where} decompresses to more than the {expected} bytes it declares")
+        if len(data) < expected:
+            self._fail(f"chunk at {where} decompresses to {len(data)} bytes, not the {expected} it declares")
         return data
 
 
@@ -1127,7 +1119,7 @@ def copy_without_ground_truth(src, dst) -> None:
     with atomic_stream(dst) as out, open(src, "rb") as stream:
         try:
             reader = _open_reader(stream)
-            writer = McapWriter(out, compression=CompressionType.ZSTD, enable_crcs=True)
+            writer = McapWriter(out, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
             header = reader.get_header()
             writer.start(profile=header.profile, library=header.library)
             schema_ids: dict[int, int] = {}

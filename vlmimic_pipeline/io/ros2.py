@@ -21,7 +21,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vlmimic_pipeline.io.convert import DepthUnitsCheck, RecordingFormatError, check_intrinsics
+from vlmimic_pipeline.io.convert import (
+    DepthUnitsCheck,
+    RecordingFormatError,
+    check_intrinsics,
+)
 from vlmimic_pipeline.io.mcap_video import DemoVideoWriter
 
 log = logging.getLogger(__name__)
@@ -164,6 +168,8 @@ def _image_role(stream: _Stream) -> str | None:
 def _choose(path: Path, candidates: list[str], hints: tuple[str, ...], what: str, option: str) -> str:
     if not candidates:
         raise Ros2FormatError(path, f"no {what} topic found")
+    # image_transport republishes under the raw topic (".../image_raw/compressed"): keep the raw one
+    candidates = [t for t in candidates if not any(t.startswith(other + "/") for other in candidates)]
     if len(candidates) == 1:
         return candidates[0]
     for hint in hints:   # RealSense-style names first, e.g. aligned depth over raw depth
@@ -183,16 +189,18 @@ def _select_topics(path: Path, streams: dict[str, _Stream], color_topic, depth_t
         return topic
 
     roles = {topic: _image_role(s) for topic, s in streams.items() if s.type != CAMERA_INFO}
+    unknown = [f"{t} ({_describe(streams[t])})" for t, r in roles.items() if r is None]
+    detail = f"; unsupported image topics: {', '.join(unknown)}" if unknown else ""
     if color_topic is None:
-        color_topic = _choose(path, [t for t, r in roles.items() if r == "color"],
-                              ("/color/", "color", "rgb"), "colour image", "color_topic")
+        color = [t for t, r in roles.items() if r == "color"]
+        if not color:
+            raise Ros2FormatError(path, f"no colour image topic found{detail}")
+        color_topic = _choose(path, color, ("/color/", "color", "rgb"), "colour image", "color_topic")
     else:
         color_topic = given(color_topic, "color", "color_topic")
     if depth_topic is None:
         depth = [t for t, r in roles.items() if r == "depth"]
         if not depth:
-            unknown = [f"{t} ({_describe(streams[t])})" for t, r in roles.items() if r is None]
-            detail = f"; unsupported image topics: {', '.join(unknown)}" if unknown else ""
             raise Ros2FormatError(path, f"no depth image topic found{detail}")
         depth_topic = _choose(path, depth, ("aligned_depth_to_color", "aligned", "depth"), "depth image", "depth_topic")
     else:
@@ -354,10 +362,9 @@ def convert_ros2(path, out_path, *, color_topic: str | None = None, depth_topic:
     first_color = color.first
     if width == 0 or height == 0:   # some drivers leave the size unset; the images have it
         height, width = decode_color(path, color.type, first_color).shape[:2]
-    elif color.type == IMAGE:
-        if (width, height) != (int(first_color.width), int(first_color.height)):
-            raise Ros2FormatError(path, f"CameraInfo on {info_topic} is {width}x{height} but {color_topic} images are "
-                                        f"{first_color.width}x{first_color.height}")
+    elif color.type == IMAGE and (width, height) != (int(first_color.width), int(first_color.height)):
+        raise Ros2FormatError(path, f"CameraInfo on {info_topic} is {width}x{height} but {color_topic} images are "
+                                    f"{first_color.width}x{first_color.height}")
     K = check_intrinsics(path, list(info.k), width, height, Ros2FormatError)
     if any(abs(float(d)) > 1e-9 for d in info.d):
         # The §4.1 writer stores a pinhole camera; a small lens distortion is dropped, and said so.

@@ -145,9 +145,48 @@ def skeleton_points(points: np.ndarray, per_bone: int = 6) -> np.ndarray:
     return np.concatenate([points[a] * (1 - t) + points[b] * t for a, b in BONES])
 
 
+def _icp_point_to_point(source: np.ndarray, target: np.ndarray, max_distance: float,
+                        iterations: int = 30) -> tuple[np.ndarray, float, float]:
+    """(4x4 taking source onto target, inlier fraction, inlier RMSE): nearest neighbours + Kabsch.
+
+    A small KD-tree ICP: the target is built once per frame and the source has ~100 points, which
+    is several times cheaper than a general registration library call for this size.
+    """
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(target)
+    T = np.eye(4)
+    moved = source.copy()
+    fitness, rmse = 0.0, float("inf")
+    for _ in range(iterations):
+        distance, nearest = tree.query(moved, distance_upper_bound=max_distance)
+        inliers = np.isfinite(distance)
+        fitness = float(inliers.mean())
+        if inliers.sum() < 3:
+            return np.eye(4), 0.0, float("inf")
+        rmse = float(np.sqrt(np.mean(distance[inliers] ** 2)))
+        a, b = moved[inliers], target[nearest[inliers]]
+        ca, cb = a.mean(axis=0), b.mean(axis=0)
+        u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+        d = np.sign(np.linalg.det(vt.T @ u.T))
+        R = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        step = np.eye(4)
+        step[:3, :3], step[:3, 3] = R, cb - R @ ca
+        moved = moved @ R.T + step[:3, 3]
+        T = step @ T
+        if np.linalg.norm(step[:3, 3]) < 1e-5 and np.linalg.norm(R - np.eye(3)) < 1e-6:
+            break
+    distance, _ = tree.query(moved, distance_upper_bound=max_distance)
+    inliers = np.isfinite(distance)
+    if inliers.any():
+        fitness, rmse = float(inliers.mean()), float(np.sqrt(np.mean(distance[inliers] ** 2)))
+    return T, fitness, rmse
+
+
 def refine_with_icp(lifted: LiftedHand, cloud_camera: np.ndarray, *, max_distance_m: float = 0.02,
                     surface_offset_m: float = 0.008, max_shift_m: float = 0.03,
-                    max_rotation_deg: float = 15.0, min_fitness: float = 0.3) -> LiftedHand:
+                    max_rotation_deg: float = 15.0, min_fitness: float = 0.3,
+                    max_points: int = 2000) -> LiftedHand:
     """Rigidly align the lifted skeleton with the hand's observed points (the paper's ICP step).
 
     The skeleton is moved toward the camera by the finger radius first, since depth sees the
@@ -157,23 +196,17 @@ def refine_with_icp(lifted: LiftedHand, cloud_camera: np.ndarray, *, max_distanc
     if len(cloud_camera) < 30:
         return LiftedHand(lifted.points, lifted.from_depth, lifted.anchor_depth_m,
                           {"applied": False, "reason": "too few hand points", "fitness": 0.0})
-    import open3d as o3d
-
+    cloud_camera = np.asarray(cloud_camera, float)
+    if len(cloud_camera) > max_points:      # an even subset keeps the fit and bounds the cost per frame
+        cloud_camera = cloud_camera[np.linspace(0, len(cloud_camera) - 1, max_points).astype(int)]
     model = skeleton_points(lifted.points)
     model -= surface_offset_m * model / np.linalg.norm(model, axis=1, keepdims=True)
-    source, target = o3d.geometry.PointCloud(), o3d.geometry.PointCloud()
-    source.points = o3d.utility.Vector3dVector(model)
-    target.points = o3d.utility.Vector3dVector(np.asarray(cloud_camera, float))
-    result = o3d.pipelines.registration.registration_icp(
-        source, target, max_distance_m, np.eye(4),
-        o3d.pipelines.registration.TransformationEstimationPointToPoint(),
-        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30))
-    T = np.asarray(result.transformation)
-    shift = float(np.linalg.norm(T[:3, 3]))
+    T, fitness, rmse = _icp_point_to_point(model, cloud_camera, max_distance_m)
+    centre = lifted.points.mean(axis=0)          # how far the hand moves, not the camera-origin lever
+    shift = float(np.linalg.norm(T[:3, :3] @ centre + T[:3, 3] - centre))
     angle = float(np.degrees(np.linalg.norm(Rotation.from_matrix(T[:3, :3]).as_rotvec())))
-    info = {"fitness": float(result.fitness), "rmse_m": float(result.inlier_rmse), "shift_m": shift,
-            "rotation_deg": angle}
-    if result.fitness < min_fitness or shift > max_shift_m or angle > max_rotation_deg:
+    info = {"fitness": fitness, "rmse_m": rmse, "shift_m": shift, "rotation_deg": angle}
+    if fitness < min_fitness or shift > max_shift_m or angle > max_rotation_deg:
         return LiftedHand(lifted.points, lifted.from_depth, lifted.anchor_depth_m,
                           {**info, "applied": False, "reason": "correction refused"})
     points = lifted.points @ T[:3, :3].T + T[:3, 3]

@@ -57,12 +57,16 @@ class MediapipeHandDetector:
 
     def __init__(self, *, max_width: int = 640, model_complexity: int = 1, min_detection_confidence: float = 0.5,
                  min_tracking_confidence: float = 0.5, mirrored: bool = False, static_images: bool = False):
+        import warnings
+
         _, hands = _import_mediapipe()
         self.max_width, self.mirrored = max_width, mirrored
-        self._model = hands.Hands(static_image_mode=static_images, max_num_hands=1,
-                                  model_complexity=model_complexity,
-                                  min_detection_confidence=min_detection_confidence,
-                                  min_tracking_confidence=min_tracking_confidence)
+        with warnings.catch_warnings():    # protobuf 6 deprecates a call MediaPipe makes building its graph
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self._model = hands.Hands(static_image_mode=static_images, max_num_hands=1,
+                                      model_complexity=model_complexity,
+                                      min_detection_confidence=min_detection_confidence,
+                                      min_tracking_confidence=min_tracking_confidence)
 
     def detect(self, rgb: np.ndarray) -> HandLandmarks2D | None:
         import cv2

@@ -125,6 +125,10 @@ class Part:
     pixels: int
 
 
+_KERNEL = np.ones((3, 3), np.uint8)
+NEUTRAL_JOIN_RATIO = 0.5     # a neutral part joins a coloured one at least half its size
+
+
 def depth_edges(depth: np.ndarray, jump_m: float = 0.012) -> np.ndarray:
     """Pixels next to a depth discontinuity: parts never grow across them."""
     d = depth.astype(np.float32)
@@ -178,8 +182,12 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
         count, labels = cv2.connectedComponents((allowed & (group == g)).astype(np.uint8), connectivity=8)
         for k in range(1, count):
             mask = labels == k
-            if np.count_nonzero(mask) >= min_pixels:
-                raw.append((int(g), mask))
+            if np.count_nonzero(mask) < min_pixels:
+                continue
+            # a coloured fringe one or two pixels wide is the background blended into an edge
+            if g != 0 and np.count_nonzero(cv2.erode(mask.astype(np.uint8), _KERNEL)) < min_pixels // 2:
+                continue
+            raw.append((int(g), mask))
     chromatic = [(g, m) for g, m in raw if g != 0]
     merged = [m.copy() for _, m in chromatic]
     kernel = np.ones((3, 3), np.uint8)
@@ -190,7 +198,11 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
         # join the coloured part sharing the longest border, if it is continuous in depth there
         ring = cv2.dilate(mask.astype(np.uint8), kernel, iterations=2).astype(bool) & ~mask
         best, best_border = None, 0
+        size = np.count_nonzero(mask)
         for i, (_, other) in enumerate(chromatic):
+            # decor is smaller than what carries it: a coloured fringe never swallows a white body
+            if np.count_nonzero(other) < NEUTRAL_JOIN_RATIO * size:
+                continue
             border = ring & other
             n = int(np.count_nonzero(border))
             if n > best_border and _touches_in_depth(points, mask, border):
@@ -209,13 +221,16 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
 
 
 def _touches_in_depth(points: np.ndarray, mask: np.ndarray, border: np.ndarray, gap_m: float = 0.01) -> bool:
+    """Whether the neutral part's pixels next to ``border`` come within ``gap_m`` of it in 3D."""
     if not border.any():
         return False
-    near = cv2.dilate(border.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=2).astype(bool) & mask
+    near = cv2.dilate(border.astype(np.uint8), _KERNEL, iterations=2).astype(bool) & mask
     if not near.any():
         return False
-    a, b = points[near], points[border]
-    return float(np.min(np.abs(np.median(a[:, 2]) - b[:, 2]))) < gap_m
+    from scipy.spatial import cKDTree
+
+    distances, _ = cKDTree(points[border]).query(points[near], k=1)
+    return float(distances.min()) < gap_m
 
 
 def _part(colour: int, mask: np.ndarray, points: np.ndarray) -> Part:
@@ -305,8 +320,10 @@ class PixelSegmenter:
     privileged = False
 
     def __init__(self, gate_m: float = 0.15, min_new_pixels: int = 25, min_pixels: int = 8,
-                 plane_threshold_m: float = 0.004):
+                 plane_threshold_m: float = 0.004, gate_growth_m: float = 0.05, max_gate_m: float = 0.8):
         self.gate_m = gate_m
+        self.gate_growth_m = gate_growth_m
+        self.max_gate_m = max_gate_m
         self.min_new_pixels = min_new_pixels
         self.min_pixels = min_pixels
         self.plane_threshold_m = plane_threshold_m
@@ -339,7 +356,7 @@ class PixelSegmenter:
         self.state.frames += 1
         claimed: set[int] = set()
         for part in sorted(found.parts, key=lambda p: -p.pixels):
-            track = self._match(part, claimed_first=claimed)
+            track = self._match(part, frame.index)
             if track is None:
                 if part.pixels < self.min_new_pixels:
                     continue
@@ -354,14 +371,19 @@ class PixelSegmenter:
             out[track.label] = out[track.label] | part.mask if track.label in out else part.mask
         return out
 
-    def _match(self, part: Part, claimed_first: set[int]) -> Track | None:
+    def _match(self, part: Part, index: int) -> Track | None:
+        """The nearest track of the part's colour within the gate; a track hidden for a while (carried
+        behind the hand) may have gone further, so its gate grows with the frames it was missed."""
         candidates = [t for t in self.state.tracks if t.colour == part.colour
                       or (is_neutral(t.colour) and is_neutral(part.colour))]
         if not candidates:
             return None
         distances = [float(np.linalg.norm(t.centroid - part.centroid)) for t in candidates]
         k = int(np.argmin(distances))
-        return candidates[k] if distances[k] <= self.gate_m else None
+        track = candidates[k]
+        missed = max(index - track.last_seen - 1, 0)
+        gate = min(self.gate_m + self.gate_growth_m * missed, self.max_gate_m)
+        return track if distances[k] <= gate else None
 
     def _new_track(self, part: Part, points: np.ndarray, plane: SupportPlane, index: int) -> Track:
         base = object_name(part.colour, points, plane)

@@ -1,0 +1,106 @@
+"""Bounded-time fuzzing (hypothesis, few examples, no deadline) of the MCAP reader and the code validator."""
+
+from __future__ import annotations
+
+import ast
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests.reliability import mcap_cases as mc
+from vlmimic_pipeline.io.mcap_video import DemoVideo, VideoFormatError
+from vlmimic_pipeline.skills.sandbox import SandboxError, check_source
+
+FUZZ = settings(max_examples=60, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+REF = mc.REFERENCE
+
+
+def read(tmp_path, data: bytes) -> str:
+    path = tmp_path / "fuzz.mcap"
+    path.write_bytes(data)
+    try:
+        DemoVideo(path)
+    except VideoFormatError as error:        # the only acceptable failure, naming the file
+        assert error.path == str(path) and error.reason
+        return "refused"
+    return "accepted"
+
+
+@FUZZ
+@given(flips=st.lists(st.tuples(st.integers(0, len(REF) - 1), st.integers(1, 255)), min_size=1, max_size=4,
+                     unique_by=lambda flip: flip[0]))
+def test_every_byte_corruption_of_a_valid_video_is_detected(tmp_path, flips):
+    data = bytearray(REF)
+    for offset, mask in flips:
+        data[offset] ^= mask
+    # every byte is under a CRC, a magic or a structural check, so no corruption goes unnoticed
+    assert read(tmp_path, bytes(data)) == "refused"
+
+
+@FUZZ
+@given(cut=st.integers(0, len(REF) - 1), junk=st.binary(max_size=64))
+def test_truncated_or_extended_videos_are_refused(tmp_path, cut, junk):
+    assert read(tmp_path, REF[:cut] + junk) == "refused"
+
+
+@FUZZ
+@given(st.binary(max_size=512))
+def test_arbitrary_bytes_after_the_magic_never_crash_the_reader(tmp_path, payload):
+    assert read(tmp_path, mc.MCAP_MAGIC + payload + mc.MCAP_MAGIC) == "refused"
+
+
+def test_fuzz_record(record_case):
+    record_case("fuzzing", "hypothesis: 60 examples each of 1-4 random byte corruptions, truncations with junk "
+                           "appended, and arbitrary bytes between two magics (tests/reliability/test_fuzz.py)",
+                "every example refused with a VideoFormatError naming the file; no other exception, no hang")
+
+
+SAFE_PROGRAM = ("import numpy as np\n\ndef estimate_parameters(props):\n    return {}\n\n"
+                "def generate_trajectory(params, props):\n    return [[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]]\n")
+NAMES = st.sampled_from(["os", "sys", "open", "eval", "exec", "__import__", "getattr", "np", "math", "x",
+                         "subprocess", "__builtins__", "globals", "compile", "type", "object"])
+ATTRS = st.sampled_from(["system", "__class__", "__subclasses__", "__globals__", "f_back", "load", "save",
+                         "tofile", "sum", "sqrt", "linalg", "ctypes", "mro", "gi_frame"])
+
+
+@st.composite
+def hostile_line(draw) -> str:
+    name, attr = draw(NAMES), draw(ATTRS)
+    forms = [f"import {name}", f"from {name} import {attr}", f"{name}.{attr}()", f"{name}('x')",
+             f"y = {name}.{attr}", f"y = ().{attr}", f"y = [c for c in {name}.{attr}]", f"lambda: {name}.{attr}"]
+    return draw(st.sampled_from(forms))
+
+
+@FUZZ
+@given(lines=st.lists(hostile_line(), min_size=1, max_size=3), where=st.sampled_from(["top", "body"]))
+def test_the_trajectory_code_validator_refuses_hostile_additions(lines, where):
+    if where == "top":
+        source = "\n".join(lines) + "\n" + SAFE_PROGRAM
+    else:
+        source = SAFE_PROGRAM.replace("    return [[", "\n".join("    " + line for line in lines) + "\n    return [[")
+    dangerous = any(token in source for token in ("os", "sys", "open", "eval", "exec", "__", "getattr",
+                                                  "subprocess", "globals", "compile", "type(", "object",
+                                                  "f_back", "load", "save", "tofile", "ctypes", "mro", "gi_frame"))
+    try:
+        check_source(source)
+    except SandboxError as error:
+        assert error.reason in ("refused", "syntax_error", "missing_function")
+        return
+    ast.parse(source)
+    assert not dangerous, f"accepted: {source!r}"
+
+
+@FUZZ
+@given(st.text(max_size=300))
+def test_the_validator_answers_any_text_with_none_or_a_sandbox_error(text):
+    try:
+        check_source(text)
+    except SandboxError as error:
+        assert error.reason in ("refused", "syntax_error", "missing_function")
+
+
+def test_validator_fuzz_record(record_case):
+    record_case("fuzzing", "hypothesis: 60 programs with 1-3 hostile lines (imports, dunder/frame attributes, "
+                           "builtins, numpy file I/O) and 60 arbitrary texts fed to skills.sandbox.check_source",
+                "every hostile program refused; arbitrary text answered by None or SandboxError only")

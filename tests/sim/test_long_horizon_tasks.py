@@ -1,0 +1,63 @@
+"""Long-horizon tasks: five or more subtasks, both environments, the demonstrator succeeds, success is real."""
+
+import numpy as np
+import pytest
+
+from vlmimic_pipeline.sim.demos import simulate_demo
+from vlmimic_pipeline.sim.recorder import ground_truth_segments
+from vlmimic_pipeline.sim.tasks import TASKS, build_scene, get_task
+from vlmimic_pipeline.sim.world import World
+
+LONG = sorted(t for t, cls in TASKS.items() if cls.horizon == "long")
+YCB = "/work/shared/objects/ycb"
+
+
+def test_there_are_long_horizon_tasks_of_five_or_more_subtasks():
+    assert len(LONG) >= 1
+    for task_id in LONG:
+        assert len(get_task(task_id).subtasks) >= 5, task_id
+
+
+@pytest.mark.parametrize("env", ["seen", "unseen"])
+@pytest.mark.parametrize("task_id", LONG)
+def test_demonstrator_succeeds_with_a_segment_pair_per_held_object(task_id, env):
+    outcome = simulate_demo(task_id, env, 11)
+    assert outcome.success, outcome.reason
+    held = [f.attached for f in outcome.frames]
+    grasps = sum(1 for before, now in zip([None] + held, held) if now is not None and before is None)
+    assert grasps * 2 >= len(get_task(task_id).subtasks)
+
+
+@pytest.mark.parametrize("task_id", LONG)
+def test_unseen_scenes_take_distractors_from_an_object_pool(task_id):
+    with World() as world:
+        scene = build_scene(get_task(task_id), world, np.random.default_rng(2), "unseen", seed=2, object_pool=YCB)
+        assert any(label.startswith("ycb") for label in world.instance_labels().values())
+        assert all(label in scene.urdfs for label in scene.objects)
+
+
+def test_tidy_fails_when_the_drawer_is_left_open():
+    from vlmimic_pipeline.sim.demonstrator import FloatingGripper, run_demonstration
+
+    task = get_task("tidy_blocks_into_drawer")
+    rng = np.random.default_rng(5)
+    with World() as world:
+        scene = build_scene(task, world, rng, "seen", seed=5)
+        waypoints = task.demonstration(scene, world, rng)
+        before_closing = max(i for i, w in enumerate(waypoints) if w.name == "pregrasp drawer handle")
+        for _ in run_demonstration(world, scene, waypoints[:before_closing], FloatingGripper(world)):
+            pass
+        assert not task.success(world, scene)
+        assert "drawer is open" in task.failure_reason(world, scene)
+
+
+def test_tidy_ground_truth_has_four_grasp_manipulation_pairs():
+    outcome = simulate_demo("tidy_blocks_into_drawer", "seen", 3)
+    task = get_task("tidy_blocks_into_drawer")
+    rng = np.random.default_rng(3)
+    with World() as world:
+        waypoints = task.demonstration(build_scene(task, world, rng, "seen", seed=3), world, rng)
+    segments = ground_truth_segments(outcome.frames, waypoints)
+    assert [s["phase"] for s in segments] == ["grasp", "manipulation"] * 4
+    slaves = [s["slave"] for s in segments if s["phase"] == "manipulation"]
+    assert slaves[0] == slaves[3] == "drawer" and set(slaves[1:3]) == {"red_block", "green_block"}

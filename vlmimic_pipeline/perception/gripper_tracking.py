@@ -1,0 +1,355 @@
+"""The demonstrator's gripper from RGB-D pixels: the "gripper_icp" hand tracker.
+
+The gripper's model is sampled from the visual primitives of its URDF (palm box, wrist cylinder,
+two finger boxes on their prismatic joints), in the TCP frame (+z approach, +y closing axis). It
+is found once by a global search (ICP from many orientations on each neutral-coloured cluster
+standing off the support plane, keeping the best fit) and then followed frame by frame: ICP from
+a constant-velocity prediction, against the neutral-coloured points near it, so a coloured object
+held between the fingers does not pull the fit. The opening is the finger position that best
+explains the points around the fingers. A frame whose fit is poor gives None and the next frame
+searches again.
+
+The model is symmetric under a half turn about the approach axis (the fingers are alike), so the
+pose is known up to that turn; evaluation compares modulo it.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from vlmimic_pipeline.geometry import invert, make_matrix, matrix_to_pose, transform_points
+from vlmimic_pipeline.paths import PROJECT_ROOT
+from vlmimic_pipeline.perception.hand import HandEstimate, register_hand_tracker
+from vlmimic_pipeline.perception.pixel_segmentation import (
+    camera_points, colour_classes, depth_edges, fit_support_plane, foreground_mask, is_neutral)
+from vlmimic_pipeline.perception.pointcloud import backproject
+
+GRIPPER_URDF = PROJECT_ROOT / "assets" / "urdf" / "floating_gripper.urdf"
+MAX_OPENING_M = 0.08
+SAMPLE_SPACING_M = 0.004
+
+
+# -- the model ------------------------------------------------------------------------------------
+
+def _box_surface(size, spacing: float) -> np.ndarray:
+    size = np.asarray(size, float)
+    faces = []
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        u = np.linspace(-size[others[0]] / 2, size[others[0]] / 2, max(int(size[others[0]] / spacing), 2))
+        v = np.linspace(-size[others[1]] / 2, size[others[1]] / 2, max(int(size[others[1]] / spacing), 2))
+        uu, vv = np.meshgrid(u, v)
+        for side in (-1, 1):
+            face = np.zeros((uu.size, 3))
+            face[:, others[0]], face[:, others[1]] = uu.ravel(), vv.ravel()
+            face[:, axis] = side * size[axis] / 2
+            faces.append(face)
+    return np.concatenate(faces)
+
+
+def _cylinder_surface(radius: float, length: float, spacing: float) -> np.ndarray:
+    angles = np.linspace(0, 2 * np.pi, max(int(2 * np.pi * radius / spacing), 8), endpoint=False)
+    zs = np.linspace(-length / 2, length / 2, max(int(length / spacing), 2))
+    a, z = np.meshgrid(angles, zs)
+    side = np.stack([radius * np.cos(a).ravel(), radius * np.sin(a).ravel(), z.ravel()], axis=1)
+    rings = [side]
+    for r in np.arange(spacing, radius, spacing):
+        ang = np.linspace(0, 2 * np.pi, max(int(2 * np.pi * r / spacing), 6), endpoint=False)
+        for zc in (-length / 2, length / 2):
+            rings.append(np.stack([r * np.cos(ang), r * np.sin(ang), np.full_like(ang, zc)], axis=1))
+    return np.concatenate(rings)
+
+
+def _origin(element) -> np.ndarray:
+    origin = element.find("origin") if element is not None else None
+    xyz = [0.0, 0.0, 0.0] if origin is None else [float(v) for v in origin.get("xyz", "0 0 0").split()]
+    rpy = [0.0, 0.0, 0.0] if origin is None else [float(v) for v in origin.get("rpy", "0 0 0").split()]
+    return make_matrix(Rotation.from_euler("xyz", rpy).as_matrix(), xyz)
+
+
+def _visual_points(link, spacing: float) -> np.ndarray:
+    out = []
+    for visual in link.findall("visual"):
+        geometry = visual.find("geometry")
+        box, cylinder = geometry.find("box"), geometry.find("cylinder")
+        if box is not None:
+            local = _box_surface([float(v) for v in box.get("size").split()], spacing)
+        elif cylinder is not None:
+            local = _cylinder_surface(float(cylinder.get("radius")), float(cylinder.get("length")), spacing)
+        else:
+            continue
+        out.append(transform_points(_origin(visual), local))
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+@dataclass(frozen=True)
+class GripperModel:
+    """Surface samples of the gripper in its TCP frame: fixed body, and each finger at opening 0."""
+
+    body: np.ndarray
+    fingers: tuple[tuple[np.ndarray, np.ndarray], ...]     # (points at opening 0, unit joint axis)
+
+    def points(self, opening_m: float) -> np.ndarray:
+        half = float(np.clip(opening_m, 0.0, MAX_OPENING_M)) / 2
+        return np.concatenate([self.body] + [p + half * axis for p, axis in self.fingers])
+
+    def tree(self, opening_m: float) -> cKDTree:
+        """KD-tree of the model at an opening rounded to OPENING_STEP_M (cached per model)."""
+        key = int(round(float(np.clip(opening_m, 0.0, MAX_OPENING_M)) / OPENING_STEP_M))
+        trees = _TREES.setdefault(id(self), {})
+        if key not in trees:
+            trees[key] = cKDTree(self.points(key * OPENING_STEP_M))
+        return trees[key]
+
+
+_TREES: dict[int, dict[int, cKDTree]] = {}
+OPENING_STEP_M = 0.002
+
+
+@lru_cache(maxsize=4)
+def load_gripper_model(urdf_path: str = str(GRIPPER_URDF), spacing: float = SAMPLE_SPACING_M) -> GripperModel:
+    """Parse the gripper URDF's visual boxes and cylinders (no mesh files needed) into a GripperModel."""
+    try:
+        root = ET.parse(urdf_path).getroot()
+    except (OSError, ET.ParseError) as error:
+        raise ValueError(f"{urdf_path}: cannot read the gripper URDF ({error})") from None
+    links = {link.get("name"): link for link in root.findall("link")}
+    joints = root.findall("joint")
+    tcp = next((j for j in joints if j.find("child").get("link") == "tcp"), None)
+    if tcp is None or "palm" not in links:
+        raise ValueError(f"{urdf_path}: the gripper URDF needs links 'palm' and 'tcp'")
+    T_tcp_palm = invert(_origin(tcp))
+    body = transform_points(T_tcp_palm, _visual_points(links["palm"], spacing))
+    fingers = []
+    for joint in joints:
+        if joint.get("type") != "prismatic":
+            continue
+        T_palm_finger = _origin(joint)
+        axis = np.array([float(v) for v in joint.find("axis").get("xyz").split()])
+        points = transform_points(T_tcp_palm @ T_palm_finger, _visual_points(links[joint.find("child").get("link")],
+                                                                              spacing))
+        fingers.append((points, (T_tcp_palm @ T_palm_finger)[:3, :3] @ axis))
+    if len(fingers) != 2:
+        raise ValueError(f"{urdf_path}: expected two prismatic finger joints, found {len(fingers)}")
+    return GripperModel(body, tuple(fingers))
+
+
+# -- registration ---------------------------------------------------------------------------------
+
+def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The rigid 4x4 transform that best maps ``source`` points onto paired ``target`` points."""
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    U, _, Vt = np.linalg.svd((source - cs).T @ (target - ct))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return make_matrix(R, ct - R @ cs)
+
+
+def icp(observed: np.ndarray, model_tree: cKDTree, T_model_observed: np.ndarray,
+        distances=(0.02, 0.01, 0.005), iterations: int = 15) -> tuple[np.ndarray, float, float]:
+    """Point-to-point ICP of observed points onto a model (its KD-tree), coarse to fine.
+
+    Returns (T, fitness, rmse) at the finest scale: fitness is the share of observed points within
+    that distance of the model. Written on scipy rather than Open3D because the model's tree is
+    built once per opening and reused by every frame, which is what makes tracking cheap.
+    """
+    T = np.asarray(T_model_observed, float).copy()
+    model = model_tree.data
+    fitness, rmse = 0.0, float("nan")
+    for distance in distances:
+        for _ in range(iterations):
+            moved = observed @ T[:3, :3].T + T[:3, 3]
+            d, index = model_tree.query(moved, k=1, distance_upper_bound=distance)
+            inliers = np.isfinite(d)
+            if np.count_nonzero(inliers) < 6:
+                return T, 0.0, float("nan")
+            step = kabsch(moved[inliers], model[index[inliers]])
+            T = step @ T
+            if np.linalg.norm(step[:3, 3]) < 1e-5 and np.arccos(np.clip((np.trace(step[:3, :3]) - 1) / 2, -1, 1)) < 1e-4:
+                break
+        moved = observed @ T[:3, :3].T + T[:3, 3]
+        d, _ = model_tree.query(moved, k=1, distance_upper_bound=distance)
+        inliers = np.isfinite(d)
+        fitness = float(np.mean(inliers))
+        rmse = float(np.sqrt(np.mean(d[inliers] ** 2))) if inliers.any() else float("nan")
+    return T, fitness, rmse
+
+
+def _search_rotations() -> np.ndarray:
+    """Starting orientations of the global search: the 60 rotations of the icosahedral group
+    (no orientation is more than about 40 degrees from one of them; ICP converges from there)."""
+    return Rotation.create_group("I").as_matrix()
+
+
+@dataclass
+class _Fit:
+    T_world_tcp: np.ndarray
+    opening_m: float
+    fitness: float
+    rmse: float
+
+
+@register_hand_tracker("gripper_icp")
+class GripperICPTracker:
+    """Gripper pose and opening per frame by ICP of the URDF model (see the module doc).
+
+    ``min_fitness``: share of the observed points near the gripper that the fitted model must explain
+    within the finest ICP distance; below it the frame is lost. ``mask_distance_m``: pixels whose
+    points lie this close to the fitted model are the gripper's mask.
+    """
+
+    privileged = False
+    kind = "gripper"
+
+    def __init__(self, urdf: str = str(GRIPPER_URDF), min_fitness: float = 0.6, min_search_fitness: float = 0.9,
+                 crop_radius_m: float = 0.17, mask_distance_m: float = 0.008, min_cluster_pixels: int = 80,
+                 max_points: int = 500, max_rmse_m: float = 0.003, search_every: int = 4):
+        self.model = load_gripper_model(urdf)
+        self.min_fitness = min_fitness
+        self.min_search_fitness = min_search_fitness
+        self.max_points = max_points
+        self.max_rmse_m = max_rmse_m
+        self.search_every = search_every
+        self.max_clusters = 3
+        self.crop_radius_m = crop_radius_m
+        self.mask_distance_m = mask_distance_m
+        self.min_cluster_pixels = min_cluster_pixels
+        self.reset()
+
+    def reset(self) -> None:
+        self._plane = None
+        self._history: list[np.ndarray] = []       # the last fitted poses (for the velocity prior)
+        self._opening = 0.06
+        self._cooldown = 0
+
+    def track(self, frames) -> list[HandEstimate | None]:
+        self.reset()
+        return [self.step(frame) for frame in frames]
+
+    # -- one frame
+    def step(self, frame) -> HandEstimate | None:
+        depth = frame.depth_m
+        if self._plane is None:
+            self._plane = fit_support_plane(backproject(depth, frame.K, stride=2))
+        points = camera_points(depth, frame.K)
+        neutral = is_neutral(colour_classes(frame.color))
+        candidates = foreground_mask(depth, points, self._plane) & neutral & ~depth_edges(depth)
+        T_world_camera = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
+        world = transform_points(T_world_camera, points.reshape(-1, 3)).reshape(points.shape)
+        fit = None
+        if self._history:
+            fit = self._follow(world, candidates)
+        if fit is None:
+            self._history = []
+            # searching is costly: after a failed search, wait a few frames before the next
+            if self._cooldown > 0:
+                self._cooldown -= 1
+                return None
+            fit = self._search(world, candidates)
+        if fit is None:
+            self._cooldown = self.search_every
+            return None
+        self._history = (self._history + [fit.T_world_tcp])[-2:]
+        self._opening = fit.opening_m
+        mask = self._mask(world, candidates, fit)
+        return HandEstimate(matrix_to_pose(fit.T_world_tcp), fit.opening_m, mask,
+                            {"fitness": fit.fitness, "rmse_m": fit.rmse, "tracker": "gripper_icp"})
+
+    def _predict(self) -> np.ndarray:
+        if len(self._history) < 2:
+            return self._history[-1]
+        previous, last = self._history
+        return last @ (invert(previous) @ last)       # constant velocity, in the body frame
+
+    def _follow(self, world: np.ndarray, candidates: np.ndarray) -> _Fit | None:
+        guess = self._predict()
+        palm_centre = transform_points(guess, np.array([[0.0, 0.0, -0.07]]))[0]
+        observed = world[candidates]
+        near = observed[np.linalg.norm(observed - palm_centre, axis=1) < self.crop_radius_m]
+        return self._fit(near, guess, distances=(0.01, 0.005))
+
+    def _search(self, world: np.ndarray, candidates: np.ndarray) -> _Fit | None:
+        count, labels = cv2.connectedComponents(candidates.astype(np.uint8), connectivity=8)
+        best, clusters = None, []
+        for k in range(1, count):
+            mask = labels == k
+            if np.count_nonzero(mask) < self.min_cluster_pixels:
+                continue
+            observed = world[mask]
+            extent = np.linalg.norm(np.percentile(observed, 98, axis=0) - np.percentile(observed, 2, axis=0))
+            if not 0.06 < extent < 0.35:        # the gripper's visible size, whatever its pose
+                continue
+            clusters.append(mask)
+        for mask in sorted(clusters, key=lambda m: -np.count_nonzero(m))[: self.max_clusters]:
+            observed = world[mask]
+            sample = observed[:: max(len(observed) // 120, 1)]
+            centre = sample.mean(axis=0)
+            model_centre = self.model.points(self._opening).mean(axis=0)
+            for R in _search_rotations():
+                guess = make_matrix(R, centre - R @ model_centre)
+                fit = self._fit(sample, guess, refine_opening=False, distances=(0.03, 0.01))
+                if fit is not None and (best is None or fit.fitness - 20 * fit.rmse > best.fitness - 20 * best.rmse):
+                    best, best_sample = fit, sample
+        if best is None:
+            return None
+        best = self._fit(best_sample, best.T_world_tcp, refine_opening=False, distances=(0.01, 0.005))
+        # a fresh start must be convincing: a flat white object can pass for one face of the palm
+        if best is None or best.fitness < self.min_search_fitness:
+            return None
+        # refine on all the points near the winner, with the opening
+        observed = world[candidates]
+        palm_centre = transform_points(best.T_world_tcp, np.array([[0.0, 0.0, -0.07]]))[0]
+        near = observed[np.linalg.norm(observed - palm_centre, axis=1) < self.crop_radius_m]
+        return self._fit(near, best.T_world_tcp)
+
+    def _fit(self, observed: np.ndarray, T_world_tcp: np.ndarray, refine_opening: bool = True,
+             distances=(0.02, 0.01, 0.005)) -> _Fit | None:
+        if len(observed) < 30:
+            return None
+        if len(observed) > self.max_points:
+            observed = observed[:: len(observed) // self.max_points + 1]
+        opening = self._opening
+        T = invert(T_world_tcp)
+        T, fitness, rmse = icp(observed, self.model.tree(opening), T, distances)
+        if refine_opening:
+            opening = self._best_opening(transform_points(T, observed))
+            T, fitness, rmse = icp(observed, self.model.tree(opening), T, distances=(0.005,))
+        # clutter near the gripper (what it holds, what it stands over) lowers the fitness without
+        # spoiling the fit, so a fit also passes on a small residual over a fair share of inliers
+        if fitness < self.min_fitness and not (fitness >= 0.4 and rmse <= self.max_rmse_m):
+            return None
+        return _Fit(invert(T), opening, fitness, rmse)
+
+    def _best_opening(self, local: np.ndarray) -> float:
+        """The opening whose fingers lie closest to the observed points around the fingers (TCP frame)."""
+        region = local[(local[:, 2] > -0.044) & (local[:, 2] < 0.012) & (np.abs(local[:, 0]) < 0.02)]
+        if len(region) < 10:
+            return self._opening
+        region = region[:: len(region) // 200 + 1]
+
+        def score(opening: float) -> float:
+            d, _ = self.model.tree(opening).query(region, k=1, distance_upper_bound=0.006)
+            return float(np.minimum(d, 0.006).mean())
+
+        coarse = np.arange(0.0, MAX_OPENING_M + 1e-9, 2 * OPENING_STEP_M)
+        best = float(coarse[int(np.argmin([score(o) for o in coarse]))])
+        fine = [o for o in (best - OPENING_STEP_M, best, best + OPENING_STEP_M) if 0 <= o <= MAX_OPENING_M]
+        return float(fine[int(np.argmin([score(o) for o in fine]))])
+
+    def _mask(self, world: np.ndarray, candidates: np.ndarray, fit: _Fit) -> np.ndarray:
+        rows, cols = np.nonzero(candidates)
+        local = transform_points(invert(fit.T_world_tcp), world[rows, cols])
+        d, _ = self.model.tree(fit.opening_m).query(local, k=1, distance_upper_bound=self.mask_distance_m)
+        mask = np.zeros(candidates.shape, bool)
+        hit = np.isfinite(d)
+        mask[rows[hit], cols[hit]] = True
+        return mask
+
+

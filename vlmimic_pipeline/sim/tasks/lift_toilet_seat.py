@@ -1,0 +1,90 @@
+"""Lift a toilet seat up by the tab on its front edge."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from vlmimic_pipeline.sim.objects import asset_path
+from vlmimic_pipeline.sim.tasks._articulated import (
+    add_distractors, angle_failure, front_grasp, hinge_of, hinged_demonstration, keepout_in, pick_colour, yaw_quat,
+)
+from vlmimic_pipeline.sim.tasks.base import Scene, Task, Waypoint, register_task
+from vlmimic_pipeline.sim.world import World
+
+LAYOUT = {"seen": {"x": (0.60, 0.68), "y": (-0.08, 0.08), "yaw_deg": 12.0},
+          "unseen": {"x": (0.58, 0.70), "y": (-0.14, 0.14), "yaw_deg": 25.0, "scale": (0.85, 1.10)}}
+SUCCESS_ANGLE = np.radians(80.0)
+LIFT_ANGLE_DEG = (91.0, 95.5)     # just past vertical (the seat's limit is 97 deg): gravity keeps it up
+TAB_M = 0.012
+OPEN_WIDTH_M = 0.05
+# Where the seat swings and the gripper moves, in the toilet's coordinates at scale 1 (for distractors).
+KEEPOUT = ((-0.55, -0.18), (0.25, 0.18))
+
+
+@register_task("lift_toilet_seat", horizon="single")
+class LiftToiletSeat(Task):
+    """Lift the toilet seat.
+
+    Task Description: grasp the tab on the front edge of the toilet seat from the front (fingers closing
+        across the 1.2 cm tab, approaching 5..25 deg from above) and lift the seat about its hinge at the
+        back of the bowl until it stands just past vertical, leaning towards the tank.
+    Randomizations (seen): toilet centre x 0.60..0.68 m, y -0.08..0.08 m, yaw within +-12 deg (front
+        facing the robot at yaw 0); the seat starts down; the demonstrator lifts it 91..95.5 deg.
+    Randomizations (unseen): a resized instance (uniform scale 0.85..1.10), another colour (one of six, all
+        links), centre x 0.58..0.70 m, y -0.14..0.14 m, yaw within +-25 deg, and 1-3 distractors on the
+        table clear of the seat's swing and the gripper's path (from ``object_pool`` when given, else
+        built-in blocks, plates and cubes).
+    Success Conditions: the seat joint is lifted by at least 80 deg.
+    """
+
+    description = "lift the toilet seat"
+    subtasks = ("grasp the toilet seat tab", "lift the toilet seat up")
+    environments = ("seen", "unseen")
+
+    def build(self, world: World, rng: np.random.Generator, env: str = "seen", *,
+              object_pool=None) -> Scene:
+        self.check_env(env)
+        layout = LAYOUT[env]
+        x, y = rng.uniform(*layout["x"]), rng.uniform(*layout["y"])
+        yaw = np.radians(rng.uniform(-layout["yaw_deg"], layout["yaw_deg"]))
+        scale = float(rng.uniform(*layout["scale"])) if "scale" in layout else 1.0
+        rgba = pick_colour(rng) if env == "unseen" else None
+        path = asset_path("toilet.urdf")
+        toilet = world.load_object("toilet", path, [x, y, 0.0, *yaw_quat(yaw)], fixed=True, scale=scale, rgba=rgba)
+        world.set_instance(toilet, "toilet", links=[-1])
+        world.set_instance(toilet, "seat", links=["seat", "seat_handle"])
+        world.set_joint_position(toilet, "seat_joint", 0.0, initial=True)
+        objects, urdfs = {"toilet": toilet, "seat": toilet}, {"toilet": str(path), "seat": str(path)}
+        if env == "unseen":
+            lo, hi = (np.asarray(v) * scale for v in KEEPOUT)
+            bodies, paths = add_distractors(world, rng, [keepout_in((x, y), yaw, lo, hi)], object_pool=object_pool)
+            objects.update(bodies)
+            urdfs.update(paths)
+        return Scene(
+            task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
+            parts={"seat": (toilet, "seat"), "handle": (toilet, "seat_handle")},
+            joints={"seat": (toilet, "seat_joint")},
+            params={"success_angle": float(SUCCESS_ANGLE), "scale": scale, "tab_m": TAB_M * scale},
+        )
+
+    def success(self, world: World, scene: Scene) -> bool:
+        return world.joint_position(*scene.joints["seat"]) >= scene.params["success_angle"]
+
+    def failure_reason(self, world: World, scene: Scene) -> str:
+        return angle_failure("seat", world.joint_position(*scene.joints["seat"]), scene.params["success_angle"])
+
+    def demonstration(self, scene: Scene, world: World, rng: np.random.Generator) -> list[Waypoint]:
+        body, handle_link = scene.parts["handle"]
+        handle = world.link_pose(body, handle_link)
+        R_toilet = Rotation.from_quat(world.body_pose(body)[3:7])
+        into, along = R_toilet.apply([1.0, 0.0, 0.0]), R_toilet.apply([0.0, 1.0, 0.0])
+        grasp = front_grasp(rng, handle_pose=handle, into=into, closing=[0.0, 0.0, 1.0], along=along,
+                            along_range=0.02 * scene.params["scale"], yaw_deg=10.0, pitch_deg=(5.0, 25.0),
+                            depth_range=(-0.005, 0.003))
+        pivot, axis = hinge_of(world, body, "seat", [0.0, 1.0, 0.0])
+        return hinged_demonstration(
+            rng, grasp=grasp, pivot=pivot, axis=axis, open_angle=np.radians(rng.uniform(*LIFT_ANGLE_DEG)),
+            part="seat", master="toilet", grip_width=scene.params["tab_m"], open_width=OPEN_WIDTH_M,
+            start_offset=[rng.uniform(-0.05, 0.02), rng.uniform(-0.06, 0.06), rng.uniform(0.06, 0.12)],
+            arc_time_s=2.0)

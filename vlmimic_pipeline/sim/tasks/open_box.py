@@ -1,0 +1,90 @@
+"""Lift the hinged lid of a box open by its front tab."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from vlmimic_pipeline.sim.objects import asset_path
+from vlmimic_pipeline.sim.tasks._articulated import (
+    add_distractors, angle_failure, front_grasp, hinge_of, hinged_demonstration, keepout_in, pick_colour, yaw_quat,
+)
+from vlmimic_pipeline.sim.tasks.base import Scene, Task, Waypoint, register_task
+from vlmimic_pipeline.sim.world import World
+
+LAYOUT = {"seen": {"x": (0.55, 0.65), "y": (-0.10, 0.10), "yaw_deg": 15.0},
+          "unseen": {"x": (0.50, 0.68), "y": (-0.18, 0.18), "yaw_deg": 30.0, "scale": (0.8, 1.2)}}
+SUCCESS_ANGLE = np.radians(70.0)
+OPEN_ANGLE_DEG = (95.0, 106.0)     # past vertical, so gravity keeps the lid open against its 110 deg limit
+TAB_M = 0.012
+OPEN_WIDTH_M = 0.05
+# Where the lid swings and the gripper moves, in the box's coordinates at scale 1 (for distractors).
+KEEPOUT = ((-0.50, -0.18), (0.22, 0.18))
+
+
+@register_task("open_box", horizon="single")
+class OpenBox(Task):
+    """Open the box.
+
+    Task Description: grasp the tab on the front edge of the box's lid from the front (fingers closing
+        across the 1.2 cm tab, approaching 15..30 deg from above) and lift the lid about its hinge on the
+        back edge until it stands past vertical.
+    Randomizations (seen): box centre x 0.55..0.65 m, y -0.10..0.10 m, yaw within +-15 deg (front facing
+        the robot at yaw 0); the lid starts closed; the demonstrator opens it 95..106 deg.
+    Randomizations (unseen): a resized instance (uniform scale 0.8..1.2), another colour (one of six, all
+        links), centre x 0.50..0.68 m, y -0.18..0.18 m, yaw within +-30 deg, and 1-3 distractors on the
+        table clear of the lid's swing and the gripper's path (from ``object_pool`` when given, else
+        built-in blocks, plates and cubes).
+    Success Conditions: the lid joint is open by at least 70 deg.
+    """
+
+    description = "open the box"
+    subtasks = ("grasp the lid tab", "lift the lid open")
+    environments = ("seen", "unseen")
+
+    def build(self, world: World, rng: np.random.Generator, env: str = "seen", *,
+              object_pool=None) -> Scene:
+        self.check_env(env)
+        layout = LAYOUT[env]
+        x, y = rng.uniform(*layout["x"]), rng.uniform(*layout["y"])
+        yaw = np.radians(rng.uniform(-layout["yaw_deg"], layout["yaw_deg"]))
+        scale = float(rng.uniform(*layout["scale"])) if "scale" in layout else 1.0
+        rgba = pick_colour(rng) if env == "unseen" else None
+        path = asset_path("box_hinged_lid.urdf")
+        box = world.load_object("box", path, [x, y, 0.0, *yaw_quat(yaw)], fixed=True, scale=scale, rgba=rgba)
+        world.set_instance(box, "box", links=[-1])
+        world.set_instance(box, "lid", links=["lid", "lid_handle"])
+        world.set_joint_position(box, "lid_joint", 0.0, initial=True)
+        objects, urdfs = {"box": box, "lid": box}, {"box": str(path), "lid": str(path)}
+        if env == "unseen":
+            lo, hi = (np.asarray(v) * scale for v in KEEPOUT)
+            bodies, paths = add_distractors(world, rng, [keepout_in((x, y), yaw, lo, hi)], object_pool=object_pool)
+            objects.update(bodies)
+            urdfs.update(paths)
+        return Scene(
+            task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
+            parts={"lid": (box, "lid"), "handle": (box, "lid_handle")},
+            joints={"lid": (box, "lid_joint")},
+            params={"success_angle": float(SUCCESS_ANGLE), "scale": scale, "tab_m": TAB_M * scale},
+        )
+
+    def success(self, world: World, scene: Scene) -> bool:
+        return world.joint_position(*scene.joints["lid"]) >= scene.params["success_angle"]
+
+    def failure_reason(self, world: World, scene: Scene) -> str:
+        return angle_failure("lid", world.joint_position(*scene.joints["lid"]), scene.params["success_angle"])
+
+    def demonstration(self, scene: Scene, world: World, rng: np.random.Generator) -> list[Waypoint]:
+        body, handle_link = scene.parts["handle"]
+        handle = world.link_pose(body, handle_link)
+        R_box = Rotation.from_quat(world.body_pose(body)[3:7])
+        into, along = R_box.apply([1.0, 0.0, 0.0]), R_box.apply([0.0, 1.0, 0.0])
+        grasp = front_grasp(rng, handle_pose=handle, into=into, closing=[0.0, 0.0, 1.0], along=along,
+                            along_range=0.02 * scene.params["scale"], yaw_deg=10.0, pitch_deg=(15.0, 30.0),
+                            depth_range=(-0.005, 0.003))
+        pivot, axis = hinge_of(world, body, "lid", [0.0, 1.0, 0.0])
+        return hinged_demonstration(
+            rng, grasp=grasp, pivot=pivot, axis=axis, open_angle=np.radians(rng.uniform(*OPEN_ANGLE_DEG)),
+            part="lid", master="box", grip_width=scene.params["tab_m"], open_width=OPEN_WIDTH_M,
+            start_offset=[rng.uniform(-0.05, 0.02), rng.uniform(-0.06, 0.06), rng.uniform(0.08, 0.14)],
+            arc_time_s=2.0)
