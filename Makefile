@@ -17,7 +17,9 @@ $(STAMP): pyproject.toml
 	@test -x /usr/bin/chromium || (apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,hands]'
+	@# the hands extra's model: the last MediaPipe wheels that carry their hand models (its pins are wrong)
+	$(BIN)/python -m pip install --quiet --no-deps mediapipe==0.10.14
 	touch $(STAMP)
 
 install: $(STAMP)

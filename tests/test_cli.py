@@ -76,7 +76,7 @@ def test_deleting_ground_truth_changes_no_grounding_output(grounded):
     without_volatile = [{k: v for k, v in d.items() if k not in ("video", "timings_s")} for d in documents.values()]
     assert without_volatile[0] == without_volatile[1]
     tables = sorted((root / "original").glob("*.parquet"))
-    assert len(tables) == 6
+    assert len(tables) == 7          # keyframes, detections, distances, segments, subtasks, interactions, hand
     for table in tables:
         assert_same_table(pd.read_parquet(table), pd.read_parquet(root / "stripped" / table.name), table.name)
 

@@ -76,8 +76,12 @@ def cmd_demos(args) -> None:
     print(f"wrote {len(paths)} demonstration videos under {args.out}")
 
 
-def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
-    """The grounding stages on one video without Dagster; tables written under ``out``."""
+def ground_video(video_path: Path, out: Path, reasoner_name: str, segmenter: str = "instances",
+                 hand: str = "recorded") -> dict:
+    """The grounding stages on one recording without Dagster; tables written under ``out``.
+
+    A ROS 2 bag or a BundleSDF-style folder is first converted to the demo MCAP form under ``out``.
+    """
     from vlmimic_pipeline.defs.resources import ReasonerResource
     from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
     from vlmimic_pipeline.grounding.keyframes import KeyframeConfig, select_keyframes
@@ -86,6 +90,7 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
     from vlmimic_pipeline.grounding.subtasks import recognize_subtasks
     from vlmimic_pipeline.grounding.task import recognize_task
     from vlmimic_pipeline.io.artifacts import atomic_write_parquet
+    from vlmimic_pipeline.io.convert import ingest_recording
     from vlmimic_pipeline.io.mcap_video import DemoVideo
     from vlmimic_pipeline.io.records import interactions_table
     timings, started = {}, time.perf_counter()
@@ -97,8 +102,9 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
         progress(f"{video_path.name}: {stage} ({timings[stage]:.2f} s)")
 
     reasoner = ReasonerResource.from_environment(reasoner_name).get()
-    perception = PerceptionConfig()
-    video = DemoVideo(video_path)
+    perception = PerceptionConfig(segmenter=segmenter, hand_pose=hand)
+    out.mkdir(parents=True, exist_ok=True)
+    video = DemoVideo(ingest_recording(video_path, out))
     keyframes = select_keyframes(video, KeyframeConfig())
     lap("keyframes")
     task = recognize_task(video, keyframes, perception, reasoner)
@@ -113,7 +119,7 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     for name, table in {"keyframes": keyframes.drop(columns="jpeg"), "detections": task.detections,
                         "distances": segments.distances, "segments": segments.segments, "subtasks": subtasks,
-                        "interactions": interactions_table(interactions)}.items():
+                        "interactions": interactions_table(interactions), "hand": interactions.hand_track}.items():
         atomic_write_parquet(table, out / f"{name}.parquet")
     manipulation = subtasks.set_index("segment")
     rows = []
@@ -133,12 +139,31 @@ def cmd_ground(args) -> None:
     if not video.exists():
         raise CommandError(f"{video}: no such file or folder")
     try:
-        document = ground_video(video, Path(args.out), args.reasoner)
+        document = ground_video(video, Path(args.out), args.reasoner, args.segmenter, args.hand)
     except VideoFormatError as error:
         raise CommandError(str(error)) from None
     (Path(args.out) / "grounding.json").write_text(json.dumps(document, indent=1))
     _emit(document, args.json, f"{video.name}: {document['instruction']!r}, {len(document['segments'])} subtasks, "
                                f"perception {document['perception']}; tables in {args.out}")
+
+
+def cmd_hands(args) -> None:
+    from vlmimic_pipeline.io.mcap_video import VideoFormatError
+    from vlmimic_pipeline.perception.hand_report import HandReportError, hand_report
+    from vlmimic_pipeline.perception.human_hand import HandModelUnavailable
+
+    video = Path(args.video)
+    if not video.exists():
+        raise CommandError(f"{video}: no such file")
+    try:
+        summary = hand_report(video, Path(args.out), progress=progress)
+    except (HandReportError, VideoFormatError, HandModelUnavailable) as error:
+        raise CommandError(str(error)) from None
+    document = {key: summary[key] for key in ("video", "frames", "detected", "jitter_px", "gripper")}
+    document["contact_sheet"] = str(summary["contact_sheet"])
+    _emit(document, args.json, f"{video.name}: hand in {summary['detected']}/{summary['frames']} frames, "
+                               f"jitter median {summary['jitter_px']['median']:.2f} px, gripper {summary['gripper']}; "
+                               f"contact sheet {summary['contact_sheet']}")
 
 
 def ingest(video_dir: Path) -> list[str]:
@@ -314,8 +339,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("video")
     p.add_argument("--out", required=True)
     p.add_argument("--reasoner", default="geometric")
+    p.add_argument("--segmenter", default="instances", help="instances (privileged masks) or pixels")
+    p.add_argument("--hand", default="recorded", help="hand tracker: recorded (privileged), gripper_icp, human")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_ground)
+    p = sub.add_parser("hands", help="human-hand detection and retargeting on any video, for inspection")
+    p.add_argument("video")
+    p.add_argument("--out", required=True)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_hands)
     p = sub.add_parser("run", help="materialise the whole graph on the embedded instance")
     p.add_argument("--videos", default=str(DATASETS / "demos"))
     p.add_argument("--reasoner", default="geometric")

@@ -83,3 +83,7 @@ class RecordedHandTracker:
                 HandEstimate(np.asarray(f.hand_pose, float),
                              float(f.hand_aperture_m) if f.hand_aperture_m is not None else float("nan"))
                 for f in frames]
+
+
+# Trackers in modules of their own register on import; they import this module, so this comes last.
+from vlmimic_pipeline.perception import human_hand as _human_hand  # noqa: E402,F401
