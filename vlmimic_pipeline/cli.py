@@ -12,6 +12,9 @@ from pathlib import Path
 from vlmimic_pipeline.paths import DAGSTER_HOME, DATASETS
 
 
+CONVERTED = DATASETS / "converted"      # demo MCAPs converted from other recording formats
+
+
 class CommandError(Exception):
     """Bad input: one clear line, non-zero exit."""
 
@@ -167,19 +170,24 @@ def cmd_hands(args) -> None:
 
 
 def ingest(video_dir: Path) -> list[str]:
-    """Validate every video under ``video_dir``; quarantine the bad ones; partition keys of the good."""
-    from vlmimic_pipeline.io.ingest import find_videos, quarantine, video_partition_key
+    """Validate every recording under ``video_dir`` (converting ROS 2 bags and BundleSDF folders);
+    quarantine the bad ones; partition keys of the good."""
+    from vlmimic_pipeline.io.convert import find_recordings, ingest_recording
+    from vlmimic_pipeline.io.ingest import quarantine, video_partition_key
     from vlmimic_pipeline.io.mcap_video import DemoVideo, VideoFormatError
 
     keys = []
-    for path in find_videos([video_dir]):
+    for original in find_recordings([video_dir]):
         try:
+            path = ingest_recording(original, CONVERTED)
             DemoVideo(path)
         except VideoFormatError as error:
-            target = quarantine(path, DATASETS / "quarantine", str(error))
-            progress(f"error: {error} (moved to {target})")
+            target = quarantine(original, DATASETS / "quarantine", str(error))
+            progress(f"error: {error} (moved to {target or 'quarantine by another process'})")
             continue
-        keys.append(video_partition_key(path))
+        key = video_partition_key(path)
+        if key not in keys:
+            keys.append(key)
     return keys
 
 
@@ -194,7 +202,7 @@ def cmd_run(args) -> None:
     keys = ingest(video_dir)
     if not keys:
         raise CommandError(f"{video_dir}: no valid demonstration videos (*.mcap) found")
-    defs = build_definitions(library=VideoLibrary(roots=[str(video_dir.resolve())]),
+    defs = build_definitions(library=VideoLibrary(roots=[str(video_dir.resolve()), str(CONVERTED)]),
                              reasoner=ReasonerResource.from_environment(args.reasoner))
     instance = embedded_instance()
     started = time.perf_counter()

@@ -22,7 +22,11 @@ def episodes(worker: int, run: int) -> pd.DataFrame:
 
 
 def main(db_dir: str, worker: int, runs: int, go: str) -> None:
-    from vlmimic_pipeline.evaluation.tracking import TrackingConfig, get_client, log_evaluation
+    from vlmimic_pipeline.evaluation.tracking import (
+        TrackingConfig,
+        get_client,
+        log_evaluation,
+    )
 
     config = TrackingConfig(tracking_uri=f"sqlite:///{db_dir}/mlflow.db", artifact_root=f"{db_dir}/artifacts")
     client = get_client(config)

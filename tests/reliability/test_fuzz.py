@@ -30,30 +30,30 @@ def read(tmp_path, data: bytes) -> str:
 @FUZZ
 @given(flips=st.lists(st.tuples(st.integers(0, len(REF) - 1), st.integers(1, 255)), min_size=1, max_size=4,
                      unique_by=lambda flip: flip[0]))
-def test_every_byte_corruption_of_a_valid_video_is_detected(tmp_path, flips):
+def test_every_byte_corruption_of_a_valid_video_is_detected(tmp_path, flips, record_case):
     data = bytearray(REF)
     for offset, mask in flips:
         data[offset] ^= mask
     # every byte is under a CRC, a magic or a structural check, so no corruption goes unnoticed
     assert read(tmp_path, bytes(data)) == "refused"
+    record_case("fuzzing", "hypothesis, 60 examples: 1-4 random bytes of a valid video corrupted",
+                "every example refused with a VideoFormatError naming the file (none accepted, no other exception)")
 
 
 @FUZZ
 @given(cut=st.integers(0, len(REF) - 1), junk=st.binary(max_size=64))
-def test_truncated_or_extended_videos_are_refused(tmp_path, cut, junk):
+def test_truncated_or_extended_videos_are_refused(tmp_path, cut, junk, record_case):
     assert read(tmp_path, REF[:cut] + junk) == "refused"
+    record_case("fuzzing", "hypothesis, 60 examples: a valid video cut anywhere, up to 64 junk bytes appended",
+                "every example refused with a VideoFormatError")
 
 
 @FUZZ
-@given(st.binary(max_size=512))
-def test_arbitrary_bytes_after_the_magic_never_crash_the_reader(tmp_path, payload):
+@given(payload=st.binary(max_size=512))
+def test_arbitrary_bytes_after_the_magic_never_crash_the_reader(tmp_path, payload, record_case):
     assert read(tmp_path, mc.MCAP_MAGIC + payload + mc.MCAP_MAGIC) == "refused"
-
-
-def test_fuzz_record(record_case):
-    record_case("fuzzing", "hypothesis: 60 examples each of 1-4 random byte corruptions, truncations with junk "
-                           "appended, and arbitrary bytes between two magics (tests/reliability/test_fuzz.py)",
-                "every example refused with a VideoFormatError naming the file; no other exception, no hang")
+    record_case("fuzzing", "hypothesis, 60 examples: arbitrary bytes (<= 512) between the two MCAP magics",
+                "every example refused with a VideoFormatError; no other exception, no hang")
 
 
 SAFE_PROGRAM = ("import numpy as np\n\ndef estimate_parameters(props):\n    return {}\n\n"
@@ -74,7 +74,7 @@ def hostile_line(draw) -> str:
 
 @FUZZ
 @given(lines=st.lists(hostile_line(), min_size=1, max_size=3), where=st.sampled_from(["top", "body"]))
-def test_the_trajectory_code_validator_refuses_hostile_additions(lines, where):
+def test_the_trajectory_code_validator_refuses_hostile_additions(lines, where, record_case):
     if where == "top":
         source = "\n".join(lines) + "\n" + SAFE_PROGRAM
     else:
@@ -86,21 +86,20 @@ def test_the_trajectory_code_validator_refuses_hostile_additions(lines, where):
         check_source(source)
     except SandboxError as error:
         assert error.reason in ("refused", "syntax_error", "missing_function")
-        return
-    ast.parse(source)
-    assert not dangerous, f"accepted: {source!r}"
+    else:
+        ast.parse(source)
+        assert not dangerous, f"accepted: {source!r}"
+    record_case("fuzzing", "hypothesis, 60 examples: a valid trajectory program with 1-3 hostile lines (imports, "
+                           "dunder/frame attributes, builtins, numpy file I/O) for skills.sandbox.check_source",
+                "every program holding a dangerous name was refused")
 
 
 @FUZZ
-@given(st.text(max_size=300))
-def test_the_validator_answers_any_text_with_none_or_a_sandbox_error(text):
+@given(text=st.text(max_size=300))
+def test_the_validator_answers_any_text_with_none_or_a_sandbox_error(text, record_case):
     try:
         check_source(text)
     except SandboxError as error:
         assert error.reason in ("refused", "syntax_error", "missing_function")
-
-
-def test_validator_fuzz_record(record_case):
-    record_case("fuzzing", "hypothesis: 60 programs with 1-3 hostile lines (imports, dunder/frame attributes, "
-                           "builtins, numpy file I/O) and 60 arbitrary texts fed to skills.sandbox.check_source",
-                "every hostile program refused; arbitrary text answered by None or SandboxError only")
+    record_case("fuzzing", "hypothesis, 60 examples: arbitrary text for skills.sandbox.check_source",
+                "answered by None or a SandboxError only (no other exception)")

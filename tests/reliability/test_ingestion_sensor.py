@@ -10,9 +10,9 @@ import pytest
 
 from tests.reliability import mcap_cases as mc
 from tests.reliability.test_bad_inputs import CONTRACT, FLIPS, NOT_MCAP
+from vlmimic_pipeline.definitions import incoming_videos_sensor
 from vlmimic_pipeline.defs import ingestion
 from vlmimic_pipeline.defs.ingestion import IngestionSettings, scan_incoming
-from vlmimic_pipeline.definitions import incoming_videos_sensor
 from vlmimic_pipeline.io.ingest import quarantine, video_partition_key
 
 BAD = {**{f"contract-{i}": make() for i, (make, _) in enumerate(CONTRACT.values())},

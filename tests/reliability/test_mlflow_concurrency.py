@@ -8,7 +8,12 @@ import sys
 from pathlib import Path
 
 from tests.reliability.mlflow_child import episodes
-from vlmimic_pipeline.evaluation.tracking import TrackingConfig, episode_metrics, get_client, read_runs
+from vlmimic_pipeline.evaluation.tracking import (
+    TrackingConfig,
+    episode_metrics,
+    get_client,
+    read_runs,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 WORKERS, RUNS = 4, 2

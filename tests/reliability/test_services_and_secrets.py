@@ -82,8 +82,6 @@ def test_an_api_key_never_appears_in_logs_events_or_errors(tmp_path, monkeypatch
                 f"{failure.dagster_event.step_failure_data.error.message.strip()[:140]}")
 
 
-@pytest.mark.xfail(strict=True, reason="openai_backend puts the server's error text in its messages unredacted; "
-                                       "fix proposed to the lead (redact the key in OpenAIReasoner._describe)")
 def test_a_server_echoing_the_key_in_its_error_does_not_leak_it(record_case):
     from vlmimic_pipeline.reasoning.errors import ReasonerError
     from vlmimic_pipeline.reasoning.openai_backend import OpenAIReasoner

@@ -8,7 +8,13 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.reasoning.fake_openai_server import FakeOpenAIServer, json_answer, reset, status, truncated
+from tests.reasoning.fake_openai_server import (
+    FakeOpenAIServer,
+    json_answer,
+    reset,
+    status,
+    truncated,
+)
 from vlmimic_pipeline.reasoning import queries as q
 from vlmimic_pipeline.reasoning.cache import CachingReasoner, ResponseCache
 from vlmimic_pipeline.reasoning.errors import InvalidAnswer, ReasonerError

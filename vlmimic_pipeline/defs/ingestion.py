@@ -10,30 +10,33 @@ file is logged and leaves that file in place while the others go on.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import dagster as dg
 
 from vlmimic_pipeline.defs.partitions import videos
-from vlmimic_pipeline.io.ingest import (
-    find_videos,
-    is_being_written,
-    partition_key_for,
-    quarantine,
-)
+from vlmimic_pipeline.io.convert import find_recordings, ingest_recording
+from vlmimic_pipeline.io.ingest import is_being_written, partition_key_for, quarantine
 from vlmimic_pipeline.io.mcap_video import DemoVideo, VideoFormatError
 from vlmimic_pipeline.paths import DATASETS
 
+FOLDER_SETTLE_S = 2.0      # a recording folder (ROS 2 bag, BundleSDF frames) is complete once this quiet
+
 
 class IngestionSettings(dg.ConfigurableResource):
-    """Where new videos arrive and where rejected ones go (each with a reason file).
+    """Where new recordings arrive, where conversions and rejected ones go (each with a reason file).
 
-    settle_seconds: also wait until a file is this old, for file systems where the kernel cannot
-    tell that a file is still open for writing (leases do not work over NFS).
+    Demo MCAPs are ingested as they are; ROS 2 bags and BundleSDF-style folders are converted to the
+    demo form under `converted` (a `VideoLibrary` root). settle_seconds: also wait until a file is
+    this old, for file systems where the kernel cannot tell that a file is still open for writing
+    (leases do not work over NFS).
     """
 
     incoming: str = str(DATASETS / "incoming")
     quarantine: str = str(DATASETS / "quarantine")
+    converted: str = str(DATASETS / "converted")
     settle_seconds: float = 0.0
 
 
@@ -51,34 +54,54 @@ def scan_incoming(instance: dg.DagsterInstance, settings: IngestionSettings, log
     """Validate the files in `incoming`; `seen` (from the cursor) skips re-reading unchanged valid files."""
     seen = seen or {}
     scan = IncomingScan()
-    for path in find_videos([settings.incoming]):
+    for original in find_recordings([settings.incoming]):
         try:
-            stat = path.stat()
-            known = seen.get(str(path))
-            if known is not None and known[:2] == [stat.st_size, stat.st_mtime_ns]:
+            stat = _signature(original)
+            known = seen.get(str(original))
+            if known is not None and known[:2] == list(stat):
                 key = known[2]
             else:
-                if is_being_written(path, settings.settle_seconds):
-                    scan.deferred.append(str(path))
-                    log.info(f"{path}: still being written; left for the next tick")
+                if _being_written(original, settings.settle_seconds):
+                    scan.deferred.append(str(original))
+                    log.info(f"{original}: still being written; left for the next tick")
                     continue
                 try:
+                    path = ingest_recording(original, settings.converted)
                     video = DemoVideo(path)
                 except VideoFormatError as error:
-                    target = quarantine(path, settings.quarantine, str(error))
+                    target = quarantine(original, settings.quarantine, str(error))
                     if target is not None:
                         scan.quarantined.append(str(target))
                         log.warning(f"quarantined {target}: {error.reason}")
                     continue
                 key = partition_key_for(path, video.info.sha256)   # content-addressed: same file, same key
-            scan.seen[str(path)] = [stat.st_size, stat.st_mtime_ns, key]
+            scan.seen[str(original)] = [*stat, key]
         except Exception as error:  # not the file's fault (permissions, a full disk, a bug): keep going
-            scan.errors.append(f"{path}: {type(error).__name__}: {error}")
-            log.error(f"{path}: could not ingest ({type(error).__name__}: {error}); left in place, retried next tick")
+            scan.errors.append(f"{original}: {type(error).__name__}: {error}")
+            log.error(f"{original}: could not ingest ({type(error).__name__}: {error}); left in place, retried next tick")
             continue
         if key not in scan.keys and not instance.has_dynamic_partition(videos.name, key):
             scan.keys.append(key)
     return scan
+
+
+def _signature(path) -> tuple[int, int]:
+    """(size, newest mtime) of a file, or summed over a recording folder's files."""
+    path = Path(path)
+    if path.is_file():
+        stat = path.stat()
+        return stat.st_size, stat.st_mtime_ns
+    stats = [p.stat() for p in path.rglob("*") if p.is_file()]
+    return sum(s.st_size for s in stats), max((s.st_mtime_ns for s in stats), default=path.stat().st_mtime_ns)
+
+
+def _being_written(path, settle_seconds: float) -> bool:
+    path = Path(path)
+    if path.is_file():
+        return is_being_written(path, settle_seconds)
+    quiet = time.time() - _signature(path)[1] / 1e9
+    return quiet < max(settle_seconds, FOLDER_SETTLE_S) or any(
+        is_being_written(p) for p in path.rglob("*") if p.is_file())
 
 
 def new_video_partitions(instance: dg.DagsterInstance, settings: IngestionSettings, log) -> list[str]:

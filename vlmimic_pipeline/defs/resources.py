@@ -57,7 +57,7 @@ class ReasonerResource(dg.ConfigurableResource):
 class VideoLibrary(dg.ConfigurableResource):
     """Folders holding demonstration videos; a partition key names one file in them."""
 
-    roots: list[str] = [str(DATASETS / "demos"), str(DATASETS / "incoming")]
+    roots: list[str] = [str(DATASETS / "demos"), str(DATASETS / "incoming"), str(DATASETS / "converted")]
 
     def path_for(self, partition_key: str) -> Path:
         stem = partition_key.rsplit("-", 1)[0]

@@ -116,8 +116,9 @@ class CachingReasoner:
         if entry is not None:
             try:
                 answer = query.Answer.model_validate(entry["answer"])
-            except ValidationError:
-                answer = None         # a stale entry no longer matching the model is treated as a miss
+                query.check(answer)   # a cached answer is trusted no more than a fresh one
+            except (ValidationError, ValueError):
+                answer = None         # a stale or contradicting entry is treated as a miss
             if answer is not None:
                 with self._lock:
                     self.hits += 1

@@ -328,4 +328,6 @@ class OpenAIReasoner:
         return ReasonerError(message)
 
     def _describe(self, query: Query, what: str) -> str:
+        if self._api_key:
+            what = what.replace(self._api_key, "***")     # servers may echo the key in their errors
         return _one_line(f"{type(query).__name__} via openai ({self.model} at {self.base_url}): {what}", 600)

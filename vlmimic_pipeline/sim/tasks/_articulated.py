@@ -14,7 +14,7 @@ from vlmimic_pipeline.sim.camera import Camera
 from vlmimic_pipeline.sim.objects import (
     BLOCK_SIZE_M, OBJECTS, PLATE_RADIUS_M, load_object_pool, pick_pool_objects, pool_object_pose,
 )
-from vlmimic_pipeline.sim.tasks.base import Waypoint, offset_pose
+from vlmimic_pipeline.sim.tasks.base import Waypoint, frame_from_axes, offset_pose
 from vlmimic_pipeline.sim.world import World
 
 # Unseen instance colours: far from the table (0.72, 0.58, 0.42) and from the seen assets' colours.
@@ -94,22 +94,27 @@ def add_distractors(world: World, rng: np.random.Generator, keepouts: list[Keepo
     """Place 1-3 distractors on the table clear of ``keepouts`` and of each other, in the camera's view.
 
     With ``object_pool`` (a URDF folder) they are pool objects labelled by their lower-cased pool name,
-    else built-in primitives. Returns (label -> body, label -> URDF path). A distractor that finds no
-    free spot in ``max_tries`` samples is left out (the scene still gets at least the ones that fit).
+    else built-in primitives. Returns (label -> body, label -> URDF path). A candidate that finds no
+    free spot in ``max_tries`` samples is passed over for the next one, so fewer than ``count`` stand only
+    when no candidate fits.
     """
     count = int(rng.integers(1, 4)) if count is None else count
+    # Candidates in a random order; one that finds no free spot gives its turn to the next (smaller ones fit
+    # where large ones do not), until ``count`` stand on the table.
     if object_pool is not None:
-        pool = pick_pool_objects(_pool(object_pool), rng, count, max_footprint_m=0.17)
-        candidates = [(o.name.lower(), o, 0.5 * float(np.hypot(*o.extents[:2]))) for o in pool]
+        pool = _pool(object_pool)
+        candidates = [(o.name.lower(), o, 0.5 * float(np.hypot(*o.extents[:2])))
+                      for o in pick_pool_objects(pool, rng, len(pool), max_footprint_m=0.17)]
     else:
-        order = rng.permutation(len(_PRIMITIVES))[:count]
         candidates = []
-        for i in order:
+        for i in rng.permutation(len(_PRIMITIVES)):
             label, path, (lo, hi), radius = _PRIMITIVES[i]
             scale = float(rng.uniform(lo, hi))
             candidates.append((label, (path, scale), radius * scale))
     bodies, urdfs, placed = {}, {}, []
     for label, item, radius in candidates:
+        if len(bodies) == count:
+            break
         for _ in range(max_tries):
             xy = rng.uniform([DISTRACTOR_X[0], DISTRACTOR_Y[0]], [DISTRACTOR_X[1], DISTRACTOR_Y[1]])
             yaw = float(rng.uniform(-np.pi, np.pi))
@@ -205,8 +210,6 @@ def front_grasp(rng: np.random.Generator, *, handle_pose, into, closing, along, 
     (positive pitch = from above), fingers closing along ``closing``, the grasp point slid along the
     handle by up to ``along_range`` and pushed in or out by ``depth_range``.
     """
-    from vlmimic_pipeline.sim.tasks.base import frame_from_axes
-
     into = np.asarray(into, dtype=float)
     side = np.cross([0.0, 0.0, 1.0], into)
     side /= np.linalg.norm(side)

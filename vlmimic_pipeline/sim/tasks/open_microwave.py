@@ -19,7 +19,7 @@ OPEN_ANGLE_DEG = (56.0, 72.0)
 HANDLE_BAR_M = 0.012
 OPEN_WIDTH_M = 0.055
 # Where the door swings and the gripper moves, in the microwave's coordinates at scale 1 (for distractors).
-KEEPOUT = ((-0.55, -0.27), (0.16, 0.28))
+KEEPOUT = ((-0.55, -0.27), (0.16, 0.34))
 
 
 @register_task("open_microwave", horizon="single")

@@ -15,7 +15,10 @@ LAYOUT = {"seen": {"x": (0.45, 0.65), "y": (-0.20, 0.20)},
 SUCCESS_FRACTION = 0.6
 PRESS_FRACTION = (0.8, 0.97)       # how deep the demonstrator pushes, as a fraction of the travel
 CAP_HEIGHT_M = 0.02                # the cap's top above its link frame, at scale 1
-FINGERTIP_BEYOND_TCP_M = 0.0074    # the fingertips reach this far past the TCP along the approach
+# Corners of the closed fingertips' pads in the TCP frame (floating_gripper.urdf: pads 2 x 1.8 cm each,
+# their ends 7.4 mm past the TCP along the approach).
+FINGERTIP_CORNERS = np.array([[sx * 0.01, sy * 0.018, 0.0074] for sx in (-1, 1) for sy in (-1, 1)])
+TOUCH_GAP_M = 0.0005               # the lowest fingertip corner stops this far above the cap: no interpenetration
 # Where the gripper moves, in the button's coordinates at scale 1 (for distractors).
 KEEPOUT = ((-0.16, -0.16), (0.16, 0.16))
 
@@ -86,9 +89,11 @@ class PressButton(Task):
         approach = tilt.apply([0.0, 0.0, -1.0])
         closing = Rotation.from_euler("z", rng.uniform(-np.pi, np.pi)).apply([1.0, 0.0, 0.0])
         top = cap[:3] + np.array([0.0, 0.0, CAP_HEIGHT_M * scale])
-        touch_point = top + np.append(rng.uniform(-0.008, 0.008, size=2) * scale, 0.0) \
-            - approach * FINGERTIP_BEYOND_TCP_M
-        touch = frame_from_axes(approach, closing, touch_point)
+        touch = frame_from_axes(approach, closing, top + np.append(rng.uniform(-0.008, 0.008, size=2) * scale, 0.0))
+        # Lift the TCP until the tilted fingertips' lowest corner just clears the cap's top, so the pads
+        # rest on it rather than inside it when physics takes over after the press.
+        lowest = (Rotation.from_quat(touch[3:7]).apply(FINGERTIP_CORNERS)[:, 2]).min()
+        touch = offset_pose(touch, [0.0, 0.0, TOUCH_GAP_M - lowest])
         pressed = offset_pose(touch, [0.0, 0.0, -travel * rng.uniform(*PRESS_FRACTION)])
         above = offset_pose(touch, [0.0, 0.0, rng.uniform(0.07, 0.10)])
         start = offset_pose(above, [rng.uniform(-0.10, -0.04), rng.uniform(-0.06, 0.06), rng.uniform(0.08, 0.14)])
