@@ -21,7 +21,7 @@ ROLES = {"reach_target": {"target"}, "pick_up_cup": {"cup"}, "put_block_on_plate
 # Where the plan is cut before its key motion (a waypoint name): the task must not be solved.
 CUT_BEFORE = {"reach_target": "touch", "pick_up_cup": "lift", "put_block_on_plate": "lower",
               "stack_blocks": "lower", "take_lid_off_saucepan": "lift", "knife_on_board": "carry",
-              "put_toy_in_drawer": "lower", "pour_cup_to_cup": "tilt"}
+              "put_toy_in_drawer": "lower", "pour_cup_to_cup": "lift"}
 
 
 def _demo(task_id, env, seed, object_pool=None, cut_before=None):
