@@ -191,6 +191,32 @@ def ingest(video_dir: Path) -> list[str]:
     return keys
 
 
+def _scenario_list(spec: str, video_dir: Path) -> list[str] | None:
+    """Scenario keys to evaluate: "all", "demonstrated" (every environment of the tasks the videos'
+    ground truth names: choosing what to evaluate is evaluation's business), or "task@env,...".
+    """
+    from vlmimic_pipeline.defs.partitions import scenario_key
+    from vlmimic_pipeline.io.convert import find_recordings
+    from vlmimic_pipeline.io.mcap_video import VideoFormatError, read_ground_truth
+    from vlmimic_pipeline.sim.tasks import TASKS
+
+    if spec == "all":
+        return None
+    if spec != "demonstrated":
+        return [s.strip() for s in spec.split(",") if s.strip()]
+    tasks = set()
+    for path in find_recordings([video_dir]):
+        try:
+            truth = read_ground_truth(path) if path.is_file() else None
+        except VideoFormatError:
+            truth = None        # quarantined by ingestion, with its reason
+        if truth and truth.get("task") in TASKS:
+            tasks.add(truth["task"])
+    if not tasks:
+        raise CommandError(f"{video_dir}: no video names its task in ground truth; pass --scenarios task@env,...")
+    return [scenario_key(t, env) for t in sorted(tasks) for env in TASKS[t].environments]
+
+
 def cmd_run(args) -> None:
     from vlmimic_pipeline.defs.resources import ReasonerResource, VideoLibrary
     from vlmimic_pipeline.defs.runner import GraphRunner, embedded_instance
@@ -199,6 +225,8 @@ def cmd_run(args) -> None:
     video_dir = Path(args.videos)
     if not video_dir.is_dir():
         raise CommandError(f"{video_dir}: not a folder of videos")
+    variant_names = [v.strip() for v in args.variants.split(",") if v.strip()]
+    scenario_keys = _scenario_list(args.scenarios, video_dir)
     keys = ingest(video_dir)
     if not keys:
         raise CommandError(f"{video_dir}: no valid demonstration videos (*.mcap) found")
@@ -206,7 +234,10 @@ def cmd_run(args) -> None:
                              reasoner=ReasonerResource.from_environment(args.reasoner))
     instance = embedded_instance()
     started = time.perf_counter()
-    summary = GraphRunner(defs, instance, progress).run_all(keys)
+    try:
+        summary = GraphRunner(defs, instance, progress).run_all(keys, variant_names, scenario_keys)
+    except ValueError as error:        # an unknown variant
+        raise CommandError(str(error)) from None
     progress(f"run finished in {time.perf_counter() - started:.1f} s: {len(summary.materialised)} asset partitions "
              f"materialised, {len(summary.up_to_date)} up to date, {len(summary.failed)} failed")
     print(json.dumps({"materialised": len(summary.materialised), "up_to_date": len(summary.up_to_date),
@@ -216,6 +247,7 @@ def cmd_run(args) -> None:
 
 
 def _load_bank():
+    """(knowledge bank, its bundle) from the artifact store."""
     from vlmimic_pipeline.defs.runner import artifact_folder
     from vlmimic_pipeline.io.artifacts import load_bundle
     from vlmimic_pipeline.io.records import bank_from_bundle
@@ -224,7 +256,8 @@ def _load_bank():
     if not folder.exists():
         raise CommandError(f"{folder}: no knowledge bank yet; run `vlmimic run --videos DIR` first")
     try:
-        return bank_from_bundle(load_bundle(folder))
+        bundle = load_bundle(folder)
+        return bank_from_bundle(bundle), bundle
     except (KeyError, TypeError) as error:
         raise CommandError(f"{folder}: the knowledge bank was written by an older version ({error}); "
                            "run `vlmimic run --videos DIR` to rebuild it") from None
@@ -235,10 +268,12 @@ def cmd_evaluate(args) -> None:
 
     from vlmimic_pipeline.adaptation.planning import adapt_skill
     from vlmimic_pipeline.defs.resources import ReasonerResource
-    from vlmimic_pipeline.evaluation.episodes import EpisodeConfig, evaluation_seeds, observe_scenario, run_trials
+    from vlmimic_pipeline.evaluation.episodes import (
+        EpisodeConfig, evaluation_seeds, observe_scenario, run_trials, variant_skill,
+    )
     from vlmimic_pipeline.evaluation.report import build_report
     from vlmimic_pipeline.evaluation.tracking import log_evaluation
-    from vlmimic_pipeline.evaluation.variants import get_variant
+    from vlmimic_pipeline.evaluation.variants import get_variant, report_labels
     from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
     from vlmimic_pipeline.io.artifacts import atomic_write_parquet
     from vlmimic_pipeline.reasoning.protocol import describe_reasoner
@@ -249,7 +284,7 @@ def cmd_evaluate(args) -> None:
     except ValueError as error:
         raise CommandError(str(error)) from None
     tasks = _task_list(args.tasks)
-    bank, reasoner = _load_bank(), ReasonerResource.from_environment(variant.reasoner).get()
+    (bank, bank_bundle), reasoner = _load_bank(), ReasonerResource.from_environment(variant.reasoner).get()
     config = EpisodeConfig(execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -261,7 +296,10 @@ def cmd_evaluate(args) -> None:
     for task_id in tasks:
         probe = evaluation_seeds(task_id, args.env, 1, args.seed)[0]
         _, objects = observe_scenario(task_id, args.env, probe, object_pool=args.object_pool)
-        skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
+        if variant.relearns:
+            skill, _ = variant_skill(bank_bundle, variant, get_task(task_id).description, sorted(objects), reasoner)
+        else:
+            skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
         episodes = run_trials(task_id, args.env, skill, config, trials=args.trials, seed=args.seed,
                               variant=variant.name, object_pool=args.object_pool, progress=progress)
         log_evaluation(tracking, experiment="vlmimic-evaluate", run_name=f"{task_id}@{args.env}/{variant.name}",
@@ -274,11 +312,19 @@ def cmd_evaluate(args) -> None:
         tables.append(episodes)
     episodes = pd.concat(tables, ignore_index=True)
     atomic_write_parquet(episodes, out / "episodes.parquet")
-    build_report(episodes, out, context={"reasoner": describe_reasoner(reasoner), "perception": "privileged"})
+    build_report(episodes, out, context={"reasoner": describe_reasoner(reasoner), "perception": "privileged"},
+                 **report_labels())
     document["overall"] = float(episodes["success"].mean())
     (out / "evaluation.json").write_text(json.dumps(document, indent=1))
     _emit(document, args.json, "\n".join(f"{t}: {v['successes']}/{v['trials']}" for t, v in document["tasks"].items())
           + f"\noverall {document['overall']:.2f}; report in {out}")
+
+
+def cmd_variants(args) -> None:
+    from vlmimic_pipeline.evaluation.variants import VARIANTS
+
+    document = [v.model_dump() for v in VARIANTS.values()]
+    _emit(document, args.json, "\n".join(f"{v.name:28s} {v.family:15s} {v.description}" for v in VARIANTS.values()))
 
 
 def cmd_report(args) -> None:
@@ -302,6 +348,10 @@ def cmd_ui(args) -> None:
     import signal
     import subprocess
 
+    from vlmimic_pipeline.defs.partitions import DEFAULT_VARIANTS
+    from vlmimic_pipeline.defs.runner import embedded_instance, enable_variants
+
+    enable_variants(embedded_instance(), DEFAULT_VARIANTS)   # evaluations need a variant partition to show
     env = {**os.environ, "DAGSTER_HOME": str(DAGSTER_HOME)}
     # each server in a process group of its own, so stopping it stops its children (webserver, daemon) too
     servers = [
@@ -359,7 +409,14 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="materialise the whole graph on the embedded instance")
     p.add_argument("--videos", default=str(DATASETS / "demos"))
     p.add_argument("--reasoner", default="geometric")
+    p.add_argument("--scenarios", default="demonstrated",
+                   help="what to evaluate: demonstrated (the videos' tasks, every environment), all, or task@env,...")
+    p.add_argument("--variants", default="default",
+                   help="comma-separated evaluation variants (see `vlmimic variants`), e.g. default,videos_1")
     p.set_defaults(run=cmd_run)
+    p = sub.add_parser("variants", help="the registered evaluation variants (ablations, baselines)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=cmd_variants)
     p = sub.add_parser("evaluate", help="evaluate learned skills in simulation")
     p.add_argument("--tasks", default="all")
     p.add_argument("--env", default="seen", choices=("seen", "unseen"))

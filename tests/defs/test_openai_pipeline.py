@@ -50,7 +50,8 @@ def runs(tiny_demos, tmp_path_factory):
                     tracker=MlflowTracker(tracking_uri=f"sqlite:///{root / 'mlflow.db'}",
                                           artifact_root=str(root / "mlflow"), experiment=name))
                 before = len(server.requests)
-                summary = GraphRunner(defs, dg.DagsterInstance.ephemeral(), print).run_all(keys)
+                summary = GraphRunner(defs, dg.DagsterInstance.ephemeral(), print).run_all(
+                    keys, scenario_keys=["open_drawer@seen", "put_block_on_plate@seen"])
                 results[name] = {"summary": summary, "requests": len(server.requests) - before, "store": store}
     finally:
         patch.undo()

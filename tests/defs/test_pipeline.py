@@ -29,12 +29,13 @@ def pipeline(tiny_demos, tmp_path_factory):
                              tracker=tracker, evaluation=EvaluationSettings(trials=1))
     instance = dg.DagsterInstance.ephemeral()
     keys = [video_partition_key(p) for p in tiny_demos.values()]
-    first = GraphRunner(defs, instance).run_all(keys)
-    second = GraphRunner(defs, instance).run_all(keys)
+    scenarios = ["open_drawer@seen", "put_block_on_plate@seen"]
+    first = GraphRunner(defs, instance).run_all(keys, scenario_keys=scenarios)
+    second = GraphRunner(defs, instance).run_all(keys, scenario_keys=scenarios)
     added = record("put_block_on_plate", "seen", 99, tiny_demos["put_block_on_plate"].parent / "added.mcap",
                    fps=TINY_FPS).path
-    third = GraphRunner(defs, instance).run_all(keys + [video_partition_key(added)])
-    return {"store": store, "tracker": tracker, "instance": instance, "keys": keys, "first": first,
+    third = GraphRunner(defs, instance).run_all(keys + [video_partition_key(added)], scenario_keys=scenarios)
+    return {"defs": defs, "store": store, "tracker": tracker, "instance": instance, "keys": keys, "first": first,
             "second": second, "third": third, "added": added, "demos": tiny_demos}
 
 
@@ -120,7 +121,26 @@ def test_evaluation_rows_and_mlflow_runs(pipeline):
 
 def test_report_is_linked_and_lists_both_tasks(pipeline):
     report = bundle(pipeline, "evaluation_report")
-    html = report.read_file("report.html").decode()
+    html = report.read_file("index.html").decode()
     assert "put_block_on_plate" in html and "open_drawer" in html and "<img" in html
     record = pipeline["instance"].fetch_materializations(dg.AssetKey("evaluation_report"), limit=1).records[0]
-    assert record.asset_materialization.metadata["entry"].value.endswith("report.html")
+    assert record.asset_materialization.metadata["entry"].value.endswith("index.html")
+
+
+def test_a_learning_variant_relearns_in_its_own_partition_and_leaves_the_default(pipeline):
+    # runs last in this module: it adds a variant's materialisations to the shared instance
+    instance, keys = pipeline["instance"], pipeline["keys"] + [video_partition_key(pipeline["added"])]
+    default_key = dg.MultiPartitionKey({"scenario": "put_block_on_plate@seen", "variant": "default"})
+    before = instance.fetch_materializations(
+        dg.AssetRecordsFilter(asset_key=dg.AssetKey("sim_evaluation"), asset_partitions=[default_key]), limit=1).records
+    summary = GraphRunner(pipeline["defs"], instance).run_all(keys, ["default", "videos_1"], ["put_block_on_plate@seen"])
+    assert summary.failed == []
+    assert summary.materialised == ["sim_evaluation[evaluation put_block_on_plate@seen/videos_1]",
+                                    "evaluation_report[report]"]
+    after = instance.fetch_materializations(
+        dg.AssetRecordsFilter(asset_key=dg.AssetKey("sim_evaluation"), asset_partitions=[default_key]), limit=1).records
+    assert after[0].storage_id == before[0].storage_id            # the default's artifact was not touched
+    episodes = bundle(pipeline, "sim_evaluation", "put_block_on_plate@seen__videos_1").tables["episodes"]
+    assert episodes["variant"].tolist() == ["videos_1"]
+    runs = read_runs(pipeline["tracker"].config(), "test-suite")
+    assert "1" in set(runs.loc[runs["run_name"] == "put_block_on_plate@seen/videos_1", "params.videos_per_task"])

@@ -121,3 +121,50 @@ def test_empty_episode_table_still_reports(tmp_path):
 def test_missing_columns_are_refused(tmp_path):
     with pytest.raises(ValueError, match="failure_reason"):
         build_report(make_episodes().drop(columns="failure_reason"), tmp_path)
+
+
+@pytest.fixture(scope="module")
+def ablation_report(tmp_path_factory):
+    rows = []
+    outcomes = {("stack", "seen", "default"): [True] * 3 + [False], ("stack", "seen", "videos_1"): [True] + [False] * 3,
+                ("stack", "seen", "videos_3"): [True] * 2 + [False] * 2, ("tidy", "seen", "default"): [True, False],
+                ("stack", "unseen", "default"): [True, False, False], ("stack", "seen", "grouping_dbscan"): [False]}
+    for (task, env, variant), results in outcomes.items():
+        for seed, success in enumerate(results):
+            rows.append({"task": task, "env": env, "variant": variant, "seed": seed, "success": success,
+                         "failure_reason": "" if success else "slip", "planning_time_s": 0.1, "steps": 1,
+                         "attempts": 1, "reasoner": "geometric", "perception": "privileged"})
+    out = tmp_path_factory.mktemp("ablations")
+    paths = build_report(pd.DataFrame(rows), out, horizons={"stack": "single", "tidy": "long"},
+                         families={"default": "method", "videos_1": "videos", "videos_3": "videos",
+                                   "grouping_dbscan": "grasp grouping"},
+                         videos_per_variant={"videos_1": 1, "videos_3": 3})
+    return paths, paths["markdown"].read_text()
+
+
+def test_index_html_is_the_entry(ablation_report):
+    assert ablation_report[0]["html"].name == "index.html"
+
+
+def test_overall_table_separates_seen_unseen_and_long_horizon(ablation_report):
+    markdown = ablation_report[1]
+    row = next(line for line in markdown.splitlines() if line.startswith("| default |"))
+    assert "3/4" in row and "1/3" in row and "1/2" in row       # seen single, unseen single, long-horizon
+
+
+def test_published_figures_are_beside_ours_and_marked_as_another_benchmark(ablation_report):
+    markdown = ablation_report[1]
+    assert "a different benchmark" in markdown and "RLBench" in markdown and "0.76" in markdown
+    assert "Not comparable" in markdown
+
+
+@pytest.mark.parametrize("family, variant, cell", [("videos", "videos_1", "1/4"), ("videos", "videos_3", "2/4"),
+                                                   ("grasp grouping", "grouping_dbscan", "0/1")])
+def test_ablation_tables_per_family(ablation_report, family, variant, cell):
+    section = ablation_report[1].split(f"Ablation — {family}")[1].split("##")[0]
+    assert f"| {variant} | {cell}" in section and "| default |" in section
+
+
+def test_success_vs_videos_plot_is_a_png(ablation_report):
+    plots = {p.name: p for p in ablation_report[0]["plots"]}
+    assert plots["success_vs_videos.png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -36,7 +36,7 @@ def bank_entries(bank: KnowledgeBank) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["level", "key", "kind", "semantic", "demos"])
 
 
-@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-4",
+@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-5",
           ins={name: dg.AssetIn(partition_mapping=ALL_VIDEOS)
                for name in ("keyframes", "task_recognition", "video_segments", "subtasks", "grasp_constraints",
                             "manipulation_constraints")})
@@ -49,7 +49,9 @@ def knowledge_bank(keyframes, task_recognition, video_segments, subtasks, grasp_
     bank = build_knowledge_bank(knowledge, reasoner.get(), config.learning())
     entries = bank_entries(bank)
     bundle = ArtifactBundle(tables={"entries": entries, "index": bank_index_table(bank)}, files=dict(bank.pictures),
-                            doc={**bank.to_doc(), "videos": keys})
+                            doc={**bank.to_doc(), "videos": keys,
+                                 # what each video contributed, so variants can relearn from a subset
+                                 "knowledge": [k.as_dict() for k in knowledge]})
     return dg.Output(bundle, metadata={"videos": len(keys), "upstream_partitions": len(keys), "encoder": bank.index.encoder,
                                        "tasks": len(bank.high_level),
                                        "low_level_entries": len(bank.grasp) + len(bank.manipulation),

@@ -2,7 +2,6 @@
 
 import dagster as dg
 
-from vlmimic_pipeline.evaluation.variants import VARIANTS
 from vlmimic_pipeline.sim.tasks import get_task, task_ids
 
 videos = dg.DynamicPartitionsDefinition(name="videos")
@@ -19,5 +18,8 @@ def parse_scenario(key: str) -> tuple[str, str]:
 
 # every environment each task builds (DESIGN §7)
 scenarios = dg.StaticPartitionsDefinition([scenario_key(t, e) for t in task_ids() for e in get_task(t).environments])
-variants = dg.StaticPartitionsDefinition(sorted(VARIANTS))
+# The variants evaluated on this instance: "default", and whichever registered ablations and baselines
+# a user enables (`vlmimic run --variants ...`); eager automation then covers only those.
+variants = dg.DynamicPartitionsDefinition(name="variants")
+DEFAULT_VARIANTS = ("default",)
 evaluations = dg.MultiPartitionsDefinition({"scenario": scenarios, "variant": variants})

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import dagster as dg
 
-from vlmimic_pipeline.defs.partitions import evaluations, scenarios, videos
+from vlmimic_pipeline.defs.partitions import DEFAULT_VARIANTS, evaluations, scenarios, variants, videos
 from vlmimic_pipeline.paths import DAGSTER_HOME
 
 QUIET = {"loggers": {"console": {"config": {"log_level": "WARNING"}}}}
@@ -51,6 +51,15 @@ class Materialisation:
     storage_id: int
     code_version: str | None
     metadata: dict
+
+
+def enable_variants(instance: dg.DagsterInstance, names) -> None:
+    """Register evaluation variants (by registered name) as partitions of this instance."""
+    from vlmimic_pipeline.evaluation.variants import get_variant
+
+    for name in names:
+        get_variant(name)           # an unknown name fails here, with the known ones
+    instance.add_dynamic_partitions(variants.name, [n for n in names if not instance.has_dynamic_partition(variants.name, n)])
 
 
 def latest(instance: dg.DagsterInstance, key: dg.AssetKey, partition: str | None) -> Materialisation | None:
@@ -129,15 +138,23 @@ class GraphRunner:
         self.progress(f"{label}: done in {time.perf_counter() - started:.1f} s")
         return True
 
-    def run_all(self, video_keys: list[str], variant: str = "default") -> RunSummary:
+    def run_all(self, video_keys: list[str], variant_names=DEFAULT_VARIANTS, scenario_keys=None) -> RunSummary:
+        """Ground and learn every video, rebuild the bank, adapt and evaluate ``scenario_keys`` (all
+        scenarios when None) for each variant, then the report."""
         missing = [k for k in video_keys if not self.instance.has_dynamic_partition(videos.name, k)]
         self.instance.add_dynamic_partitions(videos.name, missing)
+        enable_variants(self.instance, variant_names)
         for index, key in enumerate(video_keys):
             self.materialise(list(VIDEO_ASSETS), key, f"video {index + 1}/{len(video_keys)} {key}")
         self.materialise(["knowledge_bank"], None, "knowledge bank")
-        for scenario in scenarios.get_partition_keys():
+        known = scenarios.get_partition_keys()
+        unknown = sorted(set(scenario_keys or ()) - set(known))
+        if unknown:
+            raise ValueError(f"unknown scenario(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        for scenario in (known if scenario_keys is None else scenario_keys):
             if self.materialise(["adapted_skills"], scenario, f"adaptation {scenario}"):
-                self.materialise(["sim_evaluation"], dg.MultiPartitionKey({"scenario": scenario, "variant": variant}),
-                                 f"evaluation {scenario}/{variant}")
+                for variant in variant_names:
+                    self.materialise(["sim_evaluation"], dg.MultiPartitionKey({"scenario": scenario, "variant": variant}),
+                                     f"evaluation {scenario}/{variant}")
         self.materialise(["evaluation_report"], None, "report")
         return self.summary

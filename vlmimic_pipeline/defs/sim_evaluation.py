@@ -10,15 +10,15 @@ import pandas as pd
 from vlmimic_pipeline.adaptation.planning import AdaptedSkill
 from vlmimic_pipeline.defs.common import PerceptionResource
 from vlmimic_pipeline.defs.partitions import evaluations, parse_scenario
-from vlmimic_pipeline.defs.resources import EvaluationSettings, MlflowTracker
-from vlmimic_pipeline.evaluation.episodes import EpisodeConfig, run_trials
+from vlmimic_pipeline.defs.resources import EvaluationSettings, MlflowTracker, ReasonerResource
+from vlmimic_pipeline.evaluation.episodes import EpisodeConfig, run_trials, variant_skill
 from vlmimic_pipeline.evaluation.report import build_report
 from vlmimic_pipeline.evaluation.tracking import log_evaluation, log_report
-from vlmimic_pipeline.evaluation.variants import get_variant
+from vlmimic_pipeline.evaluation.variants import get_variant, report_labels
 from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
 
-SIM_EVALUATION_VERSION = "sim-evaluation-1"
+SIM_EVALUATION_VERSION = "sim-evaluation-2"
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", dg.BetaWarning)     # the mapping is what this graph needs; noted once here
@@ -29,8 +29,8 @@ with warnings.catch_warnings():
           automation_condition=dg.AutomationCondition.eager(),
           code_version=SIM_EVALUATION_VERSION,
           ins={"adapted_skills": dg.AssetIn(partition_mapping=ONE_SCENARIO)})
-def sim_evaluation(context: dg.AssetExecutionContext, adapted_skills, evaluation: EvaluationSettings,
-                   perception: PerceptionResource, tracker: MlflowTracker) -> dg.Output:
+def sim_evaluation(context: dg.AssetExecutionContext, adapted_skills, knowledge_bank, evaluation: EvaluationSettings,
+                   perception: PerceptionResource, reasoner: ReasonerResource, tracker: MlflowTracker) -> dg.Output:
     """N randomised trials of the adapted skill by a Panda in PyBullet; one row per episode."""
     keys = context.partition_key.keys_by_dimension
     task_id, env = parse_scenario(keys["scenario"])
@@ -38,13 +38,21 @@ def sim_evaluation(context: dg.AssetExecutionContext, adapted_skills, evaluation
     mode = "privileged" if perception.segmenter == "instances" else "pixels"
     config = EpisodeConfig(segmenter=perception.segmenter,
                            execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
-    episodes = run_trials(task_id, env, AdaptedSkill.from_dict(adapted_skills.doc), config, trials=evaluation.trials,
+    skill = AdaptedSkill.from_dict(adapted_skills.doc)
+    if variant.relearns:     # learned again from the same grounded videos; the default's artifacts stay
+        skill, bank_videos = variant_skill(knowledge_bank, variant, skill.instruction,
+                                           adapted_skills.doc["scene_objects"], reasoner.get())
+        context.log.info(f"{variant.name}: bank relearned from {bank_videos} videos")
+    episodes = run_trials(task_id, env, skill, config, trials=evaluation.trials,
                           seed=evaluation.seed, variant=variant.name, perception=mode,
                           object_pool=evaluation.object_pool, progress=context.log.info)
     run_id = log_evaluation(
         tracker.config(), experiment=tracker.experiment, run_name=f"{keys['scenario']}/{variant.name}",
         episodes=episodes, params={"task": task_id, "env": env, "variant": variant.name, "trials": evaluation.trials,
-                                   "reasoner": variant.reasoner, "perception": mode, "seed": evaluation.seed},
+                                   "reasoner": variant.reasoner, "perception": mode, "seed": evaluation.seed,
+                                   "family": variant.family, "videos_per_task": variant.videos_per_task,
+                                   "grasp_grouping": variant.learning().grasp_grouping,
+                                   "representation": variant.learning().representation},
         tags={"dagster_run_id": context.run.run_id, "partition": str(context.partition_key),
               "code_version": SIM_EVALUATION_VERSION})
     rate = float(episodes["success"].mean()) if len(episodes) else 0.0
@@ -62,7 +70,7 @@ def every_trial_recorded(sim_evaluation, evaluation: EvaluationSettings) -> dg.A
                                          "failures_without_reason": unexplained})
 
 
-@dg.asset(group_name="sim_evaluation", kinds={"html", "mlflow"}, code_version="evaluation-report-1",
+@dg.asset(group_name="sim_evaluation", kinds={"html", "mlflow"}, code_version="evaluation-report-2",
           automation_condition=dg.AutomationCondition.eager(),
           ins={"sim_evaluation": dg.AssetIn(partition_mapping=dg.AllPartitionMapping())})
 def evaluation_report(context: dg.AssetExecutionContext, sim_evaluation, tracker: MlflowTracker) -> dg.Output:
@@ -75,7 +83,7 @@ def evaluation_report(context: dg.AssetExecutionContext, sim_evaluation, tracker
     with tempfile.TemporaryDirectory() as scratch:
         paths = build_report(episodes, Path(scratch), context={
             "reasoner": ", ".join(reasoners), "perception": ", ".join(sorted(set(episodes["perception"]))),
-            "dagster_run_id": context.run.run_id, "mlflow_run_ids": run_ids})
+            "dagster_run_id": context.run.run_id, "mlflow_run_ids": run_ids}, **report_labels())
         files = {p.name: p.read_bytes() for p in [paths["html"], paths["markdown"], *paths["plots"]]}
         report_run = log_report(tracker.config(), experiment=tracker.experiment, run_name="evaluation_report",
                                 files={name: Path(scratch) / name for name in files},

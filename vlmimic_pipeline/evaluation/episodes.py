@@ -79,6 +79,20 @@ def observe_scenario(task_id: str, env: str, seed: int, segmenter: str = "instan
         return frame, scene_properties(frame, world.instance_labels(), segmenter)
 
 
+def variant_skill(knowledge_bank, variant, instruction: str, scene_objects: list[str], reasoner):
+    """(skill, videos used) for a variant that learns differently: its own bank from the default bank's
+    grounded videos (a subset, or another learning config), then the same adaptation."""
+    from vlmimic_pipeline.adaptation.planning import adapt_skill
+    from vlmimic_pipeline.skills.bank import VideoKnowledge, build_knowledge_bank, first_videos_per_task
+
+    if "knowledge" not in knowledge_bank.doc:
+        raise ValueError("the knowledge bank predates variant relearning (no 'knowledge'); rebuild it")
+    videos = first_videos_per_task([VideoKnowledge.from_dict(d) for d in knowledge_bank.doc["knowledge"]],
+                                   variant.videos_per_task)
+    bank = build_knowledge_bank(videos, reasoner, variant.learning(), encoder=knowledge_bank.doc["encoder"])
+    return adapt_skill(bank, instruction, scene_objects, reasoner), len(videos)
+
+
 @dataclass
 class EpisodeResult:
     success: bool

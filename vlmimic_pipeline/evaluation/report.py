@@ -25,8 +25,14 @@ from vlmimic_pipeline.io.artifacts import atomic_write_bytes
 EPISODE_COLUMNS = ("task", "env", "variant", "seed", "success", "failure_reason",
                    "planning_time_s", "steps", "attempts", "reasoner", "perception")
 DEFAULT_TITLE = "VLMimic pipeline — evaluation report"
-HTML_NAME, MARKDOWN_NAME = "report.html", "report.md"
+HTML_NAME, MARKDOWN_NAME = "index.html", "report.md"
 SUCCESS_PLOT, PLANNING_PLOT = "success_rate.png", "planning_time.png"
+VIDEOS_PLOT = "success_vs_videos.png"
+# The VLMimic paper's headline success rates (Chen et al., NeurIPS 2024, with GPT-4V), as quoted in
+# this project's issue 7. They come from other benchmarks (RLBench; the authors' real-world tasks)
+# and are shown beside this benchmark's figures for orientation only.
+PUBLISHED = (("overall, seen", "RLBench (simulation)", 0.76), ("overall, seen", "real world", 0.76),
+             ("overall, unseen", "real world", 0.71), ("long-horizon", "real world", 0.50))
 ENV_ORDER = ("seen", "unseen")
 MISSING = "—"
 
@@ -119,6 +125,79 @@ def success_tables(episodes: pd.DataFrame) -> list[Table]:
             emphasised_last_row=True,
         ))
     return tables
+
+
+def _horizon_of(episodes: pd.DataFrame, horizons: dict[str, str] | None) -> pd.Series:
+    return episodes["task"].map(lambda t: (horizons or {}).get(t, "single"))
+
+
+def summary_table(episodes: pd.DataFrame, horizons: dict[str, str] | None) -> Table:
+    """Rows = variants; columns = seen and unseen single-task success, and long-horizon success."""
+    horizon = _horizon_of(episodes, horizons)
+    columns = [(f"{env}, single tasks", (episodes["env"] == env) & (horizon == "single"))
+               for env in _ordered_envs(episodes)]
+    columns.append(("long-horizon (all environments)", horizon == "long"))
+    rows = [[variant] + [format_rate(*_counts(episodes[mask & (episodes["variant"] == variant)]))
+                         for _, mask in columns] for variant in _ordered_variants(episodes)]
+    return Table(title="Overall success: seen vs unseen, long-horizon", columns=["variant"] + [c for c, _ in columns],
+                 rows=rows, note="successes/trials (rate); the paper's Table 1-3 shape, on this benchmark.")
+
+
+def published_table(episodes: pd.DataFrame, horizons: dict[str, str] | None) -> Table:
+    """The paper's published figures beside this benchmark's default, clearly marked as not comparable."""
+    horizon = _horizon_of(episodes, horizons)
+    default = episodes[episodes["variant"] == ("default" if "default" in set(episodes["variant"])
+                                               else _ordered_variants(episodes)[0])]
+    masks = {"overall, seen": (default["env"] == "seen") & (horizon[default.index] == "single"),
+             "overall, unseen": (default["env"] == "unseen") & (horizon[default.index] == "single"),
+             "long-horizon": horizon[default.index] == "long"}
+    rows = [[measure, benchmark, f"{rate:.2f}", format_rate(*_counts(default[masks[measure]]))]
+            for measure, benchmark, rate in PUBLISHED]
+    return Table(title="Published VLMimic figures (a different benchmark) beside this one",
+                 columns=["measure", "paper's benchmark", "paper (GPT-4V)", "this benchmark (default)"],
+                 rows=rows, note="The paper's numbers come from RLBench and the authors' real-world tasks with "
+                                 "GPT-4V; this benchmark is PyBullet with the reasoner named above. Not comparable "
+                                 "one to one: shown for orientation only.")
+
+
+def ablation_tables(episodes: pd.DataFrame, families: dict[str, str] | None) -> list[Table]:
+    """One table per ablation family present (Table 4 of the paper): its variants and the default."""
+    families = families or {}
+    tables = []
+    for family in dict.fromkeys(families.get(v) for v in _ordered_variants(episodes)):
+        if family in (None, "method"):
+            continue
+        members = ["default"] * ("default" in set(episodes["variant"])) + \
+            [v for v in _ordered_variants(episodes) if families.get(v) == family]
+        rows = [[v] + [format_rate(*_counts(episodes[(episodes["variant"] == v) & (episodes["env"] == env)]))
+                       for env in _ordered_envs(episodes)] for v in members]
+        tables.append(Table(title=f"Ablation — {family}", columns=["variant"] + _ordered_envs(episodes), rows=rows,
+                            note="successes/trials (rate) over every task evaluated for the variant."))
+    return tables
+
+
+def videos_plot(episodes: pd.DataFrame, counts: dict[str, int]) -> bytes:
+    """Success rate against the number of demonstration videos per task, one line per environment."""
+    figure = Figure(figsize=(5.5, 3.4), layout="constrained")
+    axis = figure.subplots()
+    for env in _ordered_envs(episodes):
+        points = []
+        for variant, count in sorted(counts.items(), key=lambda item: item[1]):
+            cell = episodes[(episodes["variant"] == variant) & (episodes["env"] == env)]
+            successes, trials = _counts(cell)
+            if trials:
+                low, high = wilson_interval(successes, trials)
+                points.append((count, successes / trials, low, high))
+        if points:
+            x, rate, low, high = map(np.array, zip(*points))
+            axis.errorbar(x, rate, yerr=[np.maximum(rate - low, 0), np.maximum(high - rate, 0)], marker="o",
+                          capsize=3, label=env)
+    axis.set_xlabel("demonstration videos per task")
+    axis.set_ylabel("success rate (95 % Wilson CI)")
+    axis.set_ylim(0, 1.05)
+    axis.grid(alpha=0.3)
+    axis.legend(title="environment", frameon=False)
+    return _figure_png(figure)
 
 
 def _env_task_rows(episodes: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]:
@@ -431,8 +510,15 @@ def build_report(
     *,
     title: str = DEFAULT_TITLE,
     context: dict | None = None,
+    horizons: dict[str, str] | None = None,
+    families: dict[str, str] | None = None,
+    videos_per_variant: dict[str, int] | None = None,
 ) -> dict[str, Any]:
-    """Write report.html, report.md and the PNG plots into ``out_dir``.
+    """Write index.html, report.md and the PNG plots into ``out_dir``.
+
+    ``horizons`` (task -> "single"/"long"), ``families`` (variant -> ablation family) and
+    ``videos_per_variant`` (variant -> videos per task, for the success-vs-videos plot) add the
+    overall, published-figures and ablation tables.
 
     Returns ``{"html": Path, "markdown": Path, "plots": [Path, ...]}``.
     """
@@ -455,7 +541,15 @@ def build_report(
         atomic_write_bytes(out_dir / success_figure.file_name, success_plot(episodes))
         atomic_write_bytes(out_dir / planning_figure.file_name, planning_time_plot(episodes))
         planning_table, *other_effort = effort_tables(episodes)
-        sections = [*success_tables(episodes), success_figure, planning_table, planning_figure,
+        ablations: list[Table | Plot] = list(ablation_tables(episodes, families))
+        counts = {v: n for v, n in (videos_per_variant or {}).items() if v in set(episodes["variant"])}
+        if len(counts) >= 2:
+            videos_figure = Plot(VIDEOS_PLOT, "Success rate against the number of demonstration videos per task "
+                                              "(Table 4 (c)); error bars are 95 % Wilson intervals.")
+            atomic_write_bytes(out_dir / videos_figure.file_name, videos_plot(episodes, counts))
+            ablations.append(videos_figure)
+        sections = [summary_table(episodes, horizons), published_table(episodes, horizons),
+                    *success_tables(episodes), success_figure, *ablations, planning_table, planning_figure,
                     *other_effort, failure_table(episodes)]
     else:
         sections = [Table(title="Results", columns=[], rows=[], note="No episodes were evaluated.")]

@@ -1,15 +1,41 @@
-"""Named evaluation variants (ablations and baselines) as typed, registered configs."""
+"""Named evaluation variants (the method, its ablations, baselines) as typed, registered configs.
+
+A variant that changes what is learned (the paper's Table 4 (a) constraint representation, (b) grasp
+grouping, (c) number of videos) relearns the knowledge bank from the grounded videos the default bank
+was built on, inside its own evaluation: the default's cached artifacts are never touched.
+"""
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel
+
+from vlmimic_pipeline.skills.constraints import LearningConfig
+
+FAMILIES = ("method", "constraints", "grasp grouping", "videos", "baseline")
 
 
 class Variant(BaseModel):
     name: str
     description: str
+    family: Literal["method", "constraints", "grasp grouping", "videos", "baseline"] = "method"
     reasoner: str = "geometric"
     grasp_samples: int = 12
+    grasp_grouping: Literal["reasoner", "dbscan", "value"] | None = None
+    representation: Literal["hierarchical", "geometric_only", "semantic_only"] | None = None
+    videos_per_task: int | None = None
+    baseline: str | None = None        # a registered baseline (evaluation/baselines.py) instead of the method
+
+    @property
+    def relearns(self) -> bool:
+        return any(v is not None for v in (self.grasp_grouping, self.representation, self.videos_per_task))
+
+    def learning(self, base: LearningConfig | None = None) -> LearningConfig:
+        """The learning config of this variant: ``base`` with this variant's choices."""
+        changes = {k: v for k, v in (("grasp_grouping", self.grasp_grouping),
+                                     ("representation", self.representation)) if v is not None}
+        return (base or LearningConfig()).model_copy(update=changes)
 
 
 VARIANTS: dict[str, Variant] = {}
@@ -29,3 +55,23 @@ def get_variant(name: str) -> Variant:
 
 
 register_variant(Variant(name="default", description="the full method with the offline geometric reasoner"))
+register_variant(Variant(name="constraints_geometric_only", family="constraints", representation="geometric_only",
+                         description="Table 4 (a): trajectory code only, no semantic constraint"))
+register_variant(Variant(name="constraints_semantic_only", family="constraints", representation="semantic_only",
+                         description="Table 4 (a): semantic constraint only, the family's default parameters"))
+register_variant(Variant(name="grouping_dbscan", family="grasp grouping", grasp_grouping="dbscan",
+                         description="Table 4 (b): grasps grouped by DBSCAN instead of by the reasoner"))
+register_variant(Variant(name="grouping_value", family="grasp grouping", grasp_grouping="value",
+                         description="Table 4 (b): one region over all grasps (direct value prediction)"))
+for _count in (1, 3, 5, 7, 9, 11):
+    register_variant(Variant(name=f"videos_{_count}", family="videos", videos_per_task=_count,
+                             description=f"Table 4 (c): the bank learned from the first {_count} video(s) per task"))
+
+
+def report_labels() -> dict:
+    """The keyword arguments `build_report` takes to group tasks and variants (horizon, family, videos)."""
+    from vlmimic_pipeline.sim.tasks import TASKS
+
+    return {"horizons": {task_id: cls.horizon for task_id, cls in TASKS.items()},
+            "families": {v.name: v.family for v in VARIANTS.values()},
+            "videos_per_variant": {v.name: v.videos_per_task for v in VARIANTS.values() if v.videos_per_task}}

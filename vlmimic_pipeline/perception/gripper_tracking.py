@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from vlmimic_pipeline.geometry import invert, make_matrix, matrix_to_pose, transform_points
+from vlmimic_pipeline.geometry import invert, make_matrix, matrix_to_pose, pose_to_matrix, transform_points
 from vlmimic_pipeline.paths import PROJECT_ROOT
 from vlmimic_pipeline.perception.hand import HandEstimate, register_hand_tracker
 from vlmimic_pipeline.perception.pixel_segmentation import (
@@ -182,10 +182,44 @@ def icp(observed: np.ndarray, model_tree: cKDTree, T_model_observed: np.ndarray,
     return T, fitness, rmse
 
 
-def _search_rotations() -> np.ndarray:
-    """Starting orientations of the global search: the 60 rotations of the icosahedral group
-    (no orientation is more than about 40 degrees from one of them; ICP converges from there)."""
-    return Rotation.create_group("I").as_matrix()
+def _search_rotations(points: np.ndarray, turns: int = 12) -> list[np.ndarray]:
+    """Starting orientations of the global search, from the cluster's principal axes.
+
+    The palm is long along the closing axis (+y), so +y is tried along each principal axis (both
+    senses), turned in ``turns`` steps about it: 72 starts, each within 15 degrees of the truth
+    about that axis, from which ICP converges.
+    """
+    centred = points - points.mean(axis=0)
+    axes = np.linalg.svd(centred, full_matrices=False)[2]
+    out = []
+    for axis in axes:
+        for sign in (1.0, -1.0):
+            y = sign * axis
+            helper = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+            x = np.cross(y, helper)
+            x /= np.linalg.norm(x)
+            base = np.stack([x, y, np.cross(x, y)], axis=1)
+            for angle in np.arange(turns) * 2 * np.pi / turns:
+                out.append(base @ Rotation.from_euler("y", angle).as_matrix())
+    return out
+
+
+def gripper_mask(frame, pose7, opening_m: float | None, distance_m: float = 0.008,
+                 model: GripperModel | None = None) -> np.ndarray:
+    """Pixels of ``frame`` whose points lie within ``distance_m`` of the gripper model posed at ``pose7``
+    (in the frame's reference: world, or camera without a camera pose)."""
+    model = model or load_gripper_model()
+    opening = 0.08 if opening_m is None or not np.isfinite(opening_m) else opening_m
+    points = camera_points(frame.depth_m, frame.K)
+    T_world_camera = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
+    T_tcp_camera = invert(pose_to_matrix(pose7)) @ T_world_camera
+    rows, cols = np.nonzero(frame.depth_m > 0)
+    local = transform_points(T_tcp_camera, points[rows, cols])
+    d, _ = model.tree(opening).query(local, k=1, distance_upper_bound=distance_m)
+    mask = np.zeros(frame.depth_m.shape, bool)
+    hit = np.isfinite(d)
+    mask[rows[hit], cols[hit]] = True
+    return mask
 
 
 @dataclass
@@ -210,7 +244,8 @@ class GripperICPTracker:
 
     def __init__(self, urdf: str = str(GRIPPER_URDF), min_fitness: float = 0.6, min_search_fitness: float = 0.9,
                  crop_radius_m: float = 0.17, mask_distance_m: float = 0.008, min_cluster_pixels: int = 80,
-                 max_points: int = 500, max_rmse_m: float = 0.003, search_every: int = 4):
+                 max_points: int = 500, max_rmse_m: float = 0.003, search_every: int = 4,
+                 initial_pose7=None):
         self.model = load_gripper_model(urdf)
         self.min_fitness = min_fitness
         self.min_search_fitness = min_search_fitness
@@ -221,11 +256,15 @@ class GripperICPTracker:
         self.crop_radius_m = crop_radius_m
         self.mask_distance_m = mask_distance_m
         self.min_cluster_pixels = min_cluster_pixels
+        # a known starting pose (a user's click, a test) skips the first global search
+        self.initial_pose7 = None if initial_pose7 is None else np.asarray(initial_pose7, float)
         self.reset()
 
     def reset(self) -> None:
         self._plane = None
         self._history: list[np.ndarray] = []       # the last fitted poses (for the velocity prior)
+        if getattr(self, "initial_pose7", None) is not None:
+            self._history = [pose_to_matrix(self.initial_pose7)]
         self._opening = 0.06
         self._cooldown = 0
 
@@ -240,7 +279,8 @@ class GripperICPTracker:
             self._plane = fit_support_plane(backproject(depth, frame.K, stride=2))
         points = camera_points(depth, frame.K)
         neutral = is_neutral(colour_classes(frame.color))
-        candidates = foreground_mask(depth, points, self._plane) & neutral & ~depth_edges(depth)
+        standing = foreground_mask(depth, points, self._plane) & neutral
+        candidates = standing & ~depth_edges(depth)      # fitting skips the mixed pixels at depth steps
         T_world_camera = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
         world = transform_points(T_world_camera, points.reshape(-1, 3)).reshape(points.shape)
         fit = None
@@ -258,7 +298,7 @@ class GripperICPTracker:
             return None
         self._history = (self._history + [fit.T_world_tcp])[-2:]
         self._opening = fit.opening_m
-        mask = self._mask(world, candidates, fit)
+        mask = self._mask(world, standing, fit)
         return HandEstimate(matrix_to_pose(fit.T_world_tcp), fit.opening_m, mask,
                             {"fitness": fit.fitness, "rmse_m": fit.rmse, "tracker": "gripper_icp"})
 
@@ -292,11 +332,13 @@ class GripperICPTracker:
             sample = observed[:: max(len(observed) // 120, 1)]
             centre = sample.mean(axis=0)
             model_centre = self.model.points(self._opening).mean(axis=0)
-            for R in _search_rotations():
+            for R in _search_rotations(sample):
                 guess = make_matrix(R, centre - R @ model_centre)
-                fit = self._fit(sample, guess, refine_opening=False, distances=(0.03, 0.01))
-                if fit is not None and (best is None or fit.fitness - 20 * fit.rmse > best.fitness - 20 * best.rmse):
-                    best, best_sample = fit, sample
+                fit = self._fit(sample, guess, refine_opening=False, distances=(0.03, 0.01, 0.005))
+                # the most points explained wins: a dark handle fits one finger well, but is small
+                score = None if fit is None else fit.fitness * len(observed) * (1 - 100 * fit.rmse)
+                if score is not None and (best is None or score > best_score):
+                    best, best_sample, best_score = fit, sample, score
         if best is None:
             return None
         best = self._fit(best_sample, best.T_world_tcp, refine_opening=False, distances=(0.01, 0.005))

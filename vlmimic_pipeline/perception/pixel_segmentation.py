@@ -249,8 +249,8 @@ def shape_name(points: np.ndarray, plane: SupportPlane) -> str:
     if len(points) < 5:
         return "blob"
     local = points @ plane.basis().T
-    heights = np.percentile(local[:, 2], [2, 98])
-    height = max(heights[1] - heights[0], 1e-4)
+    # the top's height over the support: what a view from above or from the side agrees on
+    height = max(float(np.percentile(plane.height(points), 98)), 1e-4)
     footprint = local[:, :2].astype(np.float32)
     (_, _), (w, h), _ = cv2.minAreaRect(footprint)
     long_side, short_side = max(w, h, 1e-4), max(min(w, h), 1e-4)

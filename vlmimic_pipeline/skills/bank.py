@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -23,6 +23,19 @@ class VideoKnowledge:
     grasps: list[tuple[str, str, GraspDemo]]            # (object, description, demo)
     manipulations: list[tuple[str, str, str, ManipulationDemo]]   # (slave, master, description, demo)
     object_descriptors: dict[str, list[float]] = field(default_factory=dict)   # label -> image descriptor
+
+    def as_dict(self) -> dict:
+        return {"video": self.video, "instruction": self.instruction, "steps": self.steps,
+                "grasps": [[o, d, asdict(g)] for o, d, g in self.grasps],
+                "manipulations": [[s, m, d, asdict(x)] for s, m, d, x in self.manipulations],
+                "object_descriptors": self.object_descriptors}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "VideoKnowledge":
+        return cls(doc["video"], doc["instruction"], doc["steps"],
+                   [(o, d, GraspDemo.from_dict(g)) for o, d, g in doc["grasps"]],
+                   [(s, m, d, ManipulationDemo.from_dict(x)) for s, m, d, x in doc["manipulations"]],
+                   doc.get("object_descriptors", {}))
 
 
 @dataclass
@@ -109,6 +122,18 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: Learnin
     bank.build_index(encoder)
     bank.object_descriptors = mean_descriptors(videos)
     return bank
+
+
+def first_videos_per_task(videos: list[VideoKnowledge], count: int | None) -> list[VideoKnowledge]:
+    """The first ``count`` videos (by partition key) of each task; all of them when ``count`` is None."""
+    if count is None:
+        return list(videos)
+    if count < 1:
+        raise ValueError(f"videos per task must be at least 1, not {count}")
+    by_task: dict[str, list[VideoKnowledge]] = defaultdict(list)
+    for video in sorted(videos, key=lambda v: v.video):
+        by_task[video.instruction].append(video)
+    return [video for group in by_task.values() for video in group[:count]]
 
 
 def mean_descriptors(videos: list[VideoKnowledge]) -> dict[str, list[float]]:

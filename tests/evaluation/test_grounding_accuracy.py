@@ -1,0 +1,78 @@
+"""Grounding-accuracy measures on hand-made inputs, and one tiny recorded demo end to end."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial.transform import Rotation
+
+from vlmimic_pipeline.evaluation.grounding_accuracy import (
+    _pose_errors, grounding_accuracy, instruction_matches, summary)
+from vlmimic_pipeline.grounding.observation import PerceptionConfig
+
+MAPPING = {"red_box": "block", "blue_disc": "plate", "tan_panel": "drawer", "gripper": "gripper"}
+
+
+@pytest.mark.parametrize("instruction, expected, ok", [
+    ("put the red_box on the blue_disc", "put the red block on the plate", True),
+    ("put the block on the plate", "put the red block on the plate", False),     # names not in the mapping
+    ("open the tan_panel", "open the drawer", True),
+    ("close the tan_panel", "open the drawer", False),                           # wrong verb
+    ("put the blue_disc on the red_box", "put the red block on the plate", True),  # order is not checked
+    ("move the gripper", "put the red block on the plate", False),
+    ("", "open the drawer", False),
+])
+def test_instruction_matches(instruction, expected, ok):
+    assert instruction_matches(instruction, expected, MAPPING) is ok
+
+
+def _track_rows(poses, label="red_box"):
+    return [{"subtask": 1, "object": label, "frame": i, "xyz": list(p[:3]), "quat_xyzw": list(p[3:])}
+            for i, p in enumerate(poses)]
+
+
+def test_pose_errors_ignore_a_fixed_frame_offset_and_measure_drift():
+    truth = [[0.5 + 0.01 * i, 0.0, 0.02, 0, 0, 0, 1] for i in range(5)]
+    offset = np.array([0.01, -0.02, 0.0])                       # another origin convention
+    drift = [0, 0, 0, 0.003, 0.006]
+    estimated = [[t[0] + offset[0] + d, t[1] + offset[1], t[2], 0, 0, 0, 1] for t, d in zip(truth, drift)]
+    table = pd.DataFrame(_track_rows(estimated))
+    translation, rotation = _pose_errors(table, {"objects": [{"name": "block", "poses": truth}]}, MAPPING)
+    assert translation == pytest.approx(drift[1:], abs=1e-9)
+    assert rotation == pytest.approx([0, 0, 0, 0], abs=1e-6)
+
+
+def test_pose_errors_measure_rotation():
+    q = Rotation.from_euler("z", 10, degrees=True).as_quat()
+    truth = [[0.5, 0, 0.02, 0, 0, 0, 1]] * 2
+    estimated = [[0.5, 0, 0.02, 0, 0, 0, 1], [0.5, 0, 0.02, *q]]
+    table = pd.DataFrame(_track_rows(estimated))
+    _, rotation = _pose_errors(table, {"objects": [{"name": "block", "poses": truth}]}, MAPPING)
+    assert rotation == pytest.approx([10.0], abs=1e-6)
+
+
+def test_summary_weights_by_segments():
+    table = pd.DataFrame([
+        {"segments": 2, "boundary_within_2": 1.0, "phase_accuracy": 1.0, "master_slave_accuracy": 0.5,
+         "instruction_ok": True, "object_translation_m": 0.004, "object_rotation_deg": 1.0,
+         "gripper_translation_m": 0.0, "gripper_rotation_deg": 0.0, "error": ""},
+        {"segments": 4, "boundary_within_2": 0.25, "phase_accuracy": 1.0, "master_slave_accuracy": 1.0,
+         "instruction_ok": False, "object_translation_m": np.nan, "object_rotation_deg": np.nan,
+         "gripper_translation_m": 0.0, "gripper_rotation_deg": 0.0, "error": "ValueError: x"}])
+    figures = summary(table)
+    assert figures["boundary_within_2"] == pytest.approx(0.5)
+    assert figures["master_slave_accuracy"] == pytest.approx(5 / 6)
+    assert figures["instruction_accuracy"] == 0.5
+    assert figures["object_translation_m"] == pytest.approx(0.004)
+    assert figures["failures"] == 1
+
+
+def test_pixel_segmenter_on_a_tiny_demo_names_objects_by_pixels(tiny_demos):
+    result = grounding_accuracy(tiny_demos["put_block_on_plate"], PerceptionConfig(segmenter="pixels"))
+    assert result.error == ""
+    assert result.perception == "privileged"            # the hand pose is still the recorded channel
+    assert result.label_map.get("red_box") == "block"
+    assert result.label_map.get("blue_disc") == "plate"
+    assert result.instruction == "put the red_box on the blue_disc" and result.instruction_ok
+    assert result.master_slave_accuracy == 1.0

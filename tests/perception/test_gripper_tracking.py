@@ -1,0 +1,94 @@
+"""The "gripper_icp" tracker on synthetic depth frames rendered from the gripper's own URDF model."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from vlmimic_pipeline.geometry import make_matrix, matrix_to_pose, pose_to_matrix, rotation_angle, transform_points
+from vlmimic_pipeline.perception.gripper_tracking import GripperICPTracker, gripper_mask, load_gripper_model
+from vlmimic_pipeline.perception.hand import HAND_TRACKERS
+
+W, H, F = 160, 120, 200.0
+K = np.array([[F, 0, W / 2], [0, F, H / 2], [0, 0, 1.0]])
+TABLE_Z = 1.0
+
+
+def render(T_camera_tcp: np.ndarray, opening: float, index: int = 0):
+    """Depth and colour of the gripper over a table (camera looking down), by z-buffered splats."""
+    depth = np.full((H, W), TABLE_Z, np.float32)
+    color = np.zeros((H, W, 3), np.uint8)
+    color[:] = (184, 148, 107)
+    points = transform_points(T_camera_tcp, load_gripper_model(spacing=0.0012).points(opening))
+    u = np.round(points[:, 0] / points[:, 2] * F + W / 2).astype(int)
+    v = np.round(points[:, 1] / points[:, 2] * F + H / 2).astype(int)
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    for uu, vv, z in sorted(zip(u[inside], v[inside], points[inside, 2]), key=lambda t: -t[2]):
+        if z < depth[vv, uu]:
+            depth[vv, uu] = z
+            color[vv, uu] = (235, 235, 235)
+    return SimpleNamespace(index=index, color=color, depth_m=depth, K=K, T_world_camera=None, instances=None,
+                           hand_pose=None, hand_aperture_m=None)
+
+
+def pose_at(i: int) -> np.ndarray:
+    """Fingers tilted 70 degrees off the viewing axis (so the camera sees them), turning and sliding per frame."""
+    R = Rotation.from_euler("zx", [20 + 4 * i, 70], degrees=True).as_matrix()   # fingers in view
+    return make_matrix(R, [-0.05 + 0.01 * i, 0.02, 0.78])
+
+
+def test_gripper_icp_is_registered_and_not_privileged():
+    assert "gripper_icp" in HAND_TRACKERS
+    assert HAND_TRACKERS["gripper_icp"].privileged is False
+
+
+def test_model_opening_moves_only_the_fingers():
+    model = load_gripper_model()
+    closed, open_ = model.points(0.0), model.points(0.08)
+    moved = np.linalg.norm(open_ - closed, axis=1) > 1e-9
+    assert 0 < moved.sum() < len(closed)
+    assert np.allclose(np.abs((open_ - closed)[moved][:, 1]), 0.04)
+
+
+@pytest.fixture(scope="module")
+def tracked():
+    openings = [0.07, 0.07, 0.05, 0.03]
+    frames = [render(pose_at(i), o, i) for i, o in enumerate(openings)]
+    # seeded 1 cm and a few degrees off the first pose: the test covers following, not the global search
+    seed = pose_at(0) @ make_matrix(Rotation.from_euler("xyz", [3, -3, 4], degrees=True).as_matrix(), [0.01, 0, 0])
+    return frames, openings, GripperICPTracker(initial_pose7=matrix_to_pose(seed)).track(frames)
+
+
+def test_tracks_pose_and_opening(tracked):
+    frames, openings, estimates = tracked
+    for i, (estimate, opening) in enumerate(zip(estimates, openings)):
+        assert estimate is not None, f"frame {i} lost"
+        T = pose_to_matrix(estimate.pose7)
+        truth = pose_at(i)
+        assert np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 0.008      # two 4 mm pixels
+        half_turn = np.diag([-1.0, -1.0, 1.0, 1.0])          # the fingers are alike
+        assert min(rotation_angle(truth, T), rotation_angle(truth, T @ half_turn)) < np.radians(6)
+        assert abs(estimate.aperture_m - opening) <= 0.012     # 4 mm pixels at this range
+
+
+def test_mask_covers_the_gripper_and_not_the_table(tracked):
+    frames, _, estimates = tracked
+    gripper = frames[0].depth_m < TABLE_Z - 0.01
+    mask = estimates[0].mask
+    assert (mask & gripper).sum() >= 0.9 * gripper.sum()
+    assert (mask & ~gripper).sum() <= 0.05 * gripper.sum()
+
+
+def test_recorded_pose_gives_the_same_mask():
+    frame = render(pose_at(0), 0.07)
+    mask = gripper_mask(frame, matrix_to_pose(pose_at(0)), 0.07)
+    gripper = frame.depth_m < TABLE_Z - 0.01
+    assert (mask & gripper).sum() >= 0.95 * gripper.sum()
+
+
+def test_no_gripper_in_view_gives_none():
+    empty = render(make_matrix(np.eye(3), [5.0, 5.0, 0.5]), 0.05)
+    assert GripperICPTracker().track([empty]) == [None]

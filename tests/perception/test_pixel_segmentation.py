@@ -1,0 +1,111 @@
+"""The "pixels" segmenter on tiny synthetic RGB-D frames: plane removal, colour parts, names, tracks."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from vlmimic_pipeline.perception.pixel_segmentation import (
+    COLOURS, colour_classes, fit_support_plane, resolve_name, shape_name)
+from vlmimic_pipeline.perception.segmentation import SEGMENTERS, make_segmenter
+
+W, H = 80, 60
+F = 100.0
+K = np.array([[F, 0, W / 2], [0, F, H / 2], [0, 0, 1.0]])
+TABLE_Z = 1.0                 # the camera looks straight down at a table 1 m away
+TABLE_RGB = (184, 148, 107)
+
+
+def scene(objects, index: int = 0):
+    """A frame of boxes standing on the table: objects = [(u0, v0, u1, v1, height_m, rgb)]."""
+    depth = np.full((H, W), TABLE_Z, np.float32)
+    color = np.zeros((H, W, 3), np.uint8)
+    color[:] = TABLE_RGB
+    for u0, v0, u1, v1, height, rgb in objects:
+        depth[v0:v1, u0:u1] = TABLE_Z - height
+        color[v0:v1, u0:u1] = rgb
+    return SimpleNamespace(index=index, color=color, depth_m=depth, K=K, T_world_camera=None, instances=None)
+
+
+RED, BLUE, WHITE = (217, 31, 26), (64, 115, 217), (242, 242, 242)
+
+
+@pytest.mark.parametrize("rgb, name", [((217, 31, 26), "red"), ((64, 115, 217), "blue"), ((242, 242, 242), "white"),
+                                       ((20, 20, 22), "black"), ((140, 97, 56), "brown"), ((204, 168, 115), "tan"),
+                                       ((40, 200, 40), "green")])
+def test_colour_classes(rgb, name):
+    image = np.zeros((2, 2, 3), np.uint8)
+    image[:] = rgb
+    assert COLOURS[colour_classes(image)[0, 0]] == name
+
+
+def test_support_plane_is_found_and_faces_the_camera():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-0.3, 0.3, (3000, 2))
+    table = np.column_stack([xy, np.full(len(xy), TABLE_Z)])
+    clutter = rng.uniform([-0.1, -0.1, 0.8], [0.1, 0.1, 0.95], (600, 3))
+    plane = fit_support_plane(np.concatenate([table, clutter]))
+    assert plane.normal @ np.array([0, 0, -1.0]) == pytest.approx(1.0, abs=1e-3)
+    assert plane.height(np.array([[0.0, 0.0, 0.9]]))[0] == pytest.approx(0.1, abs=1e-3)
+
+
+def test_pixels_is_registered_and_not_privileged():
+    assert "pixels" in SEGMENTERS
+    assert make_segmenter("pixels").privileged is False
+
+
+def test_objects_are_named_by_colour_and_shape_and_ignore_recorded_labels():
+    frame = scene([(10, 10, 20, 20, 0.1, RED), (40, 30, 70, 55, 0.01, BLUE)])
+    masks = make_segmenter("pixels").masks(frame, {1: "block", 2: "plate"})
+    assert set(masks) == {"red_box", "blue_slab"}
+    assert masks["red_box"].sum() == 100
+    assert not (masks["red_box"] & masks["blue_slab"]).any()
+
+
+def test_a_white_decal_joins_the_coloured_object_it_sits_on():
+    frame = scene([(30, 20, 60, 50, 0.012, BLUE), (38, 28, 52, 42, 0.0121, WHITE)])
+    masks = make_segmenter("pixels").masks(frame)
+    assert list(masks) == ["blue_slab"]
+    assert masks["blue_slab"].sum() == 30 * 30
+
+
+def test_a_track_keeps_its_name_through_occlusion_and_motion():
+    segmenter = make_segmenter("pixels")
+    first = segmenter.masks(scene([(10, 10, 20, 20, 0.1, RED)], 0))
+    hidden = segmenter.masks(scene([], 1))
+    moved = segmenter.masks(scene([(22, 14, 32, 24, 0.1, RED)], 2))
+    assert list(first) == ["red_box"] and hidden == {} and list(moved) == ["red_box"]
+
+
+def test_same_looking_objects_get_distinct_names():
+    masks = make_segmenter("pixels").masks(scene([(5, 5, 15, 15, 0.1, RED), (60, 40, 70, 50, 0.1, RED)]))
+    assert sorted(masks) == ["red_box", "red_box_2"]
+
+
+def test_excluded_pixels_are_left_out():
+    frame = scene([(10, 10, 20, 20, 0.1, RED), (40, 30, 60, 50, 0.1, BLUE)])
+    exclude = np.zeros((H, W), bool)
+    exclude[30:50, 40:60] = True
+    assert list(make_segmenter("pixels").masks(frame, exclude=exclude)) == ["red_box"]
+
+
+@pytest.mark.parametrize("extents, round_, expected", [
+    ((0.18, 0.18, 0.015), True, "disc"), ((0.2, 0.15, 0.01), False, "slab"), ((0.045, 0.045, 0.045), False, "box"),
+    ((0.3, 0.02, 0.12), False, "panel"), ((0.12, 0.015, 0.015), False, "bar"), ((0.06, 0.06, 0.1), True, "cylinder")])
+def test_shape_name(extents, round_, expected):
+    rng = np.random.default_rng(1)
+    p = rng.uniform(-0.5, 0.5, (4000, 3))
+    if round_:
+        p = p[np.hypot(p[:, 0], p[:, 1]) <= 0.5]
+    points = p * np.asarray(extents)
+    points[:, 2] = TABLE_Z - (points[:, 2] + extents[2] / 2)        # camera frame: up is -z
+    plane = fit_support_plane(np.column_stack([rng.uniform(-1, 1, (500, 2)), np.full(500, TABLE_Z)]))
+    assert shape_name(points, plane) == expected
+
+
+@pytest.mark.parametrize("phrase, expected", [("the red block", "red_box"), ("plate", "blue_disc"),
+                                              ("the blue plate", "blue_disc"), ("green thing", None)])
+def test_resolve_name(phrase, expected):
+    assert resolve_name(phrase, ["red_box", "blue_disc", "red_cylinder_2"]) == expected

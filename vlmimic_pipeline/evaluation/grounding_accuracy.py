@@ -1,0 +1,260 @@
+"""Grounding accuracy: ground a demonstration with a given perception and compare with its ground truth.
+
+Evaluation code: it reads the recording's `ground_truth` metadata, and, to know which ground-truth
+object a pixel-named track is, the recorded instance masks. Grounding itself never sees either.
+
+Figures (issue 4's targets in brackets):
+- ``boundary_within_2``: share of ground-truth segments whose grounded counterpart (same position in
+  the sequence) starts and ends within 2 frames of it [>= 90 %];
+- ``object_translation_m`` / ``object_rotation_deg``: median error of the object pose tracks, after
+  the fixed offset between the grounded object frame and the ground truth's at the track's first
+  frame is taken out (the two conventions put the origin in different places) [< 1 cm, < 5 deg];
+- ``instruction_ok``: the instruction's verb and, mapped to ground-truth names, its objects agree
+  with the ground truth's instruction; ``phase_accuracy``, ``master_slave_accuracy`` per ground-truth
+  segment [each >= 95 %];
+- ``gripper_translation_m`` / ``gripper_rotation_deg`` (median, modulo the gripper's half-turn
+  symmetry) against the recorded /hand/pose, and the share of frames with no hand estimate.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vlmimic_pipeline.geometry import invert, pose_to_matrix, rotation_angle
+from vlmimic_pipeline.grounding.observation import PerceptionConfig
+
+BOUNDARY_FRAMES = 2
+HAND_LABELS = ("gripper", "hand")
+
+
+@dataclass
+class GroundingAccuracy:
+    video: str
+    perception: str
+    segments: int
+    boundary_within_2: float
+    phase_accuracy: float
+    master_slave_accuracy: float
+    instruction_ok: bool
+    instruction: str
+    expected_instruction: str
+    object_translation_m: float
+    object_rotation_deg: float
+    gripper_translation_m: float
+    gripper_rotation_deg: float
+    hand_missing_fraction: float
+    label_map: dict[str, str] = field(default_factory=dict)
+    timings_s: dict[str, float] = field(default_factory=dict)
+    error: str = ""
+
+    def as_row(self) -> dict:
+        row = dict(self.__dict__)
+        row["label_map"] = ", ".join(f"{k}->{v}" for k, v in self.label_map.items())
+        row["timings_s"] = round(sum(self.timings_s.values()), 3)
+        return row
+
+
+def label_map(video, observation) -> dict[str, str]:
+    """Grounded label -> ground-truth instance name with the largest pixel overlap over the video.
+
+    Uses the recorded /camera/instances channel: evaluation only.
+    """
+    names = video.instance_labels
+    counts: dict[str, dict[str, int]] = {}
+    indices = [f.index for f in observation.frames]
+    for frame, observed in zip(video.frames(indices), observation.frames):
+        if frame.instances is None or observed.instances is None:
+            continue
+        for k, label in enumerate(observed.pixels, start=1):
+            mine = observed.instances == k
+            if not mine.any():
+                continue
+            ids, n = np.unique(frame.instances[mine], return_counts=True)
+            for instance_id, count in zip(ids, n):
+                name = names.get(int(instance_id))
+                if name is not None:
+                    counts.setdefault(label, {}).setdefault(name, 0)
+                    counts[label][name] += int(count)
+    out = {label: max(c, key=c.get) for label, c in counts.items()}
+    for label in HAND_LABELS:           # the hand's label is the tracker's choice, the truth calls it the gripper
+        out.setdefault(label, "gripper")
+    return out
+
+
+def instruction_matches(instruction: str, expected: str, mapping: dict[str, str]) -> bool:
+    """Same verb, and every object named (mapped to ground-truth names) is a word of the expected one."""
+    words = instruction.lower().split()
+    expected_words = expected.lower().split()
+    if not words or not expected_words or words[0] != expected_words[0]:
+        return False
+    objects = [mapping[w] for w in words if w in mapping]
+    return bool(objects) and all(o in expected_words for o in objects)
+
+
+def _pose_errors(tracks: pd.DataFrame, truth: dict, mapping: dict[str, str]) -> tuple[list, list]:
+    poses = {o["name"]: o["poses"] for o in truth.get("objects", [])}
+    translation, rotation = [], []
+    if tracks.empty:
+        return translation, rotation
+    for (_, label), rows in tracks.groupby(["subtask", "object"], sort=False):
+        name = mapping.get(label)
+        if name not in poses:
+            continue
+        rows = rows.sort_values("frame")
+        estimated = [pose_to_matrix([*r.xyz, *r.quat_xyzw]) for r in rows.itertuples()]
+        truth_T = [pose_to_matrix(poses[name][int(f)]) for f in rows["frame"]]
+        offset = invert(truth_T[0]) @ estimated[0]
+        for T_est, T_gt in list(zip(estimated, truth_T))[1:]:
+            expected = T_gt @ offset
+            translation.append(float(np.linalg.norm(T_est[:3, 3] - expected[:3, 3])))
+            rotation.append(float(np.degrees(rotation_angle(expected, T_est))))
+    return translation, rotation
+
+
+HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+def _gripper_errors(video, observation) -> tuple[list, list, float]:
+    translation, rotation, missing = [], [], 0
+    for frame, pose in zip(video.frames([f.index for f in observation.frames]), observation.hand_poses):
+        if frame.hand_pose is None:
+            continue
+        if pose is None:
+            missing += 1
+            continue
+        T_est, T_gt = pose_to_matrix(pose), pose_to_matrix(frame.hand_pose)
+        translation.append(float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3])))
+        rotation.append(float(np.degrees(min(rotation_angle(T_gt, T_est), rotation_angle(T_gt, T_est @ HALF_TURN_Z)))))
+    total = len(translation) + missing
+    return translation, rotation, missing / total if total else float("nan")
+
+
+def _median(values) -> float:
+    return float(np.median(values)) if len(values) else float("nan")
+
+
+def ground_with(video, perception: PerceptionConfig, reasoner) -> dict:
+    """The grounding stages of `vlmimic ground`, with this perception; returns their results and timings."""
+    from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
+    from vlmimic_pipeline.grounding.keyframes import KeyframeConfig, select_keyframes
+    from vlmimic_pipeline.grounding.observation import observe_video
+    from vlmimic_pipeline.grounding.segments import SegmentConfig, parse_segments
+    from vlmimic_pipeline.grounding.subtasks import recognize_subtasks
+    from vlmimic_pipeline.grounding.task import recognize_task
+
+    timings, started = {}, time.perf_counter()
+
+    def lap(stage):
+        nonlocal started
+        timings[stage] = time.perf_counter() - started
+        started = time.perf_counter()
+
+    keyframes = select_keyframes(video, KeyframeConfig())
+    lap("keyframes")
+    task = recognize_task(video, keyframes, perception, reasoner)
+    lap("task_recognition")
+    observation = observe_video(video, perception)
+    lap("observe")
+    segments = parse_segments(observation, SegmentConfig())
+    lap("video_segments")
+    subtasks = recognize_subtasks(observation, segments.kept, reasoner)
+    lap("subtasks")
+    interactions = extract_interactions(observation, subtasks, InteractionConfig())
+    lap("interactions")
+    return {"task": task, "observation": observation, "segments": segments, "subtasks": subtasks,
+            "interactions": interactions, "timings_s": timings}
+
+
+def grounding_accuracy(path, perception: PerceptionConfig, reasoner=None) -> GroundingAccuracy:
+    """Ground one video with ``perception`` and measure it against the video's ground truth."""
+    from vlmimic_pipeline.io.mcap_video import DemoVideo, read_ground_truth
+    from vlmimic_pipeline.reasoning.protocol import make_reasoner
+
+    truth = read_ground_truth(path)
+    if truth is None:
+        raise ValueError(f"{path}: no ground_truth metadata to measure against")
+    video = DemoVideo(path)
+    reasoner = reasoner or make_reasoner("geometric")
+    mode = "privileged" if perception.segmenter == "instances" or perception.hand_pose == "recorded" else "pixels"
+    expected_segments = truth.get("segments", [])
+    try:
+        grounded = ground_with(video, perception, reasoner)
+    except Exception as error:       # a failed grounding scores zero, with its reason
+        return GroundingAccuracy(str(path), mode, len(expected_segments), 0.0, 0.0, 0.0, False, "",
+                                 truth.get("instruction", ""), float("nan"), float("nan"), float("nan"),
+                                 float("nan"), float("nan"), error=f"{type(error).__name__}: {error}")
+    observation = grounded["observation"]
+    mapping = label_map(video, observation)
+    subtasks = grounded["subtasks"].sort_values(["start_frame", "subtask"]).reset_index(drop=True)
+    boundary = phase = roles = 0
+    for i, gt in enumerate(expected_segments):
+        if i >= len(subtasks):
+            break
+        row = subtasks.iloc[i]
+        boundary += (abs(int(row.start_frame) - gt["start_frame"]) <= BOUNDARY_FRAMES
+                     and abs(int(row.end_frame) - gt["end_frame"]) <= BOUNDARY_FRAMES)
+        phase += row.phase == gt["phase"]
+        roles += (mapping.get(row.master, row.master) == gt["master"]
+                  and mapping.get(row.slave, row.slave) == gt["slave"])
+    n = max(len(expected_segments), 1)
+    instruction = grounded["task"].answer.instruction
+    translation, rotation = _pose_errors(grounded["interactions"].pose_tracks, truth, mapping)
+    hand_t, hand_r, missing = _gripper_errors(video, observation)
+    return GroundingAccuracy(
+        str(path), observation.perception, len(expected_segments), boundary / n, phase / n, roles / n,
+        instruction_matches(instruction, truth.get("instruction", ""), mapping), instruction,
+        truth.get("instruction", ""), _median(translation), _median(rotation), _median(hand_t), _median(hand_r),
+        missing, mapping, {k: round(v, 3) for k, v in grounded["timings_s"].items()})
+
+
+def accuracy_table(paths, perception: PerceptionConfig, progress=None) -> pd.DataFrame:
+    rows = []
+    for path in paths:
+        result = grounding_accuracy(path, perception)
+        rows.append(result.as_row())
+        if progress:
+            progress(f"{Path(path).name} [{result.perception}]: boundaries {result.boundary_within_2:.0%}, "
+                     f"roles {result.master_slave_accuracy:.0%}, instruction {result.instruction_ok} {result.error}")
+    return pd.DataFrame(rows)
+
+
+def summary(table: pd.DataFrame) -> dict:
+    """Figures over videos: segment-weighted accuracies, medians of the per-video medians."""
+    weights = table["segments"].clip(lower=1)
+    return {"videos": int(len(table)),
+            "boundary_within_2": float(np.average(table["boundary_within_2"], weights=weights)),
+            "phase_accuracy": float(np.average(table["phase_accuracy"], weights=weights)),
+            "master_slave_accuracy": float(np.average(table["master_slave_accuracy"], weights=weights)),
+            "instruction_accuracy": float(table["instruction_ok"].mean()),
+            "object_translation_m": float(np.nanmedian(table["object_translation_m"])),
+            "object_rotation_deg": float(np.nanmedian(table["object_rotation_deg"])),
+            "gripper_translation_m": float(np.nanmedian(table["gripper_translation_m"])),
+            "gripper_rotation_deg": float(np.nanmedian(table["gripper_rotation_deg"])),
+            "failures": int((table["error"] != "").sum())}
+
+
+def main(argv=None) -> None:
+    """python -m vlmimic_pipeline.evaluation.grounding_accuracy DIR [--segmenter S] [--hand-pose H]"""
+    import argparse
+    import json
+    import sys
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("folder")
+    parser.add_argument("--segmenter", default="instances")
+    parser.add_argument("--hand-pose", default="recorded")
+    args = parser.parse_args(argv)
+    paths = sorted(Path(args.folder).rglob("*.mcap"))
+    table = accuracy_table(paths, PerceptionConfig(segmenter=args.segmenter, hand_pose=args.hand_pose),
+                           progress=lambda line: print(line, file=sys.stderr))
+    print(table.drop(columns=["video"]).to_string())
+    print(json.dumps(summary(table), indent=1))
+
+
+if __name__ == "__main__":
+    main()
