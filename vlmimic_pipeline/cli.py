@@ -86,41 +86,20 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str, segmenter: str
     A ROS 2 bag or a BundleSDF-style folder is first converted to the demo MCAP form under ``out``.
     """
     from vlmimic_pipeline.defs.resources import ReasonerResource
-    from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
-    from vlmimic_pipeline.grounding.keyframes import KeyframeConfig, select_keyframes
-    from vlmimic_pipeline.grounding.observation import PerceptionConfig, observe_video
-    from vlmimic_pipeline.grounding.segments import SegmentConfig, parse_segments
-    from vlmimic_pipeline.grounding.subtasks import recognize_subtasks
-    from vlmimic_pipeline.grounding.task import recognize_task
+    from vlmimic_pipeline.grounding.observation import PerceptionConfig
+    from vlmimic_pipeline.grounding.pipeline import ground
     from vlmimic_pipeline.io.artifacts import atomic_write_parquet
     from vlmimic_pipeline.io.convert import ingest_recording
     from vlmimic_pipeline.io.mcap_video import DemoVideo
     from vlmimic_pipeline.io.records import interactions_table
-    timings, started = {}, time.perf_counter()
-
-    def lap(stage: str) -> None:
-        nonlocal started
-        timings[stage] = round(time.perf_counter() - started, 3)
-        started = time.perf_counter()
-        progress(f"{video_path.name}: {stage} ({timings[stage]:.2f} s)")
 
     reasoner = ReasonerResource.from_environment(reasoner_name).get()
-    perception = PerceptionConfig(segmenter=segmenter, hand_pose=hand)
     out.mkdir(parents=True, exist_ok=True)
     video = DemoVideo(ingest_recording(video_path, out))
-    keyframes = select_keyframes(video, KeyframeConfig())
-    lap("keyframes")
-    task = recognize_task(video, keyframes, perception, reasoner)
-    lap("task_recognition")
-    observation = observe_video(video, perception)
-    segments = parse_segments(observation, SegmentConfig())
-    lap("video_segments")
-    subtasks = recognize_subtasks(observation, segments.kept, reasoner)
-    lap("subtasks")
-    interactions = extract_interactions(observation, subtasks, InteractionConfig())
-    lap("interactions")
-    out.mkdir(parents=True, exist_ok=True)
-    for name, table in {"keyframes": keyframes.drop(columns="jpeg"), "detections": task.detections,
+    result = ground(video, PerceptionConfig(segmenter=segmenter, hand_pose=hand), reasoner,
+                    progress=lambda stage, seconds: progress(f"{video_path.name}: {stage} ({seconds:.2f} s)"))
+    task, segments, subtasks, interactions = result.task, result.segments, result.subtasks, result.interactions
+    for name, table in {"keyframes": result.keyframes.drop(columns="jpeg"), "detections": task.detections,
                         "distances": segments.distances, "segments": segments.segments, "subtasks": subtasks,
                         "interactions": interactions_table(interactions), "hand": interactions.hand_track}.items():
         atomic_write_parquet(table, out / f"{name}.parquet")
@@ -132,7 +111,7 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str, segmenter: str
                          "master": sub.master, "slave": sub.slave, "description": sub.description})
     return {"video": str(video_path), "instruction": task.answer.instruction,
             "objects": [o.model_dump() for o in task.answer.objects], "segments": rows,
-            "perception": observation.perception, "timings_s": timings}
+            "perception": result.observation.perception, "timings_s": result.timings_s}
 
 
 def cmd_ground(args) -> None:
@@ -271,6 +250,7 @@ def cmd_evaluate(args) -> None:
     from vlmimic_pipeline.evaluation.episodes import (
         EpisodeConfig, evaluation_seeds, observe_scenario, run_trials, variant_skill,
     )
+    from vlmimic_pipeline.evaluation.baselines import run_baseline_trials
     from vlmimic_pipeline.evaluation.report import build_report
     from vlmimic_pipeline.evaluation.tracking import log_evaluation
     from vlmimic_pipeline.evaluation.variants import get_variant, report_labels
@@ -284,7 +264,8 @@ def cmd_evaluate(args) -> None:
     except ValueError as error:
         raise CommandError(str(error)) from None
     tasks = _task_list(args.tasks)
-    (bank, bank_bundle), reasoner = _load_bank(), ReasonerResource.from_environment(variant.reasoner).get()
+    (bank, bank_bundle) = _load_bank()
+    reasoner = ReasonerResource.from_environment("geometric" if variant.baseline else variant.reasoner).get()
     config = EpisodeConfig(execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -294,14 +275,20 @@ def cmd_evaluate(args) -> None:
     tables, document = [], {"env": args.env, "variant": variant.name, "reasoner": describe_reasoner(reasoner),
                             "trials": args.trials, "tasks": {}}
     for task_id in tasks:
-        probe = evaluation_seeds(task_id, args.env, 1, args.seed)[0]
-        _, objects = observe_scenario(task_id, args.env, probe, object_pool=args.object_pool)
-        if variant.relearns:
-            skill, _ = variant_skill(bank_bundle, variant, get_task(task_id).description, sorted(objects), reasoner)
+        if variant.baseline is not None:
+            episodes = run_baseline_trials(variant.baseline, task_id, args.env, trials=args.trials, seed=args.seed,
+                                           bank=bank, object_pool=args.object_pool,
+                                           work_dir=DATASETS / "baselines", progress=progress)
         else:
-            skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
-        episodes = run_trials(task_id, args.env, skill, config, trials=args.trials, seed=args.seed,
-                              variant=variant.name, object_pool=args.object_pool, progress=progress)
+            probe = evaluation_seeds(task_id, args.env, 1, args.seed)[0]
+            _, objects = observe_scenario(task_id, args.env, probe, object_pool=args.object_pool)
+            if variant.relearns:
+                skill, _ = variant_skill(bank_bundle, variant, get_task(task_id).description, sorted(objects),
+                                         reasoner)
+            else:
+                skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
+            episodes = run_trials(task_id, args.env, skill, config, trials=args.trials, seed=args.seed,
+                                  variant=variant.name, object_pool=args.object_pool, progress=progress)
         log_evaluation(tracking, experiment="vlmimic-evaluate", run_name=f"{task_id}@{args.env}/{variant.name}",
                        episodes=episodes, params={"task": task_id, "env": args.env, "variant": variant.name,
                                                   "trials": args.trials, "seed": args.seed},

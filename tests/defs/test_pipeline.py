@@ -26,7 +26,8 @@ def pipeline(tiny_demos, tmp_path_factory):
     tracker = MlflowTracker(tracking_uri=f"sqlite:///{root / 'mlflow.db'}", artifact_root=str(root / "mlflow"),
                             experiment="test-suite")
     defs = build_definitions(io_manager=store, library=VideoLibrary(roots=[str(p.parent) for p in tiny_demos.values()]),
-                             tracker=tracker, evaluation=EvaluationSettings(trials=1))
+                             tracker=tracker,
+                             evaluation=EvaluationSettings(trials=1, baseline_cache=str(root / "baselines")))
     instance = dg.DagsterInstance.ephemeral()
     keys = [video_partition_key(p) for p in tiny_demos.values()]
     scenarios = ["open_drawer@seen", "put_block_on_plate@seen"]
@@ -127,15 +128,17 @@ def test_report_is_linked_and_lists_both_tasks(pipeline):
     assert record.asset_materialization.metadata["entry"].value.endswith("index.html")
 
 
-def test_a_learning_variant_relearns_in_its_own_partition_and_leaves_the_default(pipeline):
+def test_variants_and_baselines_evaluate_in_their_own_partitions_and_leave_the_default(pipeline, tmp_path):
     # runs last in this module: it adds a variant's materialisations to the shared instance
     instance, keys = pipeline["instance"], pipeline["keys"] + [video_partition_key(pipeline["added"])]
     default_key = dg.MultiPartitionKey({"scenario": "put_block_on_plate@seen", "variant": "default"})
     before = instance.fetch_materializations(
         dg.AssetRecordsFilter(asset_key=dg.AssetKey("sim_evaluation"), asset_partitions=[default_key]), limit=1).records
-    summary = GraphRunner(pipeline["defs"], instance).run_all(keys, ["default", "videos_1"], ["put_block_on_plate@seen"])
+    variants = ["default", "videos_1", "code_as_policies"]
+    summary = GraphRunner(pipeline["defs"], instance).run_all(keys, variants, ["put_block_on_plate@seen"])
     assert summary.failed == []
     assert summary.materialised == ["sim_evaluation[evaluation put_block_on_plate@seen/videos_1]",
+                                    "sim_evaluation[evaluation put_block_on_plate@seen/code_as_policies]",
                                     "evaluation_report[report]"]
     after = instance.fetch_materializations(
         dg.AssetRecordsFilter(asset_key=dg.AssetKey("sim_evaluation"), asset_partitions=[default_key]), limit=1).records
@@ -144,3 +147,7 @@ def test_a_learning_variant_relearns_in_its_own_partition_and_leaves_the_default
     assert episodes["variant"].tolist() == ["videos_1"]
     runs = read_runs(pipeline["tracker"].config(), "test-suite")
     assert "1" in set(runs.loc[runs["run_name"] == "put_block_on_plate@seen/videos_1", "params.videos_per_task"])
+    baseline = bundle(pipeline, "sim_evaluation", "put_block_on_plate@seen__code_as_policies").tables["episodes"]
+    assert baseline["variant"].tolist() == ["code_as_policies"] and baseline["reasoner"].tolist() == ["none"]
+    report = bundle(pipeline, "evaluation_report").read_file("report.md").decode()
+    assert "Ablation — videos" in report and "Ablation — baseline" in report

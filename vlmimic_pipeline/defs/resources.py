@@ -86,3 +86,4 @@ class EvaluationSettings(dg.ConfigurableResource):
     trials: int = 10
     seed: int = 0
     object_pool: str | None = None
+    baseline_cache: str = str(DATASETS / "baselines")     # trained baseline policies (a cache, not an artifact)

@@ -12,11 +12,13 @@ from vlmimic_pipeline.defs.common import PerceptionResource
 from vlmimic_pipeline.defs.partitions import evaluations, parse_scenario
 from vlmimic_pipeline.defs.resources import EvaluationSettings, MlflowTracker, ReasonerResource
 from vlmimic_pipeline.evaluation.episodes import EpisodeConfig, run_trials, variant_skill
+from vlmimic_pipeline.evaluation.baselines import run_baseline_trials
 from vlmimic_pipeline.evaluation.report import build_report
 from vlmimic_pipeline.evaluation.tracking import log_evaluation, log_report
 from vlmimic_pipeline.evaluation.variants import get_variant, report_labels
 from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
+from vlmimic_pipeline.io.records import bank_from_bundle
 
 SIM_EVALUATION_VERSION = "sim-evaluation-2"
 
@@ -39,17 +41,24 @@ def sim_evaluation(context: dg.AssetExecutionContext, adapted_skills, knowledge_
     config = EpisodeConfig(segmenter=perception.segmenter,
                            execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
     skill = AdaptedSkill.from_dict(adapted_skills.doc)
-    if variant.relearns:     # learned again from the same grounded videos; the default's artifacts stay
-        skill, bank_videos = variant_skill(knowledge_bank, variant, skill.instruction,
-                                           adapted_skills.doc["scene_objects"], reasoner.get())
-        context.log.info(f"{variant.name}: bank relearned from {bank_videos} videos")
-    episodes = run_trials(task_id, env, skill, config, trials=evaluation.trials,
-                          seed=evaluation.seed, variant=variant.name, perception=mode,
-                          object_pool=evaluation.object_pool, progress=context.log.info)
+    if variant.baseline is not None:
+        episodes = run_baseline_trials(variant.baseline, task_id, env, trials=evaluation.trials, seed=evaluation.seed,
+                                       bank=bank_from_bundle(knowledge_bank), object_pool=evaluation.object_pool,
+                                       work_dir=Path(evaluation.baseline_cache), progress=context.log.info,
+                                       segmenter=perception.segmenter)
+    else:
+        if variant.relearns:     # learned again from the same grounded videos; the default's artifacts stay
+            skill, bank_videos = variant_skill(knowledge_bank, variant, skill.instruction,
+                                               adapted_skills.doc["scene_objects"], reasoner.get())
+            context.log.info(f"{variant.name}: bank relearned from {bank_videos} videos")
+        episodes = run_trials(task_id, env, skill, config, trials=evaluation.trials,
+                              seed=evaluation.seed, variant=variant.name, perception=mode,
+                              object_pool=evaluation.object_pool, progress=context.log.info)
     run_id = log_evaluation(
         tracker.config(), experiment=tracker.experiment, run_name=f"{keys['scenario']}/{variant.name}",
         episodes=episodes, params={"task": task_id, "env": env, "variant": variant.name, "trials": evaluation.trials,
-                                   "reasoner": variant.reasoner, "perception": mode, "seed": evaluation.seed,
+                                   "reasoner": variant.reasoner, "perception": str(episodes["perception"].iloc[0])
+                                   if len(episodes) else mode, "seed": evaluation.seed, "baseline": variant.baseline,
                                    "family": variant.family, "videos_per_task": variant.videos_per_task,
                                    "grasp_grouping": variant.learning().grasp_grouping,
                                    "representation": variant.learning().representation},

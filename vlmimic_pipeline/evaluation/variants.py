@@ -63,6 +63,10 @@ register_variant(Variant(name="grouping_dbscan", family="grasp grouping", grasp_
                          description="Table 4 (b): grasps grouped by DBSCAN instead of by the reasoner"))
 register_variant(Variant(name="grouping_value", family="grasp grouping", grasp_grouping="value",
                          description="Table 4 (b): one region over all grasps (direct value prediction)"))
+for _name, _text in {"open_loop_replay": "baseline: open-loop replay of one demonstration in the object frame",
+                     "behaviour_cloning": "baseline: MLP policy from 100 state-only demos (obs-act; simulator state)",
+                     "code_as_policies": "baseline: hand-written primitive programs per task, nothing learned"}.items():
+    register_variant(Variant(name=_name, family="baseline", baseline=_name, reasoner="none", description=_text))
 for _count in (1, 3, 5, 7, 9, 11):
     register_variant(Variant(name=f"videos_{_count}", family="videos", videos_per_task=_count,
                              description=f"Table 4 (c): the bank learned from the first {_count} video(s) per task"))
