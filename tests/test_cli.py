@@ -65,7 +65,8 @@ def grounded(tiny_demos, tmp_path_factory):
 
 def test_ground_json_has_the_design_shape(grounded):
     document = grounded[0]["original"]
-    assert set(document) == {"video", "instruction", "objects", "segments", "perception", "timings_s"}
+    assert set(document) == {"video", "instruction", "objects", "segments", "perception", "hand", "timings_s"}
+    assert document["hand"] == "gripper"
     assert document["instruction"] == "put the block on the plate"
     assert [s["phase"] for s in document["segments"]] == ["grasp", "manipulation"]
     assert document["perception"] == "privileged"
@@ -114,3 +115,11 @@ def test_unknown_task_is_refused_with_the_known_ones():
     result = vlmimic("demos", "--tasks", "fly_to_moon", "--out", "/tmp/unused", check=False)
     assert result.returncode == 2
     assert "fly_to_moon" in result.stderr and "open_drawer" in result.stderr
+
+
+def test_ground_writes_a_foxglove_mcap_of_the_grounding(grounded):
+    from mcap.reader import make_reader
+
+    with open(grounded[1] / "original" / "grounding.mcap", "rb") as stream:
+        topics = {channel.topic for channel in make_reader(stream).get_summary().channels.values()}
+    assert {"/grounding/masks", "/grounding/cloud", "/grounding/trajectories"} <= topics

@@ -103,6 +103,10 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str, segmenter: str
                         "distances": segments.distances, "segments": segments.segments, "subtasks": subtasks,
                         "interactions": interactions_table(interactions), "hand": interactions.hand_track}.items():
         atomic_write_parquet(table, out / f"{name}.parquet")
+    from vlmimic_pipeline.io.foxglove_export import export_grounding
+
+    export_grounding(video.path, segments, interactions, out / "grounding.mcap")   # opens in Foxglove
+    progress(f"{video_path.name}: grounding for Foxglove in {out / 'grounding.mcap'}")
     manipulation = subtasks.set_index("segment")
     rows = []
     for seg in segments.kept.itertuples():
@@ -111,7 +115,8 @@ def ground_video(video_path: Path, out: Path, reasoner_name: str, segmenter: str
                          "master": sub.master, "slave": sub.slave, "description": sub.description})
     return {"video": str(video_path), "instruction": task.answer.instruction,
             "objects": [o.model_dump() for o in task.answer.objects], "segments": rows,
-            "perception": result.observation.perception, "timings_s": result.timings_s}
+            "perception": result.observation.perception, "hand": result.observation.hand_kind,
+            "timings_s": result.timings_s}
 
 
 def cmd_ground(args) -> None:
@@ -141,8 +146,7 @@ def cmd_hands(args) -> None:
         summary = hand_report(video, Path(args.out), progress=progress)
     except (HandReportError, VideoFormatError, HandModelUnavailable) as error:
         raise CommandError(str(error)) from None
-    document = {key: summary[key] for key in ("video", "frames", "detected", "jitter_px", "gripper")}
-    document["contact_sheet"] = str(summary["contact_sheet"])
+    document = {key: summary[key] for key in ("video", "frames", "detected", "jitter_px", "gripper")}   # DESIGN §8
     _emit(document, args.json, f"{video.name}: hand in {summary['detected']}/{summary['frames']} frames, "
                                f"jitter median {summary['jitter_px']['median']:.2f} px, gripper {summary['gripper']}; "
                                f"contact sheet {summary['contact_sheet']}")

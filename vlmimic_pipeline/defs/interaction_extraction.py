@@ -20,7 +20,7 @@ def interactions(raw_video, subtasks, config: InteractionsConfig, perception: Pe
     bundle = interactions_bundle(result)
     table = bundle.tables["interactions"]
     return dg.Output(bundle, metadata={
-        "interactions": len(table), "perception": result.perception,
+        "interactions": len(table), "perception": result.perception, "hand": result.hand,
         "mean_track_fitness": float(table["track_fitness"].mean()) if len(table) else 0.0,
         "max_grasp_rigidity_m": float(table["grasp_rigidity_m"].max()) if len(table) else 0.0})
 

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import hashlib
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from vlmimic_pipeline.adaptation.planning import AdaptedSkill
 from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExecutor
@@ -28,6 +28,9 @@ EPISODE_COLUMNS = ["task", "env", "variant", "seed", "success", "failure_reason"
 class EpisodeConfig(BaseModel):
     segmenter: str = "instances"
     execution: ExecutionConfig = ExecutionConfig()
+    adapt_iterations: int = Field(4, ge=0)     # N_I: comparison rounds per step before executing it
+    failure_rounds: int = Field(2, ge=0)       # retries of a failed step after failure reasoning
+    grasp_grid: tuple[int, int] = (3, 3)       # m x n cells of the grasp adaptation's two views
 
 
 def evaluation_seeds(task_id: str, env: str, trials: int, seed: int = 0) -> list[int]:
@@ -99,15 +102,75 @@ class EpisodeResult:
     failure_reason: str
     planning_time_s: float
     steps: int
-    attempts: int
+    attempts: int                                               # executions of steps, retries included
+    adaptation: list[dict] = field(default_factory=list)        # per step: StepAdaptation.as_dict()
+    diagnoses: list[str] = field(default_factory=list)          # failure reasoning, in order
+
+    def adaptation_summary(self) -> str:
+        def found(a: dict) -> str:
+            d = a["discrepancies_m"]
+            return "discrepancy n/a" if not d else f"discrepancy {d[0] * 100:.1f} -> {d[-1] * 100:.1f} cm"
+
+        return "; ".join(f"step {i + 1}: {a['iterations']} it, {found(a)}" for i, a in enumerate(self.adaptation))
+
+
+def _tracing_controller(client, panda):
+    """A Controller that notes the TCP after each commanded motion and gripper action: the executed
+    end-effector trajectory failure reasoning is shown (proprioception, not the objects' state)."""
+    from vlmimic_pipeline.execution.controller import Controller
+    from vlmimic_pipeline.sim.panda import MAX_GRIPPER_WIDTH
+
+    class TracingController(Controller):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.trace: list[dict] = []
+
+        def _note(self, event: str, ok: bool) -> None:
+            self.trace.append({"event": event, "ok": bool(ok), "tcp": self.panda.tcp_pose().round(4).tolist(),
+                               "gripper_width_m": round(float(self.panda.gripper_width()), 4)})
+
+        def follow(self, joint_path, *, speed: float = 1.0) -> bool:
+            ok = super().follow(joint_path, speed=speed)
+            self._note("move", ok)
+            return ok
+
+        def grasp(self, force: float = 60.0) -> float:
+            width = super().grasp(force)
+            self._note("close gripper", width >= 0.002)
+            return width
+
+        def open(self, width: float = MAX_GRIPPER_WIDTH) -> None:
+            super().open(width)
+            self._note("open gripper", True)
+
+    return TracingController(client, panda)
+
+
+def _recover(controller, panda, retreat_m: float) -> None:
+    """Let go and back off along the approach, so the next attempt starts from a free gripper."""
+    from vlmimic_pipeline.geometry import matrix_to_pose, pose_to_matrix
+
+    controller.open()
+    T = pose_to_matrix(panda.tcp_pose())
+    T[:3, 3] -= T[:3, 2] * retreat_m          # back along the TCP's approach axis (+z)
+    controller.move_tcp_linear(matrix_to_pose(T))
 
 
 def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: EpisodeConfig,
-                object_pool=None) -> EpisodeResult:
-    from vlmimic_pipeline.execution.controller import Controller
-    from vlmimic_pipeline.execution.planner import JointSpacePlanner
-    from vlmimic_pipeline.sim.tasks import build_scene, get_task
+                object_pool=None, reasoner=None) -> EpisodeResult:
+    """One randomised episode: per step, observe, adapt by iterative comparison, execute; after a
+    failed attempt, reason about it from a fresh observation and retry with the correction.
 
+    ``reasoner`` answers the adaptation and failure queries (default: the geometric one). Simulator
+    state is read only for the final success check.
+    """
+    from vlmimic_pipeline.adaptation.failure import apply_correction, failure_query
+    from vlmimic_pipeline.adaptation.iterative import adapt_step
+    from vlmimic_pipeline.execution.planner import JointSpacePlanner
+    from vlmimic_pipeline.reasoning.protocol import make_reasoner
+    from vlmimic_pipeline.sim.tasks import get_task
+
+    reasoner = reasoner if reasoner is not None else make_reasoner("geometric")
     task = get_task(task_id)
     rng = np.random.default_rng([seed, 1])     # the executor's own stream; the scene uses `seed`
     world, scene, panda, camera = build_episode_world(task_id, env, seed, object_pool)
@@ -115,22 +178,61 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         obstacles = sorted({world.table, *scene.objects.values()})
         planner = JointSpacePlanner(world.client, panda, obstacles, timeout_s=config.execution.planning_timeout_s,
                                     seed=seed % 2**31)
-        controller = Controller(world.client, panda)
+        controller = _tracing_controller(world.client, panda)
         executor = SkillExecutor(panda, planner, controller, config.execution, rng)
-        planning, reason = 0.0, ""
+        labels = world.instance_labels()
+
+        def look() -> dict[str, ObjectProperties]:
+            return scene_properties(observe_scene(world, camera), labels, config.segmenter)
+
+        planning, reason, attempts = 0.0, "", 0
+        adaptation, diagnoses = [], []
         for step in skill.steps:
-            seen = scene_properties(observe_scene(world, camera), world.instance_labels(), config.segmenter)
+            seen = look()
             missing = [name for name in (step.slave, step.master) if name not in seen]
             if missing:
                 reason = f"{step.description}: {missing} not visible"
                 break
             ignore = {scene.objects[name] for name in (step.slave, step.master) if name in scene.objects}
             ignore |= {body for label, (body, _) in scene.parts.items() if label in (step.slave, step.master)}
-            report = executor.run_pair(step.description, step.grasp.region,
-                                       step.manipulation.code, seen[step.slave], seen[step.master], ignore)
-            planning += report.planning_time_s
-            if not report.ok:
-                reason = f"{step.description}: {report.reason}"
+            started = time.perf_counter()
+            current, trace = adapt_step(step, seen[step.slave], seen[step.master], reasoner,
+                                        iterations=config.adapt_iterations, grid=config.grasp_grid,
+                                        samples=config.execution.grasp_samples, rng=rng)
+            planning += time.perf_counter() - started
+            adaptation.append(trace.as_dict())
+            execution, history = config.execution, []
+            for round_index in range(config.failure_rounds + 1):
+                attempts += 1
+                executor.config, planner.timeout_s = execution, execution.planning_timeout_s
+                controller.trace = []
+                report = executor.run_pair(step.description, current.grasp.region, current.manipulation.code,
+                                           seen[step.slave], seen[step.master], ignore)
+                planning += report.planning_time_s
+                if report.ok:
+                    reason = ""
+                    break
+                after = look()
+                answer = reasoner.answer(failure_query(
+                    current, report.reason, before=seen, after=after, end_effector=controller.trace,
+                    gripper_width_m=panda.gripper_width(), history=history, best_fraction=report.best_fraction,
+                    candidates=report.candidates))
+                diagnoses.append(answer.diagnosis)
+                history.append(answer.change)
+                reason = f"{step.description}: {report.reason} (diagnosis: {answer.diagnosis})"
+                if round_index == config.failure_rounds:
+                    break
+                corrected = apply_correction(current, execution, answer)
+                if corrected is None:          # the reasoner gives up: no change would help
+                    break
+                current, execution, _ = corrected
+                _recover(controller, panda, execution.retreat_m)
+                seen = look()
+                missing = [name for name in (step.slave, step.master) if name not in seen]
+                if missing:
+                    reason += f"; then {missing} not visible for the retry"
+                    break
+            if reason:
                 break
         controller.hold(SETTLE_STEPS)
         success = bool(task.success(world, scene))
@@ -138,17 +240,17 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             reason = ""
         elif not reason:
             reason = "executed, but the task's success condition is not met"
-        return EpisodeResult(success, reason, planning, controller.steps_taken, 1)
+        return EpisodeResult(success, reason, planning, controller.steps_taken, attempts, adaptation, diagnoses)
 
 
 def run_trials(task_id: str, env: str, skill: AdaptedSkill, config: EpisodeConfig, *, trials: int, seed: int = 0,
                variant: str = "default", perception: str = "privileged", object_pool=None,
-               progress=None) -> pd.DataFrame:
+               progress=None, reasoner=None) -> pd.DataFrame:
     """``trials`` randomised episodes of one scenario as an episode table (one row per episode)."""
     rows = []
     for index, trial_seed in enumerate(evaluation_seeds(task_id, env, trials, seed)):
         started = time.perf_counter()
-        result = run_episode(task_id, env, trial_seed, skill, config, object_pool)
+        result = run_episode(task_id, env, trial_seed, skill, config, object_pool, reasoner)
         rows.append({"task": task_id, "env": env, "variant": variant, "seed": trial_seed, "success": result.success,
                      "failure_reason": result.failure_reason, "planning_time_s": result.planning_time_s,
                      "steps": result.steps, "attempts": result.attempts, "reasoner": skill.reasoner,
@@ -156,5 +258,6 @@ def run_trials(task_id: str, env: str, skill: AdaptedSkill, config: EpisodeConfi
         if progress:
             progress(f"[{index + 1}/{trials}] {task_id}@{env} seed {trial_seed}: "
                      f"{'success' if result.success else 'failure: ' + result.failure_reason} "
-                     f"({time.perf_counter() - started:.1f} s)")
+                     f"({result.attempts} attempt(s); adaptation {result.adaptation_summary() or 'none'}; "
+                     f"{time.perf_counter() - started:.1f} s)")
     return pd.DataFrame(rows, columns=EPISODE_COLUMNS)

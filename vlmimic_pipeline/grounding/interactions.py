@@ -44,6 +44,7 @@ class InteractionsResult:
     hand_track: pd.DataFrame
     meshes: dict[str, bytes] = field(default_factory=dict)
     perception: str = "privileged"
+    hand: str = "gripper"            # whose hand was tracked: the demonstrator's gripper or a human hand
 
 
 def _reference_frame(observation: VideoObservation, label: str, start: int, end: int) -> int:
@@ -108,4 +109,4 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
                  for f, p, a in zip(observation.frames, observation.hand_poses, observation.apertures)
                  if p is not None]
     return InteractionsResult(interactions, pd.DataFrame(track_rows), pd.DataFrame(hand_rows), meshes,
-                              observation.perception)
+                              observation.perception, observation.hand_kind)

@@ -42,6 +42,7 @@ class VideoObservation:
     labels: dict[int, str]
     privileged: bool
     hand_model: bool = True          # the tracker's hand is a posed gripper model (else: its mask's points)
+    hand_kind: str = "gripper"       # whose hand the tracker follows: "gripper" or "human"
 
     @property
     def perception(self) -> str:
@@ -127,4 +128,5 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
         labels = {i: label for i, label in enumerate(seen_labels, start=1)}
     hand_model = getattr(tracker, "kind", "gripper") == "gripper" or bool(getattr(tracker, "has_model", False))
     return VideoObservation(frames, hands, apertures, stamps, labels,
-                            privileged=bool(segmenter.privileged or tracker.privileged), hand_model=hand_model)
+                            privileged=bool(segmenter.privileged or tracker.privileged), hand_model=hand_model,
+                            hand_kind=getattr(tracker, "kind", "gripper"))

@@ -1,0 +1,193 @@
+"""Iterative comparison: adapt one planned step's grasp and manipulation constraints to the objects
+perception sees in a new scene, by comparing against the demonstration until nothing changes.
+
+Grasp: the demonstrated contacts are laid on an m x n grid in two views (top, side); the reasoner
+selects the cells consistent in both views and returns the region re-expressed on the new object
+(`GraspAdaptation`). K grasps sampled from each adapted region are checked against the selected
+cells (the fraction inside is the round's agreement) and shown to the next round.
+Manipulation: the step's trajectory code is run (sandboxed) for the new objects and its keypoints
+compared with the demonstrated ones; the reasoner returns updated parameters
+(`ManipulationAdaptation`), from which the family's code is regenerated.
+The loop stops when both answers say converged, or after ``iterations`` rounds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vlmimic_pipeline.adaptation.planning import SkillStep
+from vlmimic_pipeline.execution.skill_executor import slave_trajectory
+from vlmimic_pipeline.geometry import invert, matrix_to_pose
+from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.reasoning.queries import GraspAdaptation, ManipulationAdaptation
+from vlmimic_pipeline.reasoning.render import (
+    cell_of,
+    grid_cell_hits,
+    render_grasp_grid,
+    render_grasps,
+    render_trajectory_comparison,
+)
+from vlmimic_pipeline.skills import families
+from vlmimic_pipeline.skills.constraints import GraspConstraint, ManipulationConstraintRecord, ManipulationDemo
+from vlmimic_pipeline.skills.grasp import GraspRegion
+
+DEFAULT_GRID = (3, 3)
+# families the comparison can move (the geometric reasoner's measures); others run as learned
+ADAPTABLE_FAMILIES = ("lift_carry_place", "prismatic", "keypoint_replay")
+
+
+@dataclass
+class StepAdaptation:
+    """What the comparison did for one step: rounds used, the discrepancy per round, convergence."""
+
+    description: str
+    iterations: int = 0
+    grasp_converged: bool = False
+    manipulation_converged: bool | None = None      # None: the family is not adapted
+    discrepancies_m: list[float] = field(default_factory=list)
+    grasp_agreement: list[float] = field(default_factory=list)   # of the K samples, inside the selected cells
+    selected_cells: dict[str, list[str]] = field(default_factory=dict)
+    note: str = ""
+
+    @property
+    def converged(self) -> bool:
+        return self.grasp_converged and self.manipulation_converged is not False
+
+    @property
+    def discrepancy_m(self) -> float | None:
+        """The last measured discrepancy between the adapted and the demonstrated trajectory."""
+        return self.discrepancies_m[-1] if self.discrepancies_m else None
+
+    def as_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "converged": self.converged, "discrepancy_m": self.discrepancy_m}
+
+    def summary(self) -> str:
+        found = "n/a" if self.discrepancy_m is None else f"{self.discrepancy_m * 100:.1f} cm"
+        return (f"{self.iterations} iteration(s), discrepancy {found}"
+                f"{', converged' if self.converged else ''}")
+
+
+def demonstrated_extents(grasp: GraspConstraint) -> np.ndarray:
+    """Mean extents of the demonstrations the region was fitted on (its main group)."""
+    members = grasp.groups[0] if grasp.groups and grasp.groups[0] else range(len(grasp.demos))
+    return np.mean([grasp.demos[i].extents for i in members], axis=0)
+
+
+def _group_grasps(grasp: GraspConstraint) -> tuple[list[np.ndarray], list]:
+    members = grasp.groups[0] if grasp.groups and grasp.groups[0] else range(len(grasp.demos))
+    return ([np.asarray(grasp.demos[i].T_object_tcp, float) for i in members],
+            [grasp.demos[i].extents for i in members])
+
+
+def sample_agreement(T_object_tcps: list[np.ndarray], extents, selected: dict[str, list[str]], grid) -> float:
+    """Fraction of sampled grasps whose contact lies in the selected cells of every view that has a
+    selection (two-view consistency of the adapted region); 1.0 without samples."""
+    if not T_object_tcps:
+        return 1.0
+    half = np.asarray(extents, float) / 2
+    inside = sum(all(cell_of(T[:3, 3] / half, view, grid) in cells for view, cells in selected.items() if cells)
+                 for T in T_object_tcps)
+    return inside / len(T_object_tcps)
+
+
+def adapt_grasp_once(grasp: GraspConstraint, region: GraspRegion, region_extents, slave: ObjectProperties,
+                     reasoner, grid, previous_samples: dict | None = None):
+    """One GraspAdaptation round: (answer, adapted GraspRegion)."""
+    transforms, extents = _group_grasps(grasp)
+    numbers = GraspAdaptation.numbers_for(region.as_dict(), region_extents, slave.extents, transforms, extents, grid)
+    if previous_samples:
+        numbers["sample_hits"] = previous_samples          # where the last round's K samples landed
+    scaled = [_normalised_on(T, e, slave.extents) for T, e in zip(transforms, extents)]
+    images = [render_grasps(np.mean(extents, axis=0), scaled, grasp.object),
+              render_grasp_grid(slave.extents, scaled, grid, label=slave.label)]
+    answer = reasoner.answer(GraspAdaptation(numbers=numbers, images=images, object=grasp.object))
+    return answer, GraspRegion.from_dict(answer.region.model_dump())
+
+
+def _normalised_on(T: np.ndarray, extents, target_extents) -> np.ndarray:
+    out = np.array(T, float)
+    out[:3, 3] = out[:3, 3] / np.asarray(extents, float) * np.asarray(target_extents, float)
+    return out
+
+
+def reference_demo(record: ManipulationConstraintRecord, slave: ObjectProperties,
+                   master: ObjectProperties) -> ManipulationDemo:
+    """The demonstration whose start (normalised by the master's extents) is nearest the new scene's."""
+    start = (invert(master.T_world_object) @ slave.T_world_object)[:3, 3] / (np.asarray(master.extents) / 2)
+
+    def distance(demo: ManipulationDemo) -> float:
+        first = np.asarray(demo.keypoints[0][:3], float) / (np.asarray(demo.master_extents, float) / 2)
+        return float(np.linalg.norm(first - start))
+
+    return min(record.demos, key=distance)
+
+
+def adapted_keypoints(code: str, slave: ObjectProperties, master: ObjectProperties) -> list[list[float]]:
+    """The step's trajectory code run for the observed objects: slave 7-vector poses in the master frame."""
+    return [matrix_to_pose(T).tolist() for T in slave_trajectory(code, slave, master)]
+
+
+def adapt_manipulation_once(record: ManipulationConstraintRecord, demo: ManipulationDemo, slave: ObjectProperties,
+                            master: ObjectProperties, reasoner):
+    """One ManipulationAdaptation round: (answer, record with the updated parameters and regenerated code)."""
+    adapted = adapted_keypoints(record.code, slave, master)
+    numbers = {"family": record.family, "parameters": record.parameters, "demonstrated": demo.keypoints,
+               "adapted": adapted, "master_extents": [float(x) for x in master.extents],
+               "slave_extents": [float(x) for x in slave.extents],
+               "demo_master_extents": list(demo.master_extents), "demo_slave_extents": list(demo.slave_extents)}
+    image = render_trajectory_comparison(master.extents, demo.keypoints, adapted, f"{record.slave} in {record.master}")
+    answer = reasoner.answer(ManipulationAdaptation(numbers=numbers, images=[image], master=record.master,
+                                                    slave=record.slave))
+    if answer.converged:
+        return answer, record
+    updated = dataclasses.replace(record, parameters=answer.parameters,
+                                  code=families.trajectory_code(record.family, answer.parameters),
+                                  # a representation without Φ_s stays without it
+                                  semantic=answer.semantic if record.semantic else "")
+    return answer, updated
+
+
+def adapt_step(step: SkillStep, slave: ObjectProperties, master: ObjectProperties, reasoner, *,
+               iterations: int = 4, grid: tuple[int, int] = DEFAULT_GRID, samples: int = 12,
+               rng: np.random.Generator | None = None) -> tuple[SkillStep, StepAdaptation]:
+    """Adapt ``step`` to the observed ``slave`` and ``master`` by at most ``iterations`` comparison rounds.
+
+    With 0 iterations the step is returned unchanged.
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    trace = StepAdaptation(step.description)
+    if iterations <= 0:
+        trace.note = "no adaptation (0 iterations)"
+        return step, trace
+    grasp, manipulation = step.grasp, step.manipulation
+    region, region_extents = grasp.region, demonstrated_extents(grasp)
+    adaptable = manipulation.family in ADAPTABLE_FAMILIES and bool(manipulation.demos)
+    trace.manipulation_converged = False if adaptable else None
+    if not adaptable:
+        trace.note = f"trajectory family {manipulation.family!r} runs as learned"
+    demo = reference_demo(manipulation, slave, master) if adaptable else None
+    sample_hits: dict | None = None
+    for _ in range(iterations):
+        trace.iterations += 1
+        if not trace.grasp_converged:
+            answer, region = adapt_grasp_once(grasp, region, region_extents, slave, reasoner, grid, sample_hits)
+            region_extents = slave.extents        # the adapted region is expressed on the new object
+            grasp = dataclasses.replace(grasp, region=region, semantic=answer.semantic)
+            trace.grasp_converged = answer.converged
+            trace.selected_cells = answer.selected_cells
+            samples_drawn = region.sample(slave.extents, rng, samples) if samples > 0 else []
+            sample_hits = grid_cell_hits(samples_drawn, slave.extents, grid) if samples_drawn else None
+            trace.grasp_agreement.append(round(sample_agreement(samples_drawn, slave.extents,
+                                                                answer.selected_cells, grid), 4))
+        if trace.manipulation_converged is False:
+            answer, manipulation = adapt_manipulation_once(manipulation, demo, slave, master, reasoner)
+            trace.discrepancies_m.append(float(answer.discrepancy_m))
+            trace.manipulation_converged = answer.converged
+        if trace.converged:
+            break
+    return dataclasses.replace(step, grasp=grasp, manipulation=manipulation), trace
+
+
