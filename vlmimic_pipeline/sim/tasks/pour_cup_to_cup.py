@@ -158,8 +158,8 @@ class PourCupToCup(Task):
         lip_cup = np.array([*(radius * towards), half_height])            # the rim point on the target's side
         lip_offset = R_tilted @ (R_grasp.T @ lip_cup)                  # lip relative to the TCP (cup centre)
         target_rim = target[2] + CUP_HEIGHT_M * st / 2
-        # At full tilt the lip sits a little short of the target's axis, 2.5-4 cm above its rim.
-        lip_goal = np.array([*(target[:2] - towards * rng.uniform(0.0, 0.01)), target_rim + rng.uniform(0.025, 0.04)])
+        # At full tilt the lip sits a little short of the target's axis, 1.8-3 cm above its rim (higher, beads bounce out).
+        lip_goal = np.array([*(target[:2] - towards * rng.uniform(0.0, 0.01)), target_rim + rng.uniform(0.018, 0.03)])
         pour_centre = lip_goal - lip_offset
         above = np.array([*pour_centre, *grasp[3:7]])
         # Lift until the cup's bottom clears the target's rim, then move over and up to the pouring spot.
@@ -181,7 +181,7 @@ class PourCupToCup(Task):
             Waypoint(above, width, pace * _duration(float(np.linalg.norm(above[:3] - lifted[:3])), 0.8),
                      attach="cup", name="carry"),
             Waypoint(poured, width, pace * _duration(tilt * np.linalg.norm(lip_offset), 1.5), attach="cup", name="tilt"),
-            Waypoint(poured, width, 0.8 * pace, attach="cup", name="pour"),
+            Waypoint(poured, width, 1.1 * pace, attach="cup", name="pour"),
             Waypoint(above, width, 1.5 * pace, attach="cup", name="untilt"),
             Waypoint(over_put_back, width, 1.2 * pace, attach="cup", name="carry_back"),
             Waypoint(put_back, width, 1.0 * pace, attach="cup", name="lower"),
