@@ -103,3 +103,45 @@ def test_the_validator_answers_any_text_with_none_or_a_sandbox_error(text, recor
         assert error.reason in ("refused", "syntax_error", "missing_function")
     record_case("fuzzing", "hypothesis, 60 examples: arbitrary text for skills.sandbox.check_source",
                 "answered by None or a SandboxError only (no other exception)")
+
+
+def _folder(root, k_text: str, color_sizes, depth_sizes, depth_scale: int, names) -> "Path":
+    import cv2
+    import numpy as np
+
+    for sub in ("rgb", "depth"):
+        (root / sub).mkdir(parents=True, exist_ok=True)
+    (root / "cam_K.txt").write_text(k_text)
+    for name, (ch, cw), (dh, dw) in zip(names, color_sizes, depth_sizes):
+        cv2.imwrite(str(root / "rgb" / f"{name}.png"), np.full((ch, cw, 3), 120, np.uint8))
+        cv2.imwrite(str(root / "depth" / f"{name}.png"), np.full((dh, dw), depth_scale, np.uint16))
+    return root
+
+
+SIZES = st.sampled_from([(8, 8), (8, 12), (12, 8)])
+K_TEXTS = st.one_of(st.just("100 0 6 0 100 4 0 0 1"), st.text(max_size=40),
+                    st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=10).map(
+                        lambda v: " ".join(map(str, v))))
+
+
+@settings(max_examples=40, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(k_text=K_TEXTS, color=st.lists(SIZES, min_size=1, max_size=3), depth=st.lists(SIZES, min_size=0, max_size=3),
+       depth_scale=st.sampled_from([0, 1, 800, 65535]),
+       names=st.lists(st.sampled_from(["0", "1", "2", "000010", "x"]), min_size=1, max_size=3, unique=True))
+def test_the_folder_converter_accepts_or_refuses_with_one_clear_error(tmp_path_factory, k_text, color, depth,
+                                                                       depth_scale, names, record_case):
+    from vlmimic_pipeline.io.folder_video import convert_folder
+
+    root = _folder(tmp_path_factory.mktemp("folder"), k_text, color, depth, depth_scale, names)
+    out = root.with_name(root.name + "_out.mcap")
+    try:
+        convert_folder(root, out)
+    except VideoFormatError as error:        # FolderFormatError subclasses it: the one acceptable failure
+        assert str(root) in str(error) and error.reason
+        assert not out.exists()
+    else:
+        assert DemoVideo(out).info.frames >= 1
+    record_case("fuzzing", "hypothesis, 40 examples: BundleSDF-style folders with random cam_K.txt text, "
+                "mismatched colour/depth sizes and counts, zero or absurd depth, odd frame names",
+                "each either converted to a readable demo or refused with one VideoFormatError naming the folder")
