@@ -178,3 +178,18 @@ def test_hand_positions_prefer_the_recorded_pose_then_the_cloud_centroid():
     np.testing.assert_allclose(positions[3], [9.0, 9.0, 9.0])
     assert positions[5] is None
     np.testing.assert_allclose(positions[0], [0.1, 0.005, 0.05])
+
+
+def test_interactions_of_a_video_without_manipulation_are_well_formed_tables():
+    import pandas as pd
+
+    from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
+    from vlmimic_pipeline.grounding.observation import VideoObservation
+    from vlmimic_pipeline.io.schemas import SCHEMAS
+
+    observation = VideoObservation(frames=[], hand_poses=[], apertures=[], stamps_ns=np.zeros(0, np.int64),
+                                   labels={}, privileged=True)
+    subtasks = pd.DataFrame(columns=["segment", "subtask", "phase", "start_frame", "end_frame", "master", "slave"])
+    result = extract_interactions(observation, subtasks, InteractionConfig())
+    assert list(result.pose_tracks.columns) == SCHEMAS["interactions"]["pose_tracks"].names
+    assert list(result.hand_track.columns) == SCHEMAS["interactions"]["hand_track"].names

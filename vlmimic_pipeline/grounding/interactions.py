@@ -108,5 +108,8 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
                   "aperture_m": float(a) if a is not None else float("nan")}
                  for f, p, a in zip(observation.frames, observation.hand_poses, observation.apertures)
                  if p is not None]
-    return InteractionsResult(interactions, pd.DataFrame(track_rows), pd.DataFrame(hand_rows), meshes,
+    # explicit columns: a video with no manipulation (or no tracked hand) still has well-formed tables
+    return InteractionsResult(interactions,
+                              pd.DataFrame(track_rows, columns=["subtask", "object", "frame", "xyz", "quat_xyzw"]),
+                              pd.DataFrame(hand_rows, columns=["frame", "xyz", "quat_xyzw", "aperture_m"]), meshes,
                               observation.perception, observation.hand_kind)
