@@ -7,6 +7,11 @@ export DAGSTER_HOME := $(CURDIR)/dagster_home
 export EGL_PLATFORM := surfaceless
 export MLFLOW_DISABLE_TELEMETRY := true
 export DO_NOT_TRACK := 1
+# one BLAS/OpenMP thread per process (work is parallel over processes; see bench/grounding.py)
+OPENBLAS_NUM_THREADS ?= 1
+OMP_NUM_THREADS ?= 1
+MKL_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS OMP_NUM_THREADS MKL_NUM_THREADS
 
 .PHONY: demo test install clean-artifacts
 

@@ -428,6 +428,10 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     args = parser().parse_args(argv)
+    # One BLAS/OpenMP thread per process: the pipeline parallelises over processes, and library threads
+    # on a busy machine made grounding 2-3x slower (bench/grounding.py). Child processes inherit it.
+    for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(variable, "1")
     _quiet_imports()
     try:
         args.run(args)
