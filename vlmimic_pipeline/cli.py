@@ -270,7 +270,7 @@ def cmd_evaluate(args) -> None:
     tasks = _task_list(args.tasks)
     (bank, bank_bundle) = _load_bank()
     reasoner = ReasonerResource.from_environment("geometric" if variant.baseline else variant.reasoner).get()
-    config = EpisodeConfig(execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
+    config = EpisodeConfig(execution=ExecutionConfig(grasp_samples=variant.grasp_samples)).with_variant(variant)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from vlmimic_pipeline.definitions import default_resources
@@ -292,7 +292,8 @@ def cmd_evaluate(args) -> None:
             else:
                 skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
             episodes = run_trials(task_id, args.env, skill, config, trials=args.trials, seed=args.seed,
-                                  variant=variant.name, object_pool=args.object_pool, progress=progress)
+                                  variant=variant.name, object_pool=args.object_pool, progress=progress,
+                                  reasoner=reasoner)
         log_evaluation(tracking, experiment="vlmimic-evaluate", run_name=f"{task_id}@{args.env}/{variant.name}",
                        episodes=episodes, params={"task": task_id, "env": args.env, "variant": variant.name,
                                                   "trials": args.trials, "seed": args.seed},

@@ -102,3 +102,24 @@ def apply_correction(step: SkillStep, config: ExecutionConfig,
     factor = float(p.get("samples_factor", 2.0)) if change == "resample_grasp" else 2.0
     samples = int(min(MAX_GRASP_SAMPLES, max(config.grasp_samples + 1, math.ceil(config.grasp_samples * factor))))
     return step, config.model_copy(update={"grasp_samples": samples}), f"{samples} grasp samples"
+
+
+def step_outcome(step: SkillStep, before: dict[str, ObjectProperties], after: dict[str, ObjectProperties],
+                 tolerance_m: float) -> tuple[float | None, str]:
+    """(distance, failure reason or "") of a step the executor reported done, judged by perception:
+    is the slave, seen again, where the step's trajectory (run for the objects seen before) ends?"""
+    from vlmimic_pipeline.adaptation.iterative import adapted_keypoints
+    from vlmimic_pipeline.geometry import invert
+
+    missing = [name for name in (step.slave, step.master) if name not in after]
+    if missing:
+        return None, f"after the step, {missing} not visible"
+    planned = np.asarray(adapted_keypoints(step.manipulation.code, before[step.slave], before[step.master]))[:, :3]
+    start = (invert(before[step.master].T_world_object) @ before[step.slave].T_world_object)[:3, 3]
+    end = (invert(after[step.master].T_world_object) @ after[step.slave].T_world_object)[:3, 3]
+    # the displacement, not the end point: a part's box as seen changes with how much of it shows
+    distance = float(np.linalg.norm((end - start) - (planned[-1] - planned[0])))
+    if distance <= tolerance_m:
+        return distance, ""
+    return distance, (f"executed, but perception sees the {step.slave} {distance * 100:.1f} cm from where the "
+                      f"trajectory ends, so the step's success condition is not met")

@@ -31,8 +31,13 @@ from vlmimic_pipeline.reasoning.render import (
     render_trajectory_comparison,
 )
 from vlmimic_pipeline.skills import families
-from vlmimic_pipeline.skills.constraints import GraspConstraint, ManipulationConstraintRecord, ManipulationDemo
+from vlmimic_pipeline.skills.constraints import (
+    GraspConstraint,
+    ManipulationConstraintRecord,
+    ManipulationDemo,
+)
 from vlmimic_pipeline.skills.grasp import GraspRegion
+from vlmimic_pipeline.skills.sandbox import SandboxError
 
 DEFAULT_GRID = (3, 3)
 # families the comparison can move (the geometric reasoner's measures); others run as learned
@@ -183,9 +188,14 @@ def adapt_step(step: SkillStep, slave: ObjectProperties, master: ObjectPropertie
             trace.grasp_agreement.append(round(sample_agreement(samples_drawn, slave.extents,
                                                                 answer.selected_cells, grid), 4))
         if trace.manipulation_converged is False:
-            answer, manipulation = adapt_manipulation_once(manipulation, demo, slave, master, reasoner)
-            trace.discrepancies_m.append(float(answer.discrepancy_m))
-            trace.manipulation_converged = answer.converged
+            try:
+                answer, manipulation = adapt_manipulation_once(manipulation, demo, slave, master, reasoner)
+            except SandboxError as error:
+                # code that cannot run cannot be compared; execution reports it and failure reasoning acts
+                trace.manipulation_converged, trace.note = None, f"trajectory code not compared: {error.reason}"
+            else:
+                trace.discrepancies_m.append(float(answer.discrepancy_m))
+                trace.manipulation_converged = answer.converged
         if trace.converged:
             break
     return dataclasses.replace(step, grasp=grasp, manipulation=manipulation), trace

@@ -20,7 +20,7 @@ from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
 from vlmimic_pipeline.io.records import bank_from_bundle
 
-SIM_EVALUATION_VERSION = "sim-evaluation-2"
+SIM_EVALUATION_VERSION = "sim-evaluation-3"
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", dg.BetaWarning)     # the mapping is what this graph needs; noted once here
@@ -39,7 +39,7 @@ def sim_evaluation(context: dg.AssetExecutionContext, adapted_skills, knowledge_
     variant = get_variant(keys["variant"])
     mode = "privileged" if perception.segmenter == "instances" else "pixels"
     config = EpisodeConfig(segmenter=perception.segmenter,
-                           execution=ExecutionConfig(grasp_samples=variant.grasp_samples))
+                           execution=ExecutionConfig(grasp_samples=variant.grasp_samples)).with_variant(variant)
     skill = AdaptedSkill.from_dict(adapted_skills.doc)
     if variant.baseline is not None:
         episodes = run_baseline_trials(variant.baseline, task_id, env, trials=evaluation.trials, seed=evaluation.seed,
@@ -53,7 +53,8 @@ def sim_evaluation(context: dg.AssetExecutionContext, adapted_skills, knowledge_
             context.log.info(f"{variant.name}: bank relearned from {bank_videos} videos")
         episodes = run_trials(task_id, env, skill, config, trials=evaluation.trials,
                               seed=evaluation.seed, variant=variant.name, perception=mode,
-                              object_pool=evaluation.object_pool, progress=context.log.info)
+                              object_pool=evaluation.object_pool, progress=context.log.info,
+                              reasoner=reasoner.get())
     run_id = log_evaluation(
         tracker.config(), experiment=tracker.experiment, run_name=f"{keys['scenario']}/{variant.name}",
         episodes=episodes, params={"task": task_id, "env": env, "variant": variant.name, "trials": evaluation.trials,

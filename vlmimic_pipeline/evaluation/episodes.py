@@ -31,6 +31,14 @@ class EpisodeConfig(BaseModel):
     adapt_iterations: int = Field(4, ge=0)     # N_I: comparison rounds per step before executing it
     failure_rounds: int = Field(2, ge=0)       # retries of a failed step after failure reasoning
     grasp_grid: tuple[int, int] = (3, 3)       # m x n cells of the grasp adaptation's two views
+    # a step the executor reports done is checked by perception when set: the slave must be seen within
+    # this distance of the trajectory's end, else it counts as a failed attempt (missed target, slip)
+    outcome_tolerance_m: float | None = None
+
+    def with_variant(self, variant) -> "EpisodeConfig":
+        """This config with the adapter counts a variant sets (`adapt_iterations`, `failure_rounds`)."""
+        return self.model_copy(update={key: getattr(variant, key) for key in ("adapt_iterations", "failure_rounds")
+                                       if getattr(variant, key, None) is not None})
 
 
 def evaluation_seeds(task_id: str, env: str, trials: int, seed: int = 0) -> list[int]:
@@ -105,6 +113,7 @@ class EpisodeResult:
     attempts: int                                               # executions of steps, retries included
     adaptation: list[dict] = field(default_factory=list)        # per step: StepAdaptation.as_dict()
     diagnoses: list[str] = field(default_factory=list)          # failure reasoning, in order
+    outcomes_m: list = field(default_factory=list)              # perceived slave-to-planned-end distance per check
 
     def adaptation_summary(self) -> str:
         def found(a: dict) -> str:
@@ -161,10 +170,11 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     """One randomised episode: per step, observe, adapt by iterative comparison, execute; after a
     failed attempt, reason about it from a fresh observation and retry with the correction.
 
-    ``reasoner`` answers the adaptation and failure queries (default: the geometric one). Simulator
-    state is read only for the final success check.
+    ``reasoner`` answers the adaptation and failure queries (default: the geometric one). The skill sees
+    the objects only through observe_scene + perception; simulator object state is read for the final
+    success check alone (the planner's collision model aside, as before).
     """
-    from vlmimic_pipeline.adaptation.failure import apply_correction, failure_query
+    from vlmimic_pipeline.adaptation.failure import apply_correction, failure_query, step_outcome
     from vlmimic_pipeline.adaptation.iterative import adapt_step
     from vlmimic_pipeline.execution.planner import JointSpacePlanner
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
@@ -173,6 +183,9 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     reasoner = reasoner if reasoner is not None else make_reasoner("geometric")
     task = get_task(task_id)
     rng = np.random.default_rng([seed, 1])     # the executor's own stream; the scene uses `seed`
+    # the adapter's samples have a stream of their own, so changing adapt_iterations leaves the
+    # executor's grasp samples as they were (a fair ablation)
+    adapter_rng = np.random.default_rng([seed, 2])
     world, scene, panda, camera = build_episode_world(task_id, env, seed, object_pool)
     with world:
         obstacles = sorted({world.table, *scene.objects.values()})
@@ -186,7 +199,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             return scene_properties(observe_scene(world, camera), labels, config.segmenter)
 
         planning, reason, attempts = 0.0, "", 0
-        adaptation, diagnoses = [], []
+        adaptation, diagnoses, outcomes = [], [], []
         for step in skill.steps:
             seen = look()
             missing = [name for name in (step.slave, step.master) if name not in seen]
@@ -198,7 +211,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             started = time.perf_counter()
             current, trace = adapt_step(step, seen[step.slave], seen[step.master], reasoner,
                                         iterations=config.adapt_iterations, grid=config.grasp_grid,
-                                        samples=config.execution.grasp_samples, rng=rng)
+                                        samples=config.execution.grasp_samples, rng=adapter_rng)
             planning += time.perf_counter() - started
             adaptation.append(trace.as_dict())
             execution, history = config.execution, []
@@ -209,17 +222,24 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 report = executor.run_pair(step.description, current.grasp.region, current.manipulation.code,
                                            seen[step.slave], seen[step.master], ignore)
                 planning += report.planning_time_s
-                if report.ok:
+                failure = report.reason
+                if report.ok and config.outcome_tolerance_m is None:
                     reason = ""
                     break
                 after = look()
+                if report.ok:
+                    distance, failure = step_outcome(current, seen, after, config.outcome_tolerance_m)
+                    outcomes.append(distance)
+                    if not failure:
+                        reason = ""
+                        break
                 answer = reasoner.answer(failure_query(
-                    current, report.reason, before=seen, after=after, end_effector=controller.trace,
+                    current, failure, before=seen, after=after, end_effector=controller.trace,
                     gripper_width_m=panda.gripper_width(), history=history, best_fraction=report.best_fraction,
                     candidates=report.candidates))
                 diagnoses.append(answer.diagnosis)
                 history.append(answer.change)
-                reason = f"{step.description}: {report.reason} (diagnosis: {answer.diagnosis})"
+                reason = f"{step.description}: {failure} (diagnosis: {answer.diagnosis})"
                 if round_index == config.failure_rounds:
                     break
                 corrected = apply_correction(current, execution, answer)
@@ -240,7 +260,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             reason = ""
         elif not reason:
             reason = "executed, but the task's success condition is not met"
-        return EpisodeResult(success, reason, planning, controller.steps_taken, attempts, adaptation, diagnoses)
+        return EpisodeResult(success, reason, planning, controller.steps_taken, attempts, adaptation, diagnoses,
+                             outcomes)
 
 
 def run_trials(task_id: str, env: str, skill: AdaptedSkill, config: EpisodeConfig, *, trials: int, seed: int = 0,

@@ -176,8 +176,18 @@ def ablation_tables(episodes: pd.DataFrame, families: dict[str, str] | None) -> 
     return tables
 
 
-def videos_plot(episodes: pd.DataFrame, counts: dict[str, int]) -> bytes:
-    """Success rate against the number of demonstration videos per task, one line per environment."""
+SWEEPS = {  # build_report keyword -> (plot file, x-axis label, caption)
+    "videos_per_variant": (VIDEOS_PLOT, "demonstration videos per task",
+                           "Success rate against the number of demonstration videos per task (Table 4 (c))"),
+    "iterations_per_variant": ("success_vs_iterations.png", "adapter iterations",
+                               "Success rate against the adapter's comparison iterations (Table 4 (e))"),
+    "rounds_per_variant": ("success_vs_failure_rounds.png", "failure-reasoning rounds",
+                           "Success rate against the failure-reasoning rounds (Table 4 (f))"),
+}
+
+
+def sweep_plot(episodes: pd.DataFrame, counts: dict[str, int], xlabel: str = "demonstration videos per task") -> bytes:
+    """Success rate against a swept count (videos, iterations, rounds), one line per environment."""
     figure = Figure(figsize=(5.5, 3.4), layout="constrained")
     axis = figure.subplots()
     for env in _ordered_envs(episodes):
@@ -192,7 +202,7 @@ def videos_plot(episodes: pd.DataFrame, counts: dict[str, int]) -> bytes:
             x, rate, low, high = map(np.array, zip(*points))
             axis.errorbar(x, rate, yerr=[np.maximum(rate - low, 0), np.maximum(high - rate, 0)], marker="o",
                           capsize=3, label=env)
-    axis.set_xlabel("demonstration videos per task")
+    axis.set_xlabel(xlabel)
     axis.set_ylabel("success rate (95 % Wilson CI)")
     axis.set_ylim(0, 1.05)
     axis.grid(alpha=0.3)
@@ -513,12 +523,15 @@ def build_report(
     horizons: dict[str, str] | None = None,
     families: dict[str, str] | None = None,
     videos_per_variant: dict[str, int] | None = None,
+    iterations_per_variant: dict[str, int] | None = None,
+    rounds_per_variant: dict[str, int] | None = None,
 ) -> dict[str, Any]:
     """Write index.html, report.md and the PNG plots into ``out_dir``.
 
     ``horizons`` (task -> "single"/"long"), ``families`` (variant -> ablation family) and
-    ``videos_per_variant`` (variant -> videos per task, for the success-vs-videos plot) add the
-    overall, published-figures and ablation tables.
+    ``videos_per_variant`` / ``iterations_per_variant`` / ``rounds_per_variant`` (variant -> the
+    swept count, for the success-vs-count plots) add the overall, published-figures and ablation
+    tables and the sweep plots.
 
     Returns ``{"html": Path, "markdown": Path, "plots": [Path, ...]}``.
     """
@@ -542,12 +555,14 @@ def build_report(
         atomic_write_bytes(out_dir / planning_figure.file_name, planning_time_plot(episodes))
         planning_table, *other_effort = effort_tables(episodes)
         ablations: list[Table | Plot] = list(ablation_tables(episodes, families))
-        counts = {v: n for v, n in (videos_per_variant or {}).items() if v in set(episodes["variant"])}
-        if len(counts) >= 2:
-            videos_figure = Plot(VIDEOS_PLOT, "Success rate against the number of demonstration videos per task "
-                                              "(Table 4 (c)); error bars are 95 % Wilson intervals.")
-            atomic_write_bytes(out_dir / videos_figure.file_name, videos_plot(episodes, counts))
-            ablations.append(videos_figure)
+        sweeps = {"videos_per_variant": videos_per_variant, "iterations_per_variant": iterations_per_variant,
+                  "rounds_per_variant": rounds_per_variant}
+        for keyword, (file_name, xlabel, caption) in SWEEPS.items():
+            counts = {v: n for v, n in (sweeps[keyword] or {}).items() if v in set(episodes["variant"])}
+            if len(counts) >= 2:
+                figure = Plot(file_name, f"{caption}; error bars are 95 % Wilson intervals.")
+                atomic_write_bytes(out_dir / figure.file_name, sweep_plot(episodes, counts, xlabel))
+                ablations.append(figure)
         sections = [summary_table(episodes, horizons), published_table(episodes, horizons),
                     *success_tables(episodes), success_figure, *ablations, planning_table, planning_figure,
                     *other_effort, failure_table(episodes)]

@@ -13,19 +13,22 @@ from pydantic import BaseModel
 
 from vlmimic_pipeline.skills.constraints import LearningConfig
 
-FAMILIES = ("method", "constraints", "grasp grouping", "videos", "baseline")
+FAMILIES = ("method", "constraints", "grasp grouping", "videos", "baseline", "adapter iterations", "failure rounds")
 
 
 class Variant(BaseModel):
     name: str
     description: str
-    family: Literal["method", "constraints", "grasp grouping", "videos", "baseline"] = "method"
+    family: Literal["method", "constraints", "grasp grouping", "videos", "baseline", "adapter iterations",
+                    "failure rounds"] = "method"
     reasoner: str = "geometric"
     grasp_samples: int = 12
     grasp_grouping: Literal["reasoner", "dbscan", "value"] | None = None
     representation: Literal["hierarchical", "geometric_only", "semantic_only"] | None = None
     videos_per_task: int | None = None
     baseline: str | None = None        # a registered baseline (evaluation/baselines.py) instead of the method
+    adapt_iterations: int | None = None     # Table 4: comparison rounds per step (None: the episode default)
+    failure_rounds: int | None = None       # Table 4: failure-reasoning retries (None: the episode default)
 
     @property
     def relearns(self) -> bool:
@@ -78,4 +81,16 @@ def report_labels() -> dict:
 
     return {"horizons": {task_id: cls.horizon for task_id, cls in TASKS.items()},
             "families": {v.name: v.family for v in VARIANTS.values()},
-            "videos_per_variant": {v.name: v.videos_per_task for v in VARIANTS.values() if v.videos_per_task}}
+            "videos_per_variant": {v.name: v.videos_per_task for v in VARIANTS.values() if v.videos_per_task},
+            "iterations_per_variant": {v.name: v.adapt_iterations for v in VARIANTS.values()
+                                       if v.adapt_iterations is not None},
+            "rounds_per_variant": {v.name: v.failure_rounds for v in VARIANTS.values() if v.failure_rounds is not None}}
+
+
+# Table 4 (e), (f): the adapter's iterative comparison rounds and failure-reasoning rounds; nothing is
+# relearned, the episode runs with the changed count.
+for _count in range(6):
+    register_variant(Variant(name=f"adapt_iterations_{_count}", family="adapter iterations", adapt_iterations=_count,
+                             description=f"Table 4: {_count} iterative-comparison round(s) per step"))
+    register_variant(Variant(name=f"failure_rounds_{_count}", family="failure rounds", failure_rounds=_count,
+                             description=f"Table 4: up to {_count} failure-reasoning retry round(s) per step"))

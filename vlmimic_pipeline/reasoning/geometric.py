@@ -174,8 +174,9 @@ class GeometricReasoner:
     # --- GraspAdaptation: two-view grid cells bound the region; depth and width follow the new size -
     def _graspadaptation(self, query: q.GraspAdaptation) -> dict:
         """Cells holding the demonstrated contacts, kept where both views agree (they share the x
-        column), bound the normalised position box; along the approach the fingers keep their
-        demonstrated depth in metres, and the opening scales with the object across the fingers.
+        column), bound the normalised position box across the approach; along the approach the
+        fingers keep their demonstrated depth in metres (not clipped to the cells, which were hit at
+        the demonstrated object's proportions), and the opening scales with the object across the fingers.
         Converged when the box and widths no longer change."""
         n = query.numbers
         grid = (int(n["grid"][0]), int(n["grid"][1]))
@@ -191,6 +192,10 @@ class GeometricReasoner:
         disjoint = new_low > new_high          # the region lies outside the chosen cells on that axis
         new_low[disjoint] = np.clip(cells_low, -1, 1)[disjoint]
         new_high[disjoint] = np.clip(cells_high, -1, 1)[disjoint]
+        # the cells were hit at the demonstration's normalised depth; on an object of another size the
+        # metric depth just kept is what counts along the approach, so the cells bound only the face
+        depth_axis = int(np.argmax(np.abs(approach)))
+        new_low[depth_axis], new_high[depth_axis] = low[depth_axis], high[depth_axis]
         closing = np.abs(np.asarray(region["closing_axis"], float))
         width_scale = float(closing @ new_extents) / max(float(closing @ old_extents), 1e-9)
         widths = np.array([region["width_low"], region["width_high"]]) * width_scale
