@@ -204,8 +204,15 @@ def test_materialise_raw_video_from_the_launch_dialog(browser, ui_server, tmp_pa
     page.get_by_role("button").filter(has_text="Materialize").click()
     dialog_title = page.get_by_text("Launch runs to materialize raw_video", exact=True)
     dialog_title.wait_for()
-    page.get_by_text("Select a partition or create one").click()
-    page.get_by_role("menuitem").filter(has_text=partition).click()
+    # the newsletter pop-up's handler may close the partition list under the click: open it again
+    for attempt in range(4):
+        page.get_by_text("Select a partition or create one").click()
+        try:
+            page.get_by_role("menuitem").filter(has_text=partition).click(timeout=8000)
+            break
+        except playwright_api.TimeoutError:
+            if attempt == 3:
+                raise
     dialog_title.click()                                   # closes the partition list, keeps the dialog
     page.get_by_role("button", name="Launch 1 run").click()
 
