@@ -18,8 +18,9 @@ import pytest
 from vlmimic_pipeline.geometry import make_matrix, pose_to_matrix, transform_points
 from vlmimic_pipeline.perception.hand import HAND_TRACKERS
 from vlmimic_pipeline.perception.hand_retarget import INDEX_TIP, THUMB_TIP
+from tests.shared_data import HAND_VIDEO
 
-REAL_VIDEO = Path(__file__).resolve().parents[3] / "shared" / "videos" / "human_hand_video.mp4"
+REAL_VIDEO = HAND_VIDEO
 WIDTH, HEIGHT = 320, 180
 FOCAL = 0.5 * WIDTH / math.tan(math.radians(65.0) / 2)
 K = np.array([[FOCAL, 0.0, WIDTH / 2], [0.0, FOCAL, HEIGHT / 2], [0.0, 0.0, 1.0]])

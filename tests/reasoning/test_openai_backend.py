@@ -304,4 +304,8 @@ def test_the_fake_server_leaves_no_threads_behind():
     before = set(threading.enumerate())
     with FakeOpenAIServer(stall(30), reset(), default=json_answer(ANSWER)) as server:
         backend(server).answer(task_query())
+    # a request thread finishes its last write just after the server stops: give it a moment, not forever
+    deadline = time.monotonic() + 5.0
+    while set(threading.enumerate()) != before and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert set(threading.enumerate()) == before

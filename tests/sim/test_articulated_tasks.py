@@ -12,8 +12,8 @@ from vlmimic_pipeline.sim.objects import load_object_pool
 from vlmimic_pipeline.sim.tasks import TASKS, build_scene, get_task, object_pose
 from vlmimic_pipeline.sim.tasks._articulated import in_camera_view
 from vlmimic_pipeline.sim.world import World
+from tests.shared_data import YCB
 
-YCB = Path(__file__).resolve().parents[3] / "shared" / "objects" / "ycb"
 TASK_IDS = ["open_box", "open_door", "open_microwave", "lift_toilet_seat", "press_button", "open_drawer"]
 # The moving part (label of scene.joints) and the fixed body of each task.
 ROLES = {"open_box": ("lid", "box"), "open_door": ("door", "frame"), "open_microwave": ("door", "microwave"),

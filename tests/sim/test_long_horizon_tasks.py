@@ -7,9 +7,9 @@ from vlmimic_pipeline.sim.demos import simulate_demo
 from vlmimic_pipeline.sim.recorder import ground_truth_segments
 from vlmimic_pipeline.sim.tasks import TASKS, build_scene, get_task
 from vlmimic_pipeline.sim.world import World
+from tests.shared_data import YCB
 
 LONG = sorted(t for t, cls in TASKS.items() if cls.horizon == "long")
-YCB = "/work/shared/objects/ycb"
 
 
 def test_there_are_long_horizon_tasks_of_five_or_more_subtasks():

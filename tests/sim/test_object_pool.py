@@ -7,8 +7,8 @@ import pytest
 
 from vlmimic_pipeline.sim.objects import load_object_pool, pick_pool_objects, pool_object_pose
 from vlmimic_pipeline.sim.world import World
+from tests.shared_data import YCB
 
-YCB = Path(__file__).resolve().parents[3] / "shared" / "objects" / "ycb"
 
 
 @pytest.fixture(scope="module")

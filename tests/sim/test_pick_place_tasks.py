@@ -9,8 +9,8 @@ from vlmimic_pipeline.sim.demonstrator import FloatingGripper, run_demonstration
 from vlmimic_pipeline.sim.tasks import TASKS, build_scene, get_task, replay_scene
 from vlmimic_pipeline.sim.tasks import _tabletop as tt
 from vlmimic_pipeline.sim.world import World
+from tests.shared_data import YCB
 
-YCB = Path(__file__).resolve().parents[3] / "shared" / "objects" / "ycb"
 FAST = ["reach_target", "pick_up_cup", "put_block_on_plate", "stack_blocks", "take_lid_off_saucepan",
         "knife_on_board", "put_toy_in_drawer"]
 ALL = FAST + ["pour_cup_to_cup"]
