@@ -246,3 +246,19 @@ def test_high_level_plan_keeps_the_hand_role_for_the_robot_gripper(reasoner):
                                              scene_objects=["plate", "block"]))
     assert answer.object_mapping["gripper"] == "gripper"
     assert [(s.master, s.slave) for s in answer.steps] == [("block", "gripper"), ("plate", "block")]
+
+
+def test_high_level_plan_prefers_a_task_whose_objects_are_in_view(reasoner):
+    door = {"description": "pull the door open", "phase": "manipulation", "master": "frame", "slave": "door",
+            "knowledge_key": "pull the door open"}
+    lid = {"description": "lift the lid open", "phase": "manipulation", "master": "box", "slave": "lid",
+           "knowledge_key": "lift the lid open"}
+    candidates = [{"similarity": 0.8, "objects": ["door", "frame", "gripper"], "steps": [door]},
+                  {"similarity": 0.6, "objects": ["box", "lid", "gripper"], "steps": [lid]}]
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": candidates}, instruction="open the box",
+                                             scene_objects=["box", "lid"]))
+    assert [s.knowledge_key for s in answer.steps] == ["lift the lid open"]
+    # with neither task's objects in view, text similarity decides
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": candidates}, instruction="open it",
+                                             scene_objects=["cup"]))
+    assert [s.knowledge_key for s in answer.steps] == ["pull the door open"]

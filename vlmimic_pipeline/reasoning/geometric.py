@@ -73,6 +73,9 @@ def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
     return out
 
 
+PLAN_OBJECT_WEIGHT = 0.5      # how much a candidate task's objects being in view counts against text similarity
+
+
 @register_reasoner("geometric")
 class GeometricReasoner:
     is_vlm = False
@@ -154,11 +157,20 @@ class GeometricReasoner:
                 "family": family, "parameters": parameters,
                 "code": families.trajectory_code(family, parameters)}
 
-    # --- HighLevelPlan: the most similar demonstrated task, roles mapped by name ------------------
+    # --- HighLevelPlan: the most similar demonstrated task whose objects are in the scene -----------
     def _highlevelplan(self, query: q.HighLevelPlan) -> dict:
+        """The candidate scoring highest on text similarity plus, weighted by PLAN_OBJECT_WEIGHT, the
+        fraction of its objects the scene shows (by name or a shared word): an instruction alone does not
+        tell "open the box" from "open the door", the objects in view do. Roles are then mapped by name."""
         candidates = query.numbers["candidates"]
-        best = max(candidates, key=lambda c: c["similarity"])
         scene = list(query.scene_objects)
+
+        def seen_fraction(candidate) -> float:
+            roles = [r for r in candidate.get("objects", []) if r not in HAND_LABELS]
+            found = [r for r in roles if r in scene or any(set(r.split("_")) & set(s.split("_")) for s in scene)]
+            return len(found) / len(roles) if roles else 0.0
+
+        best = max(candidates, key=lambda c: c["similarity"] + PLAN_OBJECT_WEIGHT * seen_fraction(c))
         mapping = {}
         for role in best["objects"]:
             if role in scene or role in HAND_LABELS:     # the demonstrator's hand becomes the robot's gripper
