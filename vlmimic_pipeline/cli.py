@@ -175,29 +175,18 @@ def ingest(video_dir: Path) -> list[str]:
 
 
 def _scenario_list(spec: str, video_dir: Path) -> list[str] | None:
-    """Scenario keys to evaluate: "all", "demonstrated" (every environment of the tasks the videos'
-    ground truth names: choosing what to evaluate is evaluation's business), or "task@env,...".
-    """
-    from vlmimic_pipeline.defs.partitions import scenario_key
-    from vlmimic_pipeline.io.convert import find_recordings
-    from vlmimic_pipeline.io.mcap_video import VideoFormatError, read_ground_truth
-    from vlmimic_pipeline.sim.tasks import TASKS
+    """Scenario keys to evaluate: "all", "demonstrated" (every environment of the videos' tasks, see
+    `evaluation.scenarios.demonstrated_scenarios`), or "task@env,..."."""
+    from vlmimic_pipeline.evaluation.scenarios import demonstrated_scenarios
 
     if spec == "all":
         return None
     if spec != "demonstrated":
         return [s.strip() for s in spec.split(",") if s.strip()]
-    tasks = set()
-    for path in find_recordings([video_dir]):
-        try:
-            truth = read_ground_truth(path) if path.is_file() else None
-        except VideoFormatError:
-            truth = None        # quarantined by ingestion, with its reason
-        if truth and truth.get("task") in TASKS:
-            tasks.add(truth["task"])
-    if not tasks:
-        raise CommandError(f"{video_dir}: no video names its task in ground truth; pass --scenarios task@env,...")
-    return [scenario_key(t, env) for t in sorted(tasks) for env in TASKS[t].environments]
+    keys = demonstrated_scenarios(video_dir)
+    if not keys:
+        raise CommandError(f"{video_dir}: no video says which task it demonstrates; pass --scenarios task@env,...")
+    return keys
 
 
 def cmd_run(args) -> None:

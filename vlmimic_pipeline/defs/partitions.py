@@ -2,18 +2,10 @@
 
 import dagster as dg
 
+from vlmimic_pipeline.evaluation.scenarios import parse_scenario, scenario_key  # noqa: F401  (re-exported)
 from vlmimic_pipeline.sim.tasks import get_task, task_ids
 
 videos = dg.DynamicPartitionsDefinition(name="videos")
-
-
-def scenario_key(task_id: str, env: str) -> str:
-    return f"{task_id}@{env}"
-
-
-def parse_scenario(key: str) -> tuple[str, str]:
-    task_id, _, env = key.partition("@")
-    return task_id, env
 
 
 # every environment each task builds (DESIGN §7)
