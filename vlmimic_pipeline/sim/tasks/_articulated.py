@@ -12,9 +12,9 @@ from scipy.spatial.transform import Rotation
 from vlmimic_pipeline.geometry import make_matrix
 from vlmimic_pipeline.sim.camera import Camera
 from vlmimic_pipeline.sim.objects import (
-    BLOCK_SIZE_M, OBJECTS, PLATE_RADIUS_M, load_object_pool, pick_pool_objects, pool_object_pose,
+    BLOCK_SIZE_M, OBJECTS, PLATE_RADIUS_M, asset_path, load_object_pool, pick_pool_objects, pool_object_pose,
 )
-from vlmimic_pipeline.sim.tasks.base import Waypoint, frame_from_axes, offset_pose
+from vlmimic_pipeline.sim.tasks.base import Scene, Task, Waypoint, frame_from_axes, offset_pose
 from vlmimic_pipeline.sim.world import World
 
 # Unseen instance colours: far from the table (0.72, 0.58, 0.42) and from the seen assets' colours.
@@ -219,3 +219,55 @@ def front_grasp(rng: np.random.Generator, *, handle_pose, into, closing, along, 
     point = np.asarray(handle_pose[:3], dtype=float) + np.asarray(along, dtype=float) * rng.uniform(-along_range, along_range) \
         + approach * rng.uniform(*depth_range)
     return frame_from_axes(approach, closing, point)
+
+
+class HingedPartTask(Task):
+    """A fixed body with one hinged part (lid, seat, door) opened by a handle: the shared scene and success.
+
+    Subclasses name the URDF, the body and part labels (the part's link is ``part``, its handle
+    ``<part>_handle``, its joint ``<part>_joint``), the layout per environment, the success angle, the
+    keep-out box of the swing (body frame, scale 1) and the handle's grip width; they write the plan.
+    """
+
+    urdf: str = ""
+    body: str = ""
+    part: str = ""
+    part_name: str = ""                 # how failure reasons name the part (default: ``part``)
+    layout: dict = {}
+    success_angle: float = 0.0          # rad
+    keepout: tuple = ((0.0, 0.0), (0.0, 0.0))
+    grip_param: str = "tab_m"           # the Scene.params key of the handle's (scaled) width
+    grip_m: float = 0.0
+    environments = ("seen", "unseen")
+
+    def build(self, world: World, rng: np.random.Generator, env: str = "seen", *, object_pool=None) -> Scene:
+        self.check_env(env)
+        layout = self.layout[env]
+        x, y = rng.uniform(*layout["x"]), rng.uniform(*layout["y"])
+        yaw = np.radians(rng.uniform(-layout["yaw_deg"], layout["yaw_deg"]))
+        scale = float(rng.uniform(*layout["scale"])) if "scale" in layout else 1.0
+        rgba = pick_colour(rng) if env == "unseen" else None
+        path = asset_path(self.urdf)
+        body = world.load_object(self.body, path, [x, y, 0.0, *yaw_quat(yaw)], fixed=True, scale=scale, rgba=rgba)
+        world.set_instance(body, self.body, links=[-1])
+        world.set_instance(body, self.part, links=[self.part, f"{self.part}_handle"])
+        world.set_joint_position(body, f"{self.part}_joint", 0.0, initial=True)
+        objects, urdfs = {self.body: body, self.part: body}, {self.body: str(path), self.part: str(path)}
+        if env == "unseen":
+            lo, hi = (np.asarray(v) * scale for v in self.keepout)
+            bodies, paths = add_distractors(world, rng, [keepout_in((x, y), yaw, lo, hi)], object_pool=object_pool)
+            objects.update(bodies)
+            urdfs.update(paths)
+        return Scene(
+            task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
+            parts={self.part: (body, self.part), "handle": (body, f"{self.part}_handle")},
+            joints={self.part: (body, f"{self.part}_joint")},
+            params={"success_angle": float(self.success_angle), "scale": scale, self.grip_param: self.grip_m * scale},
+        )
+
+    def success(self, world: World, scene: Scene) -> bool:
+        return world.joint_position(*scene.joints[self.part]) >= scene.params["success_angle"]
+
+    def failure_reason(self, world: World, scene: Scene) -> str:
+        return angle_failure(self.part_name or self.part, world.joint_position(*scene.joints[self.part]),
+                             scene.params["success_angle"])

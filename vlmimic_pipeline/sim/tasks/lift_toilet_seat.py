@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vlmimic_pipeline.sim.objects import asset_path
 from vlmimic_pipeline.sim.tasks._articulated import (
-    add_distractors, angle_failure, front_grasp, hinge_of, hinged_demonstration, keepout_in, pick_colour, yaw_quat,
+    HingedPartTask, front_grasp, hinge_of, hinged_demonstration,
 )
-from vlmimic_pipeline.sim.tasks.base import Scene, Task, Waypoint, register_task
+from vlmimic_pipeline.sim.tasks.base import Scene, Waypoint, register_task
 from vlmimic_pipeline.sim.world import World
 
 LAYOUT = {"seen": {"x": (0.60, 0.68), "y": (-0.08, 0.08), "yaw_deg": 12.0},
@@ -23,7 +22,7 @@ KEEPOUT = ((-0.55, -0.18), (0.25, 0.18))
 
 
 @register_task("lift_toilet_seat", horizon="single")
-class LiftToiletSeat(Task):
+class LiftToiletSeat(HingedPartTask):
     """Lift the toilet seat.
 
     Task Description: grasp the tab on the front edge of the toilet seat from the front (fingers closing
@@ -40,39 +39,9 @@ class LiftToiletSeat(Task):
 
     description = "lift the toilet seat"
     subtasks = ("grasp the toilet seat tab", "lift the toilet seat up")
-    environments = ("seen", "unseen")
-
-    def build(self, world: World, rng: np.random.Generator, env: str = "seen", *,
-              object_pool=None) -> Scene:
-        self.check_env(env)
-        layout = LAYOUT[env]
-        x, y = rng.uniform(*layout["x"]), rng.uniform(*layout["y"])
-        yaw = np.radians(rng.uniform(-layout["yaw_deg"], layout["yaw_deg"]))
-        scale = float(rng.uniform(*layout["scale"])) if "scale" in layout else 1.0
-        rgba = pick_colour(rng) if env == "unseen" else None
-        path = asset_path("toilet.urdf")
-        toilet = world.load_object("toilet", path, [x, y, 0.0, *yaw_quat(yaw)], fixed=True, scale=scale, rgba=rgba)
-        world.set_instance(toilet, "toilet", links=[-1])
-        world.set_instance(toilet, "seat", links=["seat", "seat_handle"])
-        world.set_joint_position(toilet, "seat_joint", 0.0, initial=True)
-        objects, urdfs = {"toilet": toilet, "seat": toilet}, {"toilet": str(path), "seat": str(path)}
-        if env == "unseen":
-            lo, hi = (np.asarray(v) * scale for v in KEEPOUT)
-            bodies, paths = add_distractors(world, rng, [keepout_in((x, y), yaw, lo, hi)], object_pool=object_pool)
-            objects.update(bodies)
-            urdfs.update(paths)
-        return Scene(
-            task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
-            parts={"seat": (toilet, "seat"), "handle": (toilet, "seat_handle")},
-            joints={"seat": (toilet, "seat_joint")},
-            params={"success_angle": float(SUCCESS_ANGLE), "scale": scale, "tab_m": TAB_M * scale},
-        )
-
-    def success(self, world: World, scene: Scene) -> bool:
-        return world.joint_position(*scene.joints["seat"]) >= scene.params["success_angle"]
-
-    def failure_reason(self, world: World, scene: Scene) -> str:
-        return angle_failure("seat", world.joint_position(*scene.joints["seat"]), scene.params["success_angle"])
+    urdf, body, part = "toilet.urdf", "toilet", "seat"
+    layout, success_angle, keepout = LAYOUT, SUCCESS_ANGLE, KEEPOUT
+    grip_param, grip_m = "tab_m", TAB_M
 
     def demonstration(self, scene: Scene, world: World, rng: np.random.Generator) -> list[Waypoint]:
         body, handle_link = scene.parts["handle"]

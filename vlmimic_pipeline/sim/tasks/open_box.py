@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vlmimic_pipeline.sim.objects import asset_path
 from vlmimic_pipeline.sim.tasks._articulated import (
-    add_distractors, angle_failure, front_grasp, hinge_of, hinged_demonstration, keepout_in, pick_colour, yaw_quat,
+    HingedPartTask, front_grasp, hinge_of, hinged_demonstration,
 )
-from vlmimic_pipeline.sim.tasks.base import Scene, Task, Waypoint, register_task
+from vlmimic_pipeline.sim.tasks.base import Scene, Waypoint, register_task
 from vlmimic_pipeline.sim.world import World
 
 LAYOUT = {"seen": {"x": (0.55, 0.65), "y": (-0.10, 0.10), "yaw_deg": 15.0},
@@ -23,7 +22,7 @@ KEEPOUT = ((-0.50, -0.18), (0.22, 0.18))
 
 
 @register_task("open_box", horizon="single")
-class OpenBox(Task):
+class OpenBox(HingedPartTask):
     """Open the box.
 
     Task Description: grasp the tab on the front edge of the box's lid from the front (fingers closing
@@ -40,39 +39,9 @@ class OpenBox(Task):
 
     description = "open the box"
     subtasks = ("grasp the lid tab", "lift the lid open")
-    environments = ("seen", "unseen")
-
-    def build(self, world: World, rng: np.random.Generator, env: str = "seen", *,
-              object_pool=None) -> Scene:
-        self.check_env(env)
-        layout = LAYOUT[env]
-        x, y = rng.uniform(*layout["x"]), rng.uniform(*layout["y"])
-        yaw = np.radians(rng.uniform(-layout["yaw_deg"], layout["yaw_deg"]))
-        scale = float(rng.uniform(*layout["scale"])) if "scale" in layout else 1.0
-        rgba = pick_colour(rng) if env == "unseen" else None
-        path = asset_path("box_hinged_lid.urdf")
-        box = world.load_object("box", path, [x, y, 0.0, *yaw_quat(yaw)], fixed=True, scale=scale, rgba=rgba)
-        world.set_instance(box, "box", links=[-1])
-        world.set_instance(box, "lid", links=["lid", "lid_handle"])
-        world.set_joint_position(box, "lid_joint", 0.0, initial=True)
-        objects, urdfs = {"box": box, "lid": box}, {"box": str(path), "lid": str(path)}
-        if env == "unseen":
-            lo, hi = (np.asarray(v) * scale for v in KEEPOUT)
-            bodies, paths = add_distractors(world, rng, [keepout_in((x, y), yaw, lo, hi)], object_pool=object_pool)
-            objects.update(bodies)
-            urdfs.update(paths)
-        return Scene(
-            task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
-            parts={"lid": (box, "lid"), "handle": (box, "lid_handle")},
-            joints={"lid": (box, "lid_joint")},
-            params={"success_angle": float(SUCCESS_ANGLE), "scale": scale, "tab_m": TAB_M * scale},
-        )
-
-    def success(self, world: World, scene: Scene) -> bool:
-        return world.joint_position(*scene.joints["lid"]) >= scene.params["success_angle"]
-
-    def failure_reason(self, world: World, scene: Scene) -> str:
-        return angle_failure("lid", world.joint_position(*scene.joints["lid"]), scene.params["success_angle"])
+    urdf, body, part = "box_hinged_lid.urdf", "box", "lid"
+    layout, success_angle, keepout = LAYOUT, SUCCESS_ANGLE, KEEPOUT
+    grip_param, grip_m = "tab_m", TAB_M
 
     def demonstration(self, scene: Scene, world: World, rng: np.random.Generator) -> list[Waypoint]:
         body, handle_link = scene.parts["handle"]

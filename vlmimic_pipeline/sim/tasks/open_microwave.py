@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vlmimic_pipeline.sim.objects import asset_path
 from vlmimic_pipeline.sim.tasks._articulated import (
-    add_distractors, angle_failure, front_grasp, hinge_of, hinged_demonstration, keepout_in, pick_colour, yaw_quat,
+    HingedPartTask, front_grasp, hinge_of, hinged_demonstration,
 )
-from vlmimic_pipeline.sim.tasks.base import Scene, Task, Waypoint, register_task
+from vlmimic_pipeline.sim.tasks.base import Scene, Waypoint, register_task
 from vlmimic_pipeline.sim.world import World
 
 LAYOUT = {"seen": {"x": (0.68, 0.74), "y": (-0.05, 0.07), "yaw_deg": 10.0},
@@ -23,7 +22,7 @@ KEEPOUT = ((-0.55, -0.27), (0.16, 0.34))
 
 
 @register_task("open_microwave", horizon="single")
-class OpenMicrowave(Task):
+class OpenMicrowave(HingedPartTask):
     """Open the microwave.
 
     Task Description: grasp the vertical handle bar on the microwave door's free (right) edge from the
@@ -39,40 +38,10 @@ class OpenMicrowave(Task):
 
     description = "open the microwave"
     subtasks = ("grasp the microwave door handle", "swing the microwave door open")
-    environments = ("seen", "unseen")
-
-    def build(self, world: World, rng: np.random.Generator, env: str = "seen", *,
-              object_pool=None) -> Scene:
-        self.check_env(env)
-        layout = LAYOUT[env]
-        x, y = rng.uniform(*layout["x"]), rng.uniform(*layout["y"])
-        yaw = np.radians(rng.uniform(-layout["yaw_deg"], layout["yaw_deg"]))
-        scale = float(rng.uniform(*layout["scale"])) if "scale" in layout else 1.0
-        rgba = pick_colour(rng) if env == "unseen" else None
-        path = asset_path("microwave.urdf")
-        oven = world.load_object("microwave", path, [x, y, 0.0, *yaw_quat(yaw)], fixed=True, scale=scale, rgba=rgba)
-        world.set_instance(oven, "microwave", links=[-1])
-        world.set_instance(oven, "door", links=["door", "door_handle"])
-        world.set_joint_position(oven, "door_joint", 0.0, initial=True)
-        objects, urdfs = {"microwave": oven, "door": oven}, {"microwave": str(path), "door": str(path)}
-        if env == "unseen":
-            lo, hi = (np.asarray(v) * scale for v in KEEPOUT)
-            bodies, paths = add_distractors(world, rng, [keepout_in((x, y), yaw, lo, hi)], object_pool=object_pool)
-            objects.update(bodies)
-            urdfs.update(paths)
-        return Scene(
-            task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
-            parts={"door": (oven, "door"), "handle": (oven, "door_handle")},
-            joints={"door": (oven, "door_joint")},
-            params={"success_angle": float(SUCCESS_ANGLE), "scale": scale, "bar_m": HANDLE_BAR_M * scale},
-        )
-
-    def success(self, world: World, scene: Scene) -> bool:
-        return world.joint_position(*scene.joints["door"]) >= scene.params["success_angle"]
-
-    def failure_reason(self, world: World, scene: Scene) -> str:
-        return angle_failure("microwave door", world.joint_position(*scene.joints["door"]),
-                             scene.params["success_angle"])
+    urdf, body, part = "microwave.urdf", "microwave", "door"
+    part_name = "microwave door"
+    layout, success_angle, keepout = LAYOUT, SUCCESS_ANGLE, KEEPOUT
+    grip_param, grip_m = "bar_m", HANDLE_BAR_M
 
     def demonstration(self, scene: Scene, world: World, rng: np.random.Generator) -> list[Waypoint]:
         body, handle_link = scene.parts["handle"]
