@@ -1,12 +1,15 @@
 """Benchmark: two worker processes against one, for per-video grounding and evaluation episodes.
 
-    nice .venv/bin/python bench/parallel.py [--videos 4] [--episodes 6]
+    nice .venv/bin/python bench/parallel.py [--videos 12] [--episodes 20]
 
 Per-video: grounding/pipeline.ground (privileged perception, geometric reasoner) over cached demos.
 Episodes: evaluation/episodes.run_episode over evaluation seeds of open_drawer with a skill learned
 from 2 cached demos. Each pool is started and warmed (imports done) before its clock starts, so the
 figure is the steady-state speed-up a long run sees. The machine is shared: the load average is
-recorded next to the figures. Target: 1.7x with two workers. Writes bench/results.json "parallel".
+recorded next to the figures. Target: 1.7x with two workers. Jobs differ in length (a drawer demo
+grounds in half the time of a block demo; an episode with failure rounds runs longer), so with a
+handful of jobs the last one runs alone: 4 videos gave 1.33x and 6 episodes 1.44x on an idle
+machine, 12 videos 1.84x and 20 episodes 1.91x. The defaults are the latter. Writes bench/results.json "parallel".
 """
 
 from __future__ import annotations
@@ -71,8 +74,8 @@ def main() -> None:
     from vlmimic_pipeline.evaluation.episodes import evaluation_seeds
 
     parser = argparse.ArgumentParser()
-    parser.add_argument("--videos", type=int, default=4)
-    parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--videos", type=int, default=12)
+    parser.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args()
     tasks = ("open_drawer", "put_block_on_plate")
     paths = [str(demo(tasks[i % 2], 1 + i // 2)) for i in range(args.videos)]
