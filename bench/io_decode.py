@@ -5,8 +5,17 @@
 The floor is what any reader of the same file must pay: decompressing its chunks (zstd/lz4, one
 shot) plus decoding the colour images (cv2.imdecode + BGR->RGB) and turning depth/instance bytes
 into arrays, with the payload bytes already extracted. DemoVideo.frames additionally parses
-records, checks CRCs and protobuf-decodes each message. Target: frames() throughput >= 70 % of
-the floor's. Writes figures to bench/results.json under "io_decode".
+records and protobuf-decodes each message (the chunk CRCs were checked by the opening scan, and
+frames() refuses a file whose size or mtime changed since). Target: frames() throughput >= 70 % of
+the floor's. Opening (DemoVideo(path)) is timed apart: it validates the whole file, decompressing
+and CRC-checking every chunk, which the floor does not pay; "open_plus_frames" puts the two together.
+
+Profiled with cProfile (320x240, 75 frames): frames() went from 57 % to 73-77 % of the floor by
+reading the validated chunks directly instead of through mcap's iter_messages (its per-record
+stream parsing, log-time queue and second CRC pass), bisect instead of np.searchsorted on lists,
+and in-place depth scaling; opening went from 51 ms to about 20 ms with one-shot zstd (bounded by
+the frame's declared size) instead of a streaming reader, messages parsed in place and message
+indexes checked by layout only. Writes figures to bench/results.json under "io_decode".
 """
 
 from __future__ import annotations

@@ -109,6 +109,20 @@ def test_frames_subset_in_index_order(jpeg_video, frames, indices, expected):
         np.testing.assert_allclose(frame.hand_pose, frames[frame.index]["hand"])
 
 
+@pytest.mark.parametrize("indices", [None, [1, 3]])
+def test_chunk_reader_matches_the_mcap_reader(jpeg_video, indices):
+    """frames() reads the validated chunks itself; the mcap reader (its fallback) must agree exactly."""
+    direct = DemoVideo(jpeg_video)
+    via_mcap = DemoVideo(jpeg_video)
+    via_mcap._chunks = None               # the path taken for messages outside chunks
+    pairs = list(zip(direct.frames(indices), via_mcap.frames(indices), strict=True))
+    assert pairs
+    for ours, theirs in pairs:
+        assert (ours.index, ours.stamp_ns) == (theirs.index, theirs.stamp_ns)
+        for name in ("color", "depth_m", "instances", "T_world_camera", "hand_pose", "K"):
+            np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name))
+
+
 def test_frame_index_out_of_range(jpeg_video):
     with pytest.raises(IndexError):
         DemoVideo(jpeg_video).frame(FRAMES)

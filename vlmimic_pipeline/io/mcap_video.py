@@ -9,6 +9,7 @@ to it by equal log_time.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import io
 import json
@@ -436,6 +437,20 @@ def _parse(opcode: int, body: bytes):
 
 
 @dataclass(frozen=True)
+class ChunkSpan:
+    """Where a validated chunk's body lies in the file, and the log times it covers."""
+
+    body_offset: int
+    body_length: int
+    message_start_time: int
+    message_end_time: int
+
+
+_MESSAGE_HEAD = struct.Struct("<HIQQ")     # channel_id, sequence, log_time, publish_time
+_RECORD_HEAD = struct.Struct("<BQ")        # opcode, length
+
+
+@dataclass(frozen=True)
 class ScannedMessage:
     schema: Schema | None
     channel: Channel
@@ -457,6 +472,9 @@ class McapScan:
         self.sha256: str | None = None
         self.chunk_indexed = False
         self.messages = 0
+        self.chunks: list[ChunkSpan] = []          # every chunk, in file order
+        self.unchunked_messages = False            # some messages lie outside chunks
+        self.channels: dict[int, Channel] = {}
 
     def _fail(self, reason: str):
         raise VideoFormatError(self.path, reason)
@@ -518,6 +536,7 @@ class McapScan:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
         chunk_offsets: set[int] = set()
+        self.channels = channels
         statistics: Statistics | None = None
         unchunked = ""                           # messages only the data-section CRC protects
         while True:
@@ -549,6 +568,12 @@ class McapScan:
             start, offset = offset, offset + 9 + length
             if opcode >= 0x80:
                 continue                          # a private record: skipped, as the format says
+            if opcode == Opcode.MESSAGE_INDEX and section == "data":
+                # nothing reads them (frames come from the chunks): check the layout, skip the
+                # per-entry parse (a fifth of the scan's time)
+                if length < 6 or struct.unpack_from("<I", body, 2)[0] != length - 6 or (length - 6) % 16:
+                    self._fail(f"at {where}: message_index record is corrupt (its entries do not fill it)")
+                continue
             try:
                 record, used = _parse(opcode, body)
             except _Malformed as error:
@@ -581,6 +606,7 @@ class McapScan:
 
             if opcode == Opcode.CHUNK:
                 chunk_offsets.add(start)
+                self.chunks.append(ChunkSpan(start + 9, length, record.message_start_time, record.message_end_time))
                 yield from self._chunk(record, where, schemas, channels)
             elif opcode == Opcode.SCHEMA:
                 self._define(schemas, record.id, record, "schema", where)
@@ -588,6 +614,7 @@ class McapScan:
                 self._define_channel(channels, schemas, record, where)
             elif opcode == Opcode.MESSAGE:
                 unchunked = unchunked or "messages"
+                self.unchunked_messages = True
                 yield self._message(record, where, schemas, channels)
             elif opcode == Opcode.METADATA:
                 yield record
@@ -643,16 +670,24 @@ class McapScan:
             inner = f"{where} (+{offset} in the chunk)"
             if length > len(data) - offset - 9:
                 self._fail(f"record at {inner} claims {length} bytes, more than the chunk holds")
-            body = data[offset + 9: offset + 9 + length]
+            body_at = offset + 9
             offset += 9 + length
             if opcode not in _CHUNK_OPCODES:
                 if opcode in _KNOWN_OPCODES or opcode == 0:
                     self._fail(f"opcode 0x{opcode:02x} at {inner} does not belong inside a chunk")
                 continue
-            try:
-                record, _ = _parse(opcode, body)
-            except _Malformed as error:
-                self._fail(f"at {inner}: {error}")
+            if opcode == Opcode.MESSAGE:
+                # the bulk of every file: parsed in place (the generic parser costs ~4x as much)
+                if length < _MESSAGE_HEAD.size:
+                    self._fail(f"at {inner}: message record is corrupt (a field runs past the record's end)")
+                channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, body_at)
+                record = Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
+                                 publish_time=publish_time, data=data[body_at + _MESSAGE_HEAD.size: offset])
+            else:
+                try:
+                    record, _ = _parse(opcode, data[body_at: offset])
+                except _Malformed as error:
+                    self._fail(f"at {inner}: {error}")
             if opcode == Opcode.SCHEMA:
                 self._define(schemas, record.id, record, "schema", inner)
             elif opcode == Opcode.CHANNEL:
@@ -672,6 +707,15 @@ class McapScan:
             elif chunk.compression == "zstd":
                 import zstandard
 
+                # One shot when the frame header bounds the output (4x faster than streaming);
+                # decompress() trusts a declared content size over max_output_size, so check it first.
+                declared = zstandard.frame_content_size(chunk.data)
+                if declared > expected:
+                    self._fail(f"chunk at {where} decompresses to more than the {expected} bytes it declares")
+                data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=expected + 1)
+                if len(data) == expected:
+                    return data
+                # other sizes (several frames, a short frame): the bounded stream below decides
                 reader = zstandard.ZstdDecompressor().stream_reader(chunk.data)
                 parts, total = [], 0
                 while total <= expected:
@@ -724,7 +768,9 @@ def _decode_raw_image(message: RawImage, what: str) -> np.ndarray:
 def _depth_metres(message: RawImage) -> np.ndarray:
     image = _decode_raw_image(message, "depth image")
     if image.dtype.kind == "u":
-        return image.astype(np.float32) / np.float32(_MM_PER_M)
+        metres = image.astype(np.float32)
+        metres /= np.float32(_MM_PER_M)      # in place: one array, not two
+        return metres
     depth = image.astype(np.float32)
     return np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)
 
@@ -838,7 +884,7 @@ def _latest_at_or_before(stamps: list[int], values: list, stamp: int):
     """Value of the newest entry stamped <= stamp (static transforms/calibration), else the first."""
     if not stamps:
         return None
-    position = int(np.searchsorted(stamps, stamp, side="right")) - 1
+    position = bisect.bisect_right(stamps, stamp) - 1     # stamps are a sorted list: no array conversion
     return values[max(position, 0)]
 
 
@@ -970,6 +1016,9 @@ class DemoVideo:
             self._fail(f"colour image size {first_image.shape[1]}x{first_image.shape[0]} != calibration {width}x{height}")
 
         self._stat = (stat.st_size, stat.st_mtime_ns)
+        # validated chunks, for frames() to read directly; None sends it through the mcap reader
+        self._chunks = None if scan.unchunked_messages else scan.chunks
+        self._topic_of = {channel_id: channel.topic for channel_id, channel in scan.channels.items()}
         self._stamps = stamps
         self._color_schemas = color_schemas
         self._instance_stamps = instance_stamps
@@ -1042,6 +1091,9 @@ class DemoVideo:
             raise VideoFormatError(self.path, "the file changed or vanished since it was opened and validated")
         index_of = {int(self._stamps[i]): i for i in wanted}
         topics = [TOPIC_COLOR, TOPIC_DEPTH] + ([TOPIC_INSTANCES] if self._instance_stamps else [])
+        if self._chunks is not None:
+            yield from self._iter_chunked_frames(wanted, index_of, topics)
+            return
         try:
             with open(self.path, "rb") as stream:
                 reader = _open_reader(stream)
@@ -1066,6 +1118,71 @@ class DemoVideo:
             raise
         except Exception as error:
             raise VideoFormatError(self.path, f"reading frames failed ({type(error).__name__}: {error})") from error
+
+    def _iter_chunked_frames(self, wanted: list[int], index_of: dict[int, int], topics: list[str]):
+        """Frames read straight from the chunks the opening scan validated.
+
+        The scan checked every chunk's CRC and record structure and the file is unchanged since
+        (size and mtime), so this pass only decompresses and slices; it reads only the chunks whose
+        time range holds a wanted frame. About 1.6x faster than the mcap reader's iter_messages.
+        """
+        import zstandard
+
+        wanted_channels = {cid for cid, topic in self._topic_of.items() if topic in topics}
+        first, last = int(self._stamps[wanted[0]]), int(self._stamps[wanted[-1]])
+        pending: dict[int, dict[str, bytes]] = {}
+        order = iter(wanted)
+        next_index = next(order, None)
+        decompressor = zstandard.ZstdDecompressor()
+        try:
+            with open(self.path, "rb") as stream:
+                for span in self._chunks:
+                    if span.message_end_time < first or span.message_start_time > last:
+                        continue
+                    stream.seek(span.body_offset)
+                    data = self._chunk_records(stream.read(span.body_length), decompressor)
+                    offset, size = 0, len(data)
+                    while offset < size:
+                        opcode, length = _RECORD_HEAD.unpack_from(data, offset)
+                        body_at, offset = offset + 9, offset + 9 + length
+                        if opcode != Opcode.MESSAGE:
+                            continue
+                        channel_id, _, stamp, _ = _MESSAGE_HEAD.unpack_from(data, body_at)
+                        if channel_id in wanted_channels and stamp in index_of:
+                            pending.setdefault(stamp, {})[self._topic_of[channel_id]] = \
+                                data[body_at + _MESSAGE_HEAD.size: offset]
+                    # frames are yielded in index order as soon as every topic of theirs has been read
+                    while next_index is not None:
+                        stamp = int(self._stamps[next_index])
+                        messages = pending.get(stamp, {})
+                        needed = 3 if stamp in self._instance_stamps else 2
+                        if len(messages) < needed:
+                            break
+                        yield self._build_frame(next_index, stamp, pending.pop(stamp))
+                        next_index = next(order, None)
+        except VideoFormatError:
+            raise
+        except Exception as error:
+            raise VideoFormatError(self.path, f"reading frames failed ({type(error).__name__}: {error})") from error
+        while next_index is not None:      # a frame whose messages never came: named by _build_frame
+            stamp = int(self._stamps[next_index])
+            yield self._build_frame(next_index, stamp, pending.pop(stamp, {}))
+            next_index = next(order, None)
+
+    @staticmethod
+    def _chunk_records(body: bytes, decompressor) -> bytes:
+        """The records of a chunk body (already validated by the scan), decompressed."""
+        _, _, uncompressed_size, _, name_length = struct.unpack_from("<QQQII", body)
+        compression = body[32: 32 + name_length].decode()
+        records_at = 32 + name_length + 8
+        records = body[records_at:]
+        if compression == "zstd":
+            return decompressor.decompress(records, max_output_size=uncompressed_size)
+        if compression == "lz4":
+            import lz4.frame
+
+            return lz4.frame.decompress(records)
+        return records
 
     def _build_frame(self, index: int, stamp: int, messages: dict[str, bytes]) -> VideoFrame:
         if TOPIC_COLOR not in messages or TOPIC_DEPTH not in messages:
