@@ -76,3 +76,13 @@ def test_pixel_segmenter_on_a_tiny_demo_names_objects_by_pixels(tiny_demos):
     assert result.label_map.get("blue_disc") == "plate"
     assert result.instruction == "put the red_box on the blue_disc" and result.instruction_ok
     assert result.master_slave_accuracy == 1.0
+
+
+@pytest.mark.parametrize("instruction, involved, ok", [
+    ("open the tan_panel of the brown_box", {"drawer", "cabinet"}, True),     # the truth's segments name the cabinet
+    ("open the tan_panel of the brown_box", {"drawer"}, False),
+    ("open the tan_panel of the brown_box", set(), False),
+])
+def test_instruction_may_name_objects_the_truths_segments_involve(instruction, involved, ok):
+    mapping = {"tan_panel": "drawer", "brown_box": "cabinet"}
+    assert instruction_matches(instruction, "open the drawer", mapping, involved) is ok

@@ -9,7 +9,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.geometry import make_matrix, matrix_to_pose, pose_to_matrix, rotation_angle, transform_points
-from vlmimic_pipeline.perception.gripper_tracking import GripperICPTracker, gripper_mask, load_gripper_model
+from vlmimic_pipeline.perception.gripper_tracking import (
+    GripperICPTracker, gripper_mask, icp, load_gripper_model, visible_points)
 from vlmimic_pipeline.perception.hand import HAND_TRACKERS
 
 W, H, F = 160, 120, 200.0
@@ -92,3 +93,37 @@ def test_recorded_pose_gives_the_same_mask():
 def test_no_gripper_in_view_gives_none():
     empty = render(make_matrix(np.eye(3), [5.0, 5.0, 0.5]), 0.05)
     assert GripperICPTracker().track([empty]) == [None]
+
+
+def test_visible_points_keep_the_camera_facing_layer():
+    def layer(n, z):
+        grid = np.stack(np.meshgrid(np.linspace(-0.05, 0.05, n), np.linspace(-0.05, 0.05, n)), -1).reshape(-1, 2)
+        return np.c_[grid, np.full(len(grid), z)]
+
+    near, far = layer(80, 0.50), layer(20, 0.55)          # a dense sheet, and one 5 cm behind it
+    seen = visible_points(np.concatenate([near, far]), None, K, (H, W))
+    assert set(seen) == set(range(len(near)))
+
+
+@pytest.mark.parametrize("turn_deg", [70, 110, 150, 250])
+def test_global_search_finds_a_gripper_seen_from_above(turn_deg):
+    # approach axis 30 degrees off the view, as the demos' camera sees a top-down grasp: the palm's
+    # back and the wrist, hardly a finger; ICP started at the model's centre (not its visible side) slid off
+    R = Rotation.from_euler("zx", [turn_deg, 30], degrees=True).as_matrix()
+    truth = make_matrix(R, [0.01, -0.02, 0.85])
+    estimate = GripperICPTracker().track([render(truth, 0.06)])[0]
+    assert estimate is not None
+    assert np.linalg.norm(pose_to_matrix(estimate.pose7)[:3, 3] - truth[:3, 3]) < 0.008
+
+
+@pytest.mark.parametrize("slide", [[0.0, 0.015, 0.0], [0.0, 0.0, 0.012], [0.008, -0.008, 0.0]])
+def test_icp_recovers_a_slide_along_the_faces_the_camera_sees(slide):
+    model = load_gripper_model()
+    tree = model.tree(0.06)
+    T_camera_tcp = pose_at(0)
+    seen = visible_points(transform_points(T_camera_tcp, tree.data), None, K, (H, W))
+    observed = tree.data[seen]                       # the camera-facing side, in the TCP frame
+    start = make_matrix(np.eye(3), slide)            # a start that has slid along the faces
+    T, fitness, _ = icp(observed, tree, start, distances=(0.02, 0.01, 0.005))
+    assert fitness > 0.95
+    assert np.linalg.norm(T[:3, 3]) < 0.001 and rotation_angle(T, np.eye(4)) < np.radians(0.5)

@@ -86,14 +86,17 @@ def label_map(video, observation) -> dict[str, str]:
     return out
 
 
-def instruction_matches(instruction: str, expected: str, mapping: dict[str, str]) -> bool:
-    """Same verb, and every object named (mapped to ground-truth names) is a word of the expected one."""
+def instruction_matches(instruction: str, expected: str, mapping: dict[str, str],
+                        involved: set[str] | frozenset[str] = frozenset()) -> bool:
+    """Same verb, and every object named (mapped to ground-truth names) is a word of the expected one
+    or an object the ground truth's segments involve (``involved``: their masters and slaves; a task
+    description says "the drawer" where the truth's segments name the drawer and its cabinet)."""
     words = instruction.lower().split()
     expected_words = expected.lower().split()
     if not words or not expected_words or words[0] != expected_words[0]:
         return False
     objects = [mapping[w] for w in words if w in mapping]
-    return bool(objects) and all(o in expected_words for o in objects)
+    return bool(objects) and all(o in expected_words or o in involved for o in objects)
 
 
 def _pose_errors(tracks: pd.DataFrame, truth: dict, mapping: dict[str, str]) -> tuple[list, list]:
@@ -114,6 +117,12 @@ def _pose_errors(tracks: pd.DataFrame, truth: dict, mapping: dict[str, str]) -> 
             translation.append(float(np.linalg.norm(T_est[:3, 3] - expected[:3, 3])))
             rotation.append(float(np.degrees(rotation_angle(expected, T_est))))
     return translation, rotation
+
+
+def _involved(truth: dict) -> set[str]:
+    """The objects the ground truth's segments act on or relative to (not the demonstrator's gripper)."""
+    return {name for segment in truth.get("segments", []) for name in (segment.get("master"), segment.get("slave"))
+            if name and name not in HAND_LABELS}
 
 
 HALF_TURN_Z = np.diag([-1.0, -1.0, 1.0, 1.0])
@@ -207,7 +216,7 @@ def grounding_accuracy(path, perception: PerceptionConfig, reasoner=None) -> Gro
     hand_t, hand_r, missing = _gripper_errors(video, observation)
     return GroundingAccuracy(
         str(path), observation.perception, len(expected_segments), boundary / n, phase / n, roles / n,
-        instruction_matches(instruction, truth.get("instruction", ""), mapping), instruction,
+        instruction_matches(instruction, truth.get("instruction", ""), mapping, _involved(truth)), instruction,
         truth.get("instruction", ""), _median(translation), _median(rotation), _median(hand_t), _median(hand_r),
         missing, mapping, {k: round(v, 3) for k, v in grounded["timings_s"].items()})
 

@@ -48,9 +48,16 @@ class InteractionsResult:
 
 
 def _reference_frame(observation: VideoObservation, label: str, start: int, end: int) -> int:
-    """The frame in [start, end] where the object shows the most pixels (least occluded)."""
+    """The frame in [start, end] where the object shows the most pixels (least occluded); if it is
+    hidden all that time (pixel tracks can be: the hand covers it), the nearest earlier frame that
+    shows it (untouched, it has not moved since)."""
     counts = [observation.frames[i].pixels.get(label, 0) for i in range(start, end + 1)]
-    return start + int(np.argmax(counts))
+    if max(counts, default=0) > 0:
+        return start + int(np.argmax(counts))
+    earlier = [i for i in range(start) if observation.frames[i].pixels.get(label, 0) > 0]
+    if not earlier:
+        raise ValueError(f"object {label!r} is not seen before frame {end}, so it has no model to track")
+    return earlier[-1]
 
 
 def _track(observation: VideoObservation, label: str, reference: int, end: int,

@@ -3,9 +3,13 @@
 The gripper's model is sampled from the visual primitives of its URDF (palm box, wrist cylinder,
 two finger boxes on their prismatic joints), in the TCP frame (+z approach, +y closing axis). It
 is found once by a global search (ICP from many orientations on each neutral-coloured cluster
-standing off the support plane, keeping the best fit) and then followed frame by frame: ICP from
-a constant-velocity prediction, against the neutral-coloured points near it, so a coloured object
-held between the fingers does not pull the fit. The opening is the finger position that best
+standing off the support plane, each start placing the model's camera-facing side on the cluster,
+keeping the best fit) and then followed frame by frame: point-to-plane ICP from a constant-velocity
+prediction (and, when that fit is poor, from the last pose and from shifts along the approach axis
+and the vertical, keeping the fit the depth image does not see through), against the
+neutral-coloured points near it, so a coloured object held between the fingers does not pull the
+fit. Pixels no nearer the camera than the scene was where the gripper was first seen are static
+scene (a plate's grey centre) and are never fitted. The opening is the finger position that best
 explains the points around the fingers. A frame whose fit is poor gives None and the next frame
 searches again.
 
@@ -109,6 +113,12 @@ class GripperModel:
         return trees[key]
 
 
+# how far the extra starts of frame-to-frame tracking lie from the prediction
+FOLLOW_SHIFT_M = 0.02
+FOLLOW_GOOD = 0.9          # fitness x depth agreement above which the prediction's fit is kept as is
+FOLLOW_MARGIN = 0.03
+# a pixel this much nearer the camera than the static scene's depth has something new in front
+BACKGROUND_MARGIN_M = 0.01
 _TREES: dict[int, dict[int, cKDTree]] = {}
 OPENING_STEP_M = 0.002
 
@@ -143,25 +153,40 @@ def load_gripper_model(urdf_path: str = str(GRIPPER_URDF), spacing: float = SAMP
 
 # -- registration ---------------------------------------------------------------------------------
 
-def kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """The rigid 4x4 transform that best maps ``source`` points onto paired ``target`` points."""
-    cs, ct = source.mean(axis=0), target.mean(axis=0)
-    U, _, Vt = np.linalg.svd((source - cs).T @ (target - ct))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    return make_matrix(R, ct - R @ cs)
+def model_normals(tree: cKDTree, neighbours: int = 8) -> np.ndarray:
+    """Unit surface normals of a model's points (sign arbitrary), from their neighbours' spread; cached per tree."""
+    key = id(tree)
+    if key not in _NORMALS:
+        _, index = tree.query(tree.data, k=neighbours)
+        local = tree.data[index] - tree.data[index].mean(axis=1, keepdims=True)
+        _NORMALS[key] = np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
+    return _NORMALS[key]
+
+
+_NORMALS: dict[int, np.ndarray] = {}
+
+
+def _point_to_plane_step(moved: np.ndarray, target: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """The small rigid motion that best moves ``moved`` onto the planes through ``target`` (linearised)."""
+    A = np.concatenate([np.cross(moved, normals), normals], axis=1)
+    b = np.einsum("ij,ij->i", target - moved, normals)
+    x = np.linalg.lstsq(A.T @ A + 1e-9 * np.eye(6), A.T @ b, rcond=None)[0]
+    return make_matrix(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:])
 
 
 def icp(observed: np.ndarray, model_tree: cKDTree, T_model_observed: np.ndarray,
         distances=(0.02, 0.01, 0.005), iterations: int = 15) -> tuple[np.ndarray, float, float]:
-    """Point-to-point ICP of observed points onto a model (its KD-tree), coarse to fine.
+    """Point-to-plane ICP of observed points onto a model (its KD-tree), coarse to fine.
 
     Returns (T, fitness, rmse) at the finest scale: fitness is the share of observed points within
-    that distance of the model. Written on scipy rather than Open3D because the model's tree is
-    built once per opening and reused by every frame, which is what makes tracking cheap.
+    that distance of the model. Point-to-plane because the camera sees the gripper's flat faces
+    side on: point-to-point pairs slide along them a fraction of the way per iteration and stop
+    millimetres short. Written on scipy rather than Open3D because the model's tree (and normals)
+    is built once per opening and reused by every frame, which is what makes tracking cheap.
     """
     T = np.asarray(T_model_observed, float).copy()
     model = model_tree.data
+    normals = model_normals(model_tree)
     fitness, rmse = 0.0, float("nan")
     for distance in distances:
         for _ in range(iterations):
@@ -170,7 +195,7 @@ def icp(observed: np.ndarray, model_tree: cKDTree, T_model_observed: np.ndarray,
             inliers = np.isfinite(d)
             if np.count_nonzero(inliers) < 6:
                 return T, 0.0, float("nan")
-            step = kabsch(moved[inliers], model[index[inliers]])
+            step = _point_to_plane_step(moved[inliers], model[index[inliers]], normals[index[inliers]])
             T = step @ T
             if np.linalg.norm(step[:3, 3]) < 1e-5 and np.arccos(np.clip((np.trace(step[:3, :3]) - 1) / 2, -1, 1)) < 1e-4:
                 break
@@ -202,6 +227,24 @@ def _search_rotations(points: np.ndarray, turns: int = 12) -> list[np.ndarray]:
             for angle in np.arange(turns) * 2 * np.pi / turns:
                 out.append(base @ Rotation.from_euler("y", angle).as_matrix())
     return out
+
+
+def visible_points(points_world: np.ndarray, T_world_camera: np.ndarray | None, K: np.ndarray,
+                   shape: tuple[int, int], cell: int = 2, depth_margin_m: float = 0.01) -> np.ndarray:
+    """Indices of the points a camera sees: those within ``depth_margin_m`` of the nearest point
+    projected into their image cell (a coarse z-buffer; ``cell`` pixels square)."""
+    T = np.eye(4) if T_world_camera is None else T_world_camera
+    camera = transform_points(invert(T), points_world)
+    z = camera[:, 2]
+    safe = np.maximum(z, 1e-3)
+    u = np.floor((K[0, 0] * camera[:, 0] / safe + K[0, 2]) / cell).astype(int)
+    v = np.floor((K[1, 1] * camera[:, 1] / safe + K[1, 2]) / cell).astype(int)
+    height, width = shape[0] // cell + 1, shape[1] // cell + 1
+    index = np.nonzero((z > 1e-3) & (u >= 0) & (u < width) & (v >= 0) & (v < height))[0]
+    key = v[index] * width + u[index]
+    nearest = np.full(height * width, np.inf)
+    np.minimum.at(nearest, key, z[index])
+    return index[z[index] <= nearest[key] + depth_margin_m]
 
 
 def gripper_mask(frame, pose7, opening_m: float | None, distance_m: float = 0.008,
@@ -267,6 +310,7 @@ class GripperICPTracker:
             self._history = [pose_to_matrix(self.initial_pose7)]
         self._opening = 0.06
         self._cooldown = 0
+        self._background = None      # depth of the scene behind the gripper, from its first sighting
 
     def track(self, frames) -> list[HandEstimate | None]:
         self.reset()
@@ -281,24 +325,31 @@ class GripperICPTracker:
         neutral = is_neutral(colour_classes(frame.color))
         standing = foreground_mask(depth, points, self._plane) & neutral
         candidates = standing & ~depth_edges(depth)      # fitting skips the mixed pixels at depth steps
+        if self._background is not None:
+            # what is where it was when the gripper was first seen is the static scene (a plate's grey
+            # centre, a pan's body), never the gripper: near contact it would pull the fit onto itself
+            candidates &= ~(depth >= self._background - BACKGROUND_MARGIN_M)
         T_world_camera = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
         world = transform_points(T_world_camera, points.reshape(-1, 3)).reshape(points.shape)
         fit = None
         if self._history:
-            fit = self._follow(world, candidates)
+            fit = self._follow(world, candidates, frame)
         if fit is None:
             self._history = []
             # searching is costly: after a failed search, wait a few frames before the next
             if self._cooldown > 0:
                 self._cooldown -= 1
                 return None
-            fit = self._search(world, candidates)
+            fit = self._search(world, candidates, frame)
         if fit is None:
             self._cooldown = self.search_every
             return None
         self._history = (self._history + [fit.T_world_tcp])[-2:]
         self._opening = fit.opening_m
         mask = self._mask(world, standing, fit)
+        if self._background is None:
+            self._background = np.where(depth > 0, depth, np.inf)
+            self._background[cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)] = np.inf
         return HandEstimate(matrix_to_pose(fit.T_world_tcp), fit.opening_m, mask,
                             {"fitness": fit.fitness, "rmse_m": fit.rmse, "tracker": "gripper_icp"})
 
@@ -308,16 +359,54 @@ class GripperICPTracker:
         previous, last = self._history
         return last @ (invert(previous) @ last)       # constant velocity, in the body frame
 
-    def _follow(self, world: np.ndarray, candidates: np.ndarray) -> _Fit | None:
-        guess = self._predict()
-        palm_centre = transform_points(guess, np.array([[0.0, 0.0, -0.07]]))[0]
+    def _follow(self, world: np.ndarray, candidates: np.ndarray, frame) -> _Fit | None:
+        predicted = self._predict()
+        palm_centre = transform_points(predicted, np.array([[0.0, 0.0, -0.07]]))[0]
         observed = world[candidates]
         near = observed[np.linalg.norm(observed - palm_centre, axis=1) < self.crop_radius_m]
-        return self._fit(near, guess, distances=(0.01, 0.005))
+        # Seen from one side the gripper slides along its own faces with every point still an inlier,
+        # so ICP from the prediction alone stalls where the motion changes (a lift after the grasp,
+        # a pull): start also from the last pose and from shifts along the approach axis and the
+        # vertical, and keep the fit whose model the depth image does not see through.
+        starts = [predicted, self._history[-1]]
+        for axis in (predicted[:3, 2], np.array([0.0, 0.0, 1.0])):
+            for sign in (1.0, -1.0):
+                shifted = predicted.copy()
+                shifted[:3, 3] += sign * FOLLOW_SHIFT_M * axis
+                starts.append(shifted)
+        best, best_score = None, -1.0
+        for start in starts:
+            fit = self._fit(near, start, distances=(0.01, 0.005))
+            if fit is None:
+                continue
+            score = fit.fitness * self._depth_agreement(frame, fit)
+            # another start must win clearly: near ties are the same fit, and the prediction's is smoother
+            if score > best_score + (FOLLOW_MARGIN if best is not None else 0.0):
+                best, best_score = fit, score
+            if best_score >= FOLLOW_GOOD:      # good enough: the other starts would cost without helping
+                break
+        return best
 
-    def _search(self, world: np.ndarray, candidates: np.ndarray) -> _Fit | None:
+    def _depth_agreement(self, frame, fit: _Fit, margin_m: float = 0.01) -> float:
+        """Share of the fitted model's camera-facing points the depth image does not see through
+        (something nearer, such as a held object, is fine; the table behind is not)."""
+        model = transform_points(fit.T_world_tcp, self.model.tree(fit.opening_m).data)
+        seen = visible_points(model, frame.T_world_camera, frame.K, frame.depth_m.shape)
+        T = np.eye(4) if frame.T_world_camera is None else frame.T_world_camera
+        camera = transform_points(invert(T), model[seen])
+        z = camera[:, 2]
+        u = np.round(frame.K[0, 0] * camera[:, 0] / z + frame.K[0, 2]).astype(int)
+        v = np.round(frame.K[1, 1] * camera[:, 1] / z + frame.K[1, 2]).astype(int)
+        inside = (u >= 0) & (u < frame.depth_m.shape[1]) & (v >= 0) & (v < frame.depth_m.shape[0])
+        if not inside.any():
+            return 0.0
+        observed = frame.depth_m[v[inside], u[inside]]
+        through = (observed <= 0) | (observed > z[inside] + margin_m)
+        return float(1.0 - np.mean(through)) * float(np.mean(inside))
+
+    def _search(self, world: np.ndarray, candidates: np.ndarray, frame) -> _Fit | None:
         count, labels = cv2.connectedComponents(candidates.astype(np.uint8), connectivity=8)
-        best, clusters = None, []
+        best, best_score, clusters = None, -np.inf, []
         for k in range(1, count):
             mask = labels == k
             if np.count_nonzero(mask) < self.min_cluster_pixels:
@@ -331,13 +420,18 @@ class GripperICPTracker:
             observed = world[mask]
             sample = observed[:: max(len(observed) // 120, 1)]
             centre = sample.mean(axis=0)
-            model_centre = self.model.points(self._opening).mean(axis=0)
+            model = self.model.points(self._opening)
             for R in _search_rotations(sample):
-                guess = make_matrix(R, centre - R @ model_centre)
+                guess = make_matrix(R, centre - R @ model.mean(axis=0))
+                # the camera sees one side of the gripper: put that side, not the model's centre, on
+                # the observed points, else ICP starts centimetres deep and slides off
+                seen = visible_points(transform_points(guess, model), frame.T_world_camera, frame.K,
+                                      frame.depth_m.shape)
+                guess[:3, 3] += centre - transform_points(guess, model[seen]).mean(axis=0)
                 fit = self._fit(sample, guess, refine_opening=False, distances=(0.03, 0.01, 0.005))
                 # the most points explained wins: a dark handle fits one finger well, but is small
                 score = None if fit is None else fit.fitness * len(observed) * (1 - 100 * fit.rmse)
-                if score is not None and (best is None or score > best_score):
+                if score is not None and score > best_score:
                     best, best_sample, best_score = fit, sample, score
         if best is None:
             return None
