@@ -318,11 +318,15 @@ def cmd_report(args) -> None:
     if not folder.exists():
         raise CommandError(f"{folder}: no evaluation report yet; run `vlmimic run --videos DIR` first")
     bundle = load_bundle(folder)
+    entry = bundle.doc.get("entry_file")
+    if entry not in bundle.files:
+        raise CommandError(f"{folder}: the stored report has no entry page {entry!r}; rematerialise evaluation_report")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for name in bundle.files:
         shutil.copyfile(bundle.file_path(name), out / name)
-    print(f"report: {(out / bundle.doc['entry_file']).resolve()}")
+    plots = sorted(name for name in bundle.files if name.endswith(".png"))
+    print(f"report: {(out / entry).resolve()} ({len(plots)} plot(s): {', '.join(plots)})")
 
 
 def cmd_ui(args) -> None:

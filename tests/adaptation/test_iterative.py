@@ -13,7 +13,12 @@ from vlmimic_pipeline.adaptation.failure import (
     failure_query,
     step_outcome,
 )
-from vlmimic_pipeline.adaptation.iterative import adapt_step, adapted_keypoints
+from vlmimic_pipeline.adaptation.iterative import (
+    adapt_manipulation_once,
+    adapt_step,
+    adapted_keypoints,
+    keypoints_as_drawn,
+)
 from vlmimic_pipeline.adaptation.planning import AdaptedSkill, SkillStep
 from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
 from vlmimic_pipeline.geometry import make_matrix
@@ -229,11 +234,98 @@ def test_on_a_taller_object_the_fingers_keep_their_metric_depth_below_the_top(re
     assert depths == pytest.approx(demonstrated, abs=2e-4)
 
 
-@pytest.mark.parametrize("name, iterations, rounds", [("default", 4, 2), ("adapt_iterations_0", 0, 2),
-                                                      ("failure_rounds_5", 4, 5)])
-def test_an_episode_config_takes_the_variant_counts(name, iterations, rounds):
+@pytest.mark.parametrize("name, iterations, rounds, comparison", [
+    ("default", 4, 2, "both"), ("adapt_iterations_0", 0, 2, "both"), ("failure_rounds_5", 4, 5, "both"),
+    ("comparison_keypoint", 4, 2, "keypoint"), ("comparison_visual", 4, 2, "visual")])
+def test_an_episode_config_takes_the_variant_counts(name, iterations, rounds, comparison):
     from vlmimic_pipeline.evaluation.episodes import EpisodeConfig
     from vlmimic_pipeline.evaluation.variants import get_variant
 
     config = EpisodeConfig(segmenter="pixels").with_variant(get_variant(name))
-    assert (config.adapt_iterations, config.failure_rounds, config.segmenter) == (iterations, rounds, "pixels")
+    assert (config.adapt_iterations, config.failure_rounds, config.comparison, config.segmenter) == \
+        (iterations, rounds, comparison, "pixels")
+
+
+# ---- Table 4 (d): what the manipulation comparison looks at -------------------------------------
+class Recording:
+    """The geometric reasoner, noting each ManipulationAdaptation it is asked; ``overrule`` answers
+    "not converged, lift 5 cm" for the evidence named (to see how "both" combines the two answers)."""
+
+    def __init__(self, overrule: str | None = None):
+        self.inner, self.overrule, self.asked = make_reasoner("geometric"), overrule, []
+        self.is_vlm = False
+
+    def answer(self, query):
+        if isinstance(query, q.ManipulationAdaptation):
+            self.asked.append(query)
+            if query.numbers["evidence"] == self.overrule:
+                return q.ManipulationAdaptationAnswer(parameters={**query.numbers["parameters"], "lift_m": 0.05},
+                                                      semantic="lift higher", discrepancy_m=0.02, converged=False)
+        return self.inner.answer(query)
+
+
+@pytest.mark.parametrize("comparison, evidence, pictures", [
+    ("keypoint", ["keypoint"], [0]), ("visual", ["visual"], [1]), ("both", ["keypoint", "visual"], [0, 1])])
+def test_each_comparison_asks_with_its_own_evidence(resized_scene, comparison, evidence, pictures):
+    slave, master = resized_scene
+    step = block_step(goal_shift=(0.3, 0.0))
+    reasoner = Recording()
+    adapt_manipulation_once(step.manipulation, step.manipulation.demos[0], slave, master, reasoner, comparison)
+    assert [query.numbers["evidence"] for query in reasoner.asked] == evidence
+    assert [len(query.images) for query in reasoner.asked] == pictures
+    adapted = adapted_keypoints(step.manipulation.code, slave, master)
+    for query in reasoner.asked:
+        # the keypoint query carries the exact poses; the visual one only what the views show
+        exact = query.numbers["adapted"] == adapted
+        assert exact is (query.numbers["evidence"] == "keypoint")
+
+
+@pytest.mark.parametrize("overrule, converged, lift_m", [(None, True, None), ("visual", False, 0.05),
+                                                         ("keypoint", False, 0.05)])
+def test_both_converges_only_when_both_comparisons_agree(resized_scene, overrule, converged, lift_m):
+    slave, master = resized_scene
+    step = block_step()                              # already on target: both comparisons converge
+    answer, record = adapt_manipulation_once(step.manipulation, step.manipulation.demos[0], slave, master,
+                                             Recording(overrule), "both")
+    assert answer.converged is converged
+    assert record.parameters["lift_m"] == (lift_m if lift_m is not None else step.manipulation.parameters["lift_m"])
+    if not converged:
+        assert answer.discrepancy_m == pytest.approx(0.02)
+
+
+def test_positions_read_off_the_views_are_where_the_renderer_draws_them():
+    import cv2
+
+    from vlmimic_pipeline.reasoning.render import ADAPTED_COLOUR, GRID_PANEL, render_trajectory_comparison
+
+    demonstrated = [p + IDENTITY_Q for p in DEMO_CARRY]
+    adapted = [[x + 0.0123, y + 0.0071, z + 0.0049, *IDENTITY_Q] for x, y, z in DEMO_CARRY]
+    _, read = keypoints_as_drawn(PLATE, demonstrated, adapted)
+    # within a pixel of the truth: the top view's span is the demonstrated start's |y| = 0.25 m
+    pixel_m = 0.25 / (GRID_PANEL / 2 - 30)
+    assert np.abs(np.subtract(read, adapted)[:, :3]).max() <= pixel_m
+    assert np.abs(np.subtract(read, adapted)[:, :3]).max() > 0       # but not exact: whole pixels
+    image = cv2.imdecode(np.frombuffer(render_trajectory_comparison(PLATE, demonstrated, adapted), np.uint8),
+                         cv2.IMREAD_COLOR)
+    # the adapted end point's dot, in the top panel, at the pixel the reading came from
+    scale = (GRID_PANEL / 2 - 30) / 0.25
+    x, y = round(GRID_PANEL / 2 + read[-1][0] * scale), round(GRID_PANEL / 2 - 8 - read[-1][1] * scale)
+    assert tuple(int(c) for c in image[y, x]) == ADAPTED_COLOUR
+
+
+def test_keypoints_drawn_on_one_spot_read_as_one():
+    # a slow final descent: the last four keypoints 1 mm apart fall within the renderer's 5 px
+    demonstrated = [p + IDENTITY_Q for p in DEMO_CARRY]
+    adapted = [p + IDENTITY_Q for p in DEMO_CARRY[:-1]] + [[0.0, 0.0, 0.038 - 0.001 * i, *IDENTITY_Q]
+                                                             for i in range(4)]
+    _, read = keypoints_as_drawn(PLATE, demonstrated, adapted)
+    assert len({tuple(p[:3]) for p in read[-4:]}) == 1
+    # so the picture shows the descent ending 3 mm higher than it does
+    assert read[-1][2] == pytest.approx(0.038, abs=1e-3) and adapted[-1][2] == pytest.approx(0.035)
+
+
+def test_an_unknown_comparison_is_refused(resized_scene):
+    step = block_step()
+    with pytest.raises(ValueError, match="unknown comparison 'smell'"):
+        adapt_manipulation_once(step.manipulation, step.manipulation.demos[0], *resized_scene,
+                                make_reasoner("geometric"), "smell")

@@ -50,3 +50,14 @@ def test_stage_plot_is_a_png():
     rates = stage_rates(RESULTS)
     assert rates == {"pixels": {"keyframes": 800.0, "observe": 30.0}, "privileged": {"keyframes": 850.0}}
     assert stage_rate_plot(rates, 900.0).startswith(b"\x89PNG\r\n\x1a\n")
+
+
+def test_report_carries_the_performance_section(tmp_path):
+    from tests.evaluation.test_report import make_episodes
+    from vlmimic_pipeline.evaluation.report import build_report
+
+    paths = build_report(make_episodes(), tmp_path, bench_results=RESULTS)
+    page = paths["html"].read_text()
+    assert "Performance (issue 10&#x27;s targets)" in page or "Performance (issue 10's targets)" in page
+    assert "1.84x" in page and "grounding_stage_fps.png" in page
+    assert (tmp_path / "grounding_stage_fps.png").read_bytes().startswith(b"\x89PNG")

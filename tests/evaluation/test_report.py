@@ -123,12 +123,23 @@ def test_missing_columns_are_refused(tmp_path):
         build_report(make_episodes().drop(columns="failure_reason"), tmp_path)
 
 
+GROUNDING_SAMPLES = pd.DataFrame(
+    [("a", "segment boundary", v) for v in (0, 1, 1, 2)] + [("b", "segment boundary", 7)]
+    + [("a", "object translation", v) for v in (0.2, 0.4, 0.9)], columns=["video", "measure", "value"])
+# a stage's rows in pipeline order would hide a sort by name: constraint_learning before keyframes
+STAGE_TIMINGS = pd.DataFrame([("constraint_learning", "grasp_constraints", "v1", 0.5),
+                              ("keyframes", "keyframes", "v1", 1.25), ("keyframes", "raw_video", "v1", 0.25),
+                              ("sim_evaluation", "sim_evaluation", "stack@seen|default", 12.0)],
+                             columns=["stage", "asset", "partition", "seconds"])
+
+
 @pytest.fixture(scope="module")
 def ablation_report(tmp_path_factory):
     rows = []
     outcomes = {("stack", "seen", "default"): [True] * 3 + [False], ("stack", "seen", "videos_1"): [True] + [False] * 3,
                 ("stack", "seen", "videos_3"): [True] * 2 + [False] * 2, ("tidy", "seen", "default"): [True, False],
-                ("stack", "unseen", "default"): [True, False, False], ("stack", "seen", "grouping_dbscan"): [False]}
+                ("stack", "unseen", "default"): [True, False, False], ("stack", "seen", "grouping_dbscan"): [False],
+                ("stack", "seen", "comparison_visual"): [True, True, False], ("stack", "seen", "comparison_keypoint"): [True]}
     for (task, env, variant), results in outcomes.items():
         for seed, success in enumerate(results):
             rows.append({"task": task, "env": env, "variant": variant, "seed": seed, "success": success,
@@ -137,8 +148,13 @@ def ablation_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("ablations")
     paths = build_report(pd.DataFrame(rows), out, horizons={"stack": "single", "tidy": "long"},
                          families={"default": "method", "videos_1": "videos", "videos_3": "videos",
-                                   "grouping_dbscan": "grasp grouping"},
-                         videos_per_variant={"videos_1": 1, "videos_3": 3})
+                                   "grouping_dbscan": "grasp grouping", "comparison_visual": "comparison",
+                                   "comparison_keypoint": "comparison"},
+                         descriptions={"comparison_visual": "the two rendered views only"},
+                         videos_per_variant={"videos_1": 1, "videos_3": 3},
+                         grounding_samples=GROUNDING_SAMPLES, videos_without_truth=["ros-bag"],
+                         grounding_measures={"segment boundary": ("frames", ""), "object translation": ("cm", "")},
+                         stage_timings=STAGE_TIMINGS)
     return paths, paths["markdown"].read_text()
 
 
@@ -168,3 +184,43 @@ def test_ablation_tables_per_family(ablation_report, family, variant, cell):
 def test_success_vs_videos_plot_is_a_png(ablation_report):
     plots = {p.name: p for p in ablation_report[0]["plots"]}
     assert plots["success_vs_videos.png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("variant, cell, described", [("comparison_visual", "2/3", "the two rendered views only"),
+                                                      ("comparison_keypoint", "1/1", "")])
+def test_comparison_family_has_its_ablation_table_with_what_each_changes(ablation_report, variant, cell, described):
+    section = ablation_report[1].split("Ablation — comparison")[1].split("##")[0]
+    row = next(line for line in section.splitlines() if line.startswith(f"| {variant} |"))
+    assert cell in row and row.rstrip(" |").endswith(described) and "what it changes" in section
+
+
+def test_grounding_errors_table_gives_each_measure_over_its_samples(ablation_report):
+    section = ablation_report[1].split("Grounding accuracy")[1].split("##")[0]
+    # measure | unit | videos | samples | median | p90 | max
+    assert "| segment boundary | frames | 2 | 5 | 1.00 | 5.00 | 7.00 |" in section
+    assert "| object translation | cm | 1 | 3 | 0.40 | 0.80 | 0.90 |" in section
+    assert "1 video(s) without ground truth" in section
+
+
+def test_stage_timings_table_sums_per_stage_in_pipeline_order(ablation_report):
+    section = ablation_report[1].split("Seconds per stage")[1].split("##")[0]
+    stages = [line.split("|")[1].strip() for line in section.splitlines() if line.startswith("| ")][2:]
+    assert stages == ["keyframes", "constraint_learning", "sim_evaluation", "**all stages**"]
+    assert "| keyframes | 2 | 1.5 | 0.75 | 1.25 |" in section and "| **14.0** |" in section
+
+
+@pytest.mark.parametrize("name", ["grounding_errors.png", "stage_timings.png"])
+def test_grounding_and_timing_plots_are_pngs_in_both_documents(ablation_report, name):
+    plots = {p.name: p for p in ablation_report[0]["plots"]}
+    width, height = png_size(plots[name].read_bytes())
+    assert width >= 300 and height >= 200 and f"]({name})" in ablation_report[1]
+
+
+@pytest.mark.parametrize("samples, without, reason", [
+    (None, [], "no grounded videos were given"),
+    (GROUNDING_SAMPLES.iloc[0:0], ["ros-1", "folder-2"], "none of the 2 ingested video(s) carries ground truth")])
+def test_without_ground_truth_the_grounding_section_says_not_available(tmp_path, samples, without, reason):
+    paths = build_report(make_episodes(), tmp_path, grounding_samples=samples, videos_without_truth=without)
+    markdown = paths["markdown"].read_text()
+    assert f"not available: {reason}" in markdown and "grounding_errors.png" not in markdown
+    assert "Seconds per stage" in markdown and "not available: no step timings" in markdown

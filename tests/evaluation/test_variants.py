@@ -61,3 +61,15 @@ def test_first_videos_per_task_takes_the_first_by_key(count, expected):
 def test_zero_videos_is_refused():
     with pytest.raises(ValueError, match="at least 1"):
         first_videos_per_task([_video("a-1", "t")], 0)
+
+
+def test_comparison_variants_are_registered_and_labelled_for_the_report():
+    from vlmimic_pipeline.evaluation.variants import report_labels
+
+    variants = {v.name: v for v in VARIANTS.values() if v.family == "comparison"}
+    assert {name: v.comparison for name, v in variants.items()} == {
+        "comparison_both": "both", "comparison_keypoint": "keypoint", "comparison_visual": "visual"}
+    assert not any(v.relearns for v in variants.values())
+    labels = report_labels()
+    assert all(labels["families"][name] == "comparison" and "Table 4 (d)" in labels["descriptions"][name]
+               for name in variants)

@@ -101,3 +101,20 @@ def test_ignored_bodies_may_touch_the_gripper_but_not_the_arm(client):
     q_through_top = panda.ik(np.concatenate([[0.75, 0.0, 0.24], FACING]), restarts=5)
     assert q_through_top is not None
     assert not planner.is_valid(q_through_top, ignore={cabinet})
+
+
+# ---- letting go at the end ------------------------------------------------------------------------
+BLOCK, PLATE = (0.05, 0.05, 0.05), (0.2, 0.2, 0.02)
+
+
+@pytest.mark.parametrize("slave_in_master, slave, master, rests", [
+    ((0.0, 0.0, 0.036), BLOCK, PLATE, True),          # placed on the plate (1 cm drop)
+    ((0.3, 0.0, 0.015), BLOCK, PLATE, True),          # set down beside it, on the plate's own support
+    ((0.0, 0.0, 0.0), (0.02, 0.1, 0.02), (0.4, 0.4, 0.4), True),   # a part inside its master (a handle)
+    ((0.0, 0.0, 0.14), (0.06, 0.06, 0.08), (0.3, 0.3, 0.001), False),   # a cup lifted 10 cm off the table
+    ((0.0, 0.0, 0.12), BLOCK, PLATE, False),          # held 9 cm above the plate: letting go drops it
+])
+def test_rests_at_end_lets_go_only_where_the_slave_stays(slave_in_master, slave, master, rests):
+    from vlmimic_pipeline.execution.skill_executor import rests_at_end
+
+    assert rests_at_end(make_matrix(np.eye(3), slave_in_master), slave, master) is rests

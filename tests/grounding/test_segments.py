@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from vlmimic_pipeline.grounding.observation import VideoObservation
@@ -193,3 +194,20 @@ def test_interactions_of_a_video_without_manipulation_are_well_formed_tables():
     result = extract_interactions(observation, subtasks, InteractionConfig())
     assert list(result.pose_tracks.columns) == SCHEMAS["interactions"]["pose_tracks"].names
     assert list(result.hand_track.columns) == SCHEMAS["interactions"]["hand_track"].names
+
+
+@pytest.mark.parametrize("inner_span, kept", [
+    ((14, 18), False),      # the fingers closed and opened within the drawer's contact: not a grasp of its own
+    ((14, 30), True),       # released after the drawer contact ended: a grasp of its own
+])
+def test_a_contact_inside_another_objects_contact_is_not_kept(inner_span, kept):
+    from vlmimic_pipeline.grounding.segments import drop_nested_contacts
+
+    table = pd.DataFrame([
+        {"object": "drawer", "start_frame": 10, "end_frame": 20, "grasp_frame": 11, "release_frame": 19, "kept": True,
+         "reason": ""},
+        {"object": "block", "start_frame": 13, "end_frame": 40, "grasp_frame": inner_span[0],
+         "release_frame": inner_span[1], "kept": True, "reason": ""}])
+    drop_nested_contacts(table)
+    assert table["kept"].tolist() == [True, kept]
+    assert table.loc[1, "reason"] == ("" if kept else "within the contact with drawer")

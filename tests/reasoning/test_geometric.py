@@ -88,6 +88,7 @@ BLOCK_BESIDE_PLATE = scene_object("block", [0.375, 0.075, 0.0], [0.425, 0.125, 0
                                   [0.375, -0.2, 0.0], [0.425, -0.15, 0.05])
 BLOCK_STILL = scene_object("block", [0.375, 0.075, 0.0], [0.425, 0.125, 0.05])
 CABINET = scene_object("cabinet", [0.50, -0.20, 0.0], [0.80, 0.20, 0.40])
+SAUCEPAN = scene_object("saucepan", [0.42, -0.08, 0.0], [0.58, 0.08, 0.10])
 DRAWER_IN = ([0.52, -0.15, 0.20], [0.78, 0.15, 0.30])
 DRAWER_OUT = ([0.37, -0.15, 0.20], [0.63, 0.15, 0.30])
 
@@ -99,6 +100,15 @@ DRAWER_OUT = ([0.37, -0.15, 0.20], [0.63, 0.15, 0.30])
     ([BLOCK_STILL, PLATE], "no object was moved"),
     ([scene_object("drawer", *DRAWER_IN, *DRAWER_OUT), CABINET], "open the drawer"),
     ([CABINET, scene_object("drawer", *DRAWER_OUT, *DRAWER_IN)], "close the drawer"),
+    # a lid set down apart from its saucepan is taken off; one still touching its box (hinged) is opened
+    ([scene_object("lid", [0.45, -0.05, 0.10], [0.55, 0.05, 0.12], [0.45, 0.20, 0.0], [0.55, 0.30, 0.02]), SAUCEPAN],
+     "take the lid off the saucepan"),
+    ([scene_object("lid", [0.45, -0.05, 0.10], [0.55, 0.05, 0.12], [0.58, -0.05, 0.08], [0.60, 0.05, 0.18]), SAUCEPAN],
+     "open the lid of the saucepan"),
+    ([scene_object("cup", [0.45, -0.03, 0.0], [0.51, 0.03, 0.08], [0.45, -0.03, 0.12], [0.51, 0.03, 0.20])],
+     "pick up the cup"),
+    ([{**BLOCK_STILL, "peak_moved_m": 0.25, "peak_centre": [0.60, 0.0, 0.15]}, PLATE],
+     "bring the block to the plate and back"),
 ])
 def test_task_recognition_instruction(reasoner, objects, instruction):
     answer = reasoner.answer(q.TaskRecognition(numbers={"objects": objects}))
@@ -262,3 +272,34 @@ def test_high_level_plan_prefers_a_task_whose_objects_are_in_view(reasoner):
     answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": candidates}, instruction="open it",
                                              scene_objects=["cup"]))
     assert [s.knowledge_key for s in answer.steps] == ["pull the door open"]
+
+
+def _place(slave: str, master: str) -> dict:
+    return {"description": f"put the {slave} on the {master}", "phase": "manipulation", "master": master,
+            "slave": slave, "knowledge_key": f"put the {slave} on the {master}"}
+
+
+TOWER = {"similarity": 0.9, "objects": ["blue_block", "green_block", "plate", "red_block"],
+         "steps": [_place("red_block", "plate"), _place("green_block", "red_block"), _place("blue_block", "green_block")]}
+ONE_BLOCK = {"similarity": 0.8, "objects": ["block", "plate"], "steps": [_place("block", "plate")]}
+
+
+@pytest.mark.parametrize("scene, expected", [
+    (["block", "plate"], "put the block on the plate"),       # one block cannot play three blocks' roles
+    (["blue_block", "green_block", "plate", "red_block"], "put the red_block on the plate"),   # the tower's own
+])
+def test_high_level_plan_matches_roles_to_distinct_objects(reasoner, scene, expected):
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": [TOWER, ONE_BLOCK]}, instruction="put blocks",
+                                             scene_objects=scene))
+    assert answer.steps[0].knowledge_key == expected
+    assert len(set(answer.object_mapping.values())) == len(answer.object_mapping)
+
+
+def test_high_level_plan_keeps_the_support_role(reasoner):
+    lift = {"description": "lift the cup off the table", "phase": "manipulation", "master": "table", "slave": "cup",
+            "knowledge_key": "lift the cup off the table"}
+    candidates = [{"similarity": 0.9, "objects": ["cup", "table"], "steps": [lift]}]
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": candidates}, instruction="pick up the cup",
+                                             scene_objects=["cube", "cup", "table"]))
+    assert answer.object_mapping == {"cup": "cup", "table": "table"}
+    assert [(s.master, s.slave) for s in answer.steps] == [("table", "cup")]

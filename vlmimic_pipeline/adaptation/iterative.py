@@ -5,9 +5,13 @@ Grasp: the demonstrated contacts are laid on an m x n grid in two views (top, si
 selects the cells consistent in both views and returns the region re-expressed on the new object
 (`GraspAdaptation`). K grasps sampled from each adapted region are checked against the selected
 cells (the fraction inside is the round's agreement) and shown to the next round.
-Manipulation: the step's trajectory code is run (sandboxed) for the new objects and its keypoints
-compared with the demonstrated ones; the reasoner returns updated parameters
-(`ManipulationAdaptation`), from which the family's code is regenerated.
+Manipulation: the step's trajectory code is run (sandboxed) for the new objects and compared with the
+demonstration; the reasoner returns updated parameters (`ManipulationAdaptation`), from which the
+family's code is regenerated. What the comparison looks at is the ``comparison`` setting (Table 4 (d)):
+"keypoint" the 3-D keypoints as numbers, no picture; "visual" the two rendered views (top, side) and,
+as numbers, only the positions they show: each keypoint at its drawn pixel (projected as the renderer
+does, not detected in the PNG; the geometric reasoner never looks at images), keypoints drawn on one
+spot merged, no orientation; "both" asks both ways and converges only when both agree.
 The loop stops when both answers say converged, or after ``iterations`` rounds.
 """
 
@@ -24,6 +28,9 @@ from vlmimic_pipeline.geometry import invert, matrix_to_pose
 from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.reasoning.queries import GraspAdaptation, ManipulationAdaptation
 from vlmimic_pipeline.reasoning.render import (
+    GRID_PANEL,
+    GRID_VIEWS,
+    _coincident_runs,
     cell_of,
     grid_cell_hits,
     render_grasp_grid,
@@ -42,6 +49,8 @@ from vlmimic_pipeline.skills.sandbox import SandboxError
 DEFAULT_GRID = (3, 3)
 # families the comparison can move (the geometric reasoner's measures); others run as learned
 ADAPTABLE_FAMILIES = ("lift_carry_place", "prismatic", "keypoint_replay")
+COMPARISONS = ("both", "keypoint", "visual")
+IDENTITY_QUAT = [0.0, 0.0, 0.0, 1.0]
 
 
 @dataclass
@@ -135,17 +144,67 @@ def adapted_keypoints(code: str, slave: ObjectProperties, master: ObjectProperti
     return [matrix_to_pose(T).tolist() for T in slave_trajectory(code, slave, master)]
 
 
-def adapt_manipulation_once(record: ManipulationConstraintRecord, demo: ManipulationDemo, slave: ObjectProperties,
-                            master: ObjectProperties, reasoner):
-    """One ManipulationAdaptation round: (answer, record with the updated parameters and regenerated code)."""
-    adapted = adapted_keypoints(record.code, slave, master)
-    numbers = {"family": record.family, "parameters": record.parameters, "demonstrated": demo.keypoints,
-               "adapted": adapted, "master_extents": [float(x) for x in master.extents],
+def keypoints_as_drawn(master_extents, demonstrated, adapted) -> tuple[list[list[float]], list[list[float]]]:
+    """The demonstrated and adapted trajectories as a reader measures them on the two views that
+    `render_trajectory_comparison` draws: each point at its whole pixel, read back to metres.
+
+    The top view shows (x, y), the side view (x, z); each loses the depth along its view ray, the
+    other view supplies it (x, seen in both, is averaged). Keypoints drawn on (nearly) one spot carry
+    one label in the picture, so they read as that spot. Orientation is not drawn: identity.
+    """
+    paths = [np.asarray(demonstrated, float)[:, :3], np.asarray(adapted, float)[:, :3]]
+    half = np.asarray(master_extents, float) / 2
+    read = [np.zeros_like(p) for p in paths]
+    seen_x = [np.zeros(len(p)) for p in paths]
+    for h, v in GRID_VIEWS.values():
+        # the renderer's scale and centre for this view (render_trajectory_comparison)
+        span = max(0.05, float(np.abs(np.concatenate([half[[h, v]], *(p[:, [h, v]].ravel() for p in paths)])).max()))
+        scale, centre = (GRID_PANEL / 2 - 30) / span, np.array([GRID_PANEL / 2, GRID_PANEL / 2 - 8])
+        for path, out, x in zip(paths, read, seen_x):
+            pixels = [(round(centre[0] + p[h] * scale), round(centre[1] - p[v] * scale)) for p in path]
+            for first, last in _coincident_runs(pixels):
+                u, w = pixels[first]
+                x[first:last + 1] += (u - centre[0]) / scale
+                out[first:last + 1, v] = (centre[1] - w) / scale
+    for out, x in zip(read, seen_x):
+        out[:, 0] = x / len(GRID_VIEWS)
+    return tuple([[*map(float, p), *IDENTITY_QUAT] for p in np.round(out, 5)] for out in read)
+
+
+def _ask_manipulation(record: ManipulationConstraintRecord, demo: ManipulationDemo, adapted, slave: ObjectProperties,
+                      master: ObjectProperties, reasoner, evidence: str):
+    """One ManipulationAdaptation query on the ``evidence`` ("keypoint": numbers only; "visual": the
+    two views and what can be measured on them)."""
+    demonstrated, shown = demo.keypoints, adapted
+    images = []
+    if evidence == "visual":
+        images = [render_trajectory_comparison(master.extents, demo.keypoints, adapted,
+                                               f"{record.slave} in {record.master}")]
+        demonstrated, shown = keypoints_as_drawn(master.extents, demo.keypoints, adapted)
+    numbers = {"family": record.family, "parameters": record.parameters, "demonstrated": demonstrated,
+               "adapted": shown, "evidence": evidence, "master_extents": [float(x) for x in master.extents],
                "slave_extents": [float(x) for x in slave.extents],
                "demo_master_extents": list(demo.master_extents), "demo_slave_extents": list(demo.slave_extents)}
-    image = render_trajectory_comparison(master.extents, demo.keypoints, adapted, f"{record.slave} in {record.master}")
-    answer = reasoner.answer(ManipulationAdaptation(numbers=numbers, images=[image], master=record.master,
-                                                    slave=record.slave))
+    return reasoner.answer(ManipulationAdaptation(numbers=numbers, images=images, master=record.master,
+                                                  slave=record.slave))
+
+
+def adapt_manipulation_once(record: ManipulationConstraintRecord, demo: ManipulationDemo, slave: ObjectProperties,
+                            master: ObjectProperties, reasoner, comparison: str = "both"):
+    """One ManipulationAdaptation round: (answer, record with the updated parameters and regenerated code).
+
+    With "both", the keypoint and the visual comparison are each asked; the round has converged only
+    when both say so, its discrepancy is the larger, and the parameters come from the keypoint answer
+    (the more precise) unless only the visual one still sees a difference.
+    """
+    if comparison not in COMPARISONS:
+        raise ValueError(f"unknown comparison {comparison!r}; known: {', '.join(COMPARISONS)}")
+    adapted = adapted_keypoints(record.code, slave, master)
+    kinds = ("keypoint", "visual") if comparison == "both" else (comparison,)
+    answers = [_ask_manipulation(record, demo, adapted, slave, master, reasoner, kind) for kind in kinds]
+    answer = next((a for a in answers if not a.converged), answers[0])
+    if len(answers) > 1:
+        answer = answer.model_copy(update={"discrepancy_m": max(a.discrepancy_m for a in answers)})
     if answer.converged:
         return answer, record
     updated = dataclasses.replace(record, parameters=answer.parameters,
@@ -157,8 +216,9 @@ def adapt_manipulation_once(record: ManipulationConstraintRecord, demo: Manipula
 
 def adapt_step(step: SkillStep, slave: ObjectProperties, master: ObjectProperties, reasoner, *,
                iterations: int = 4, grid: tuple[int, int] = DEFAULT_GRID, samples: int = 12,
-               rng: np.random.Generator | None = None) -> tuple[SkillStep, StepAdaptation]:
-    """Adapt ``step`` to the observed ``slave`` and ``master`` by at most ``iterations`` comparison rounds.
+               rng: np.random.Generator | None = None, comparison: str = "both") -> tuple[SkillStep, StepAdaptation]:
+    """Adapt ``step`` to the observed ``slave`` and ``master`` by at most ``iterations`` comparison rounds,
+    the manipulation compared by ``comparison`` ("both", "keypoint" or "visual").
 
     With 0 iterations the step is returned unchanged.
     """
@@ -189,7 +249,8 @@ def adapt_step(step: SkillStep, slave: ObjectProperties, master: ObjectPropertie
                                                                 answer.selected_cells, grid), 4))
         if trace.manipulation_converged is False:
             try:
-                answer, manipulation = adapt_manipulation_once(manipulation, demo, slave, master, reasoner)
+                answer, manipulation = adapt_manipulation_once(manipulation, demo, slave, master, reasoner,
+                                                               comparison)
             except SandboxError as error:
                 # code that cannot run cannot be compared; execution reports it and failure reasoning acts
                 trace.manipulation_converged, trace.note = None, f"trajectory code not compared: {error.reason}"

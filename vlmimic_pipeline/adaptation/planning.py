@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.reasoning.protocol import describe_reasoner
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.skills.bank import KnowledgeBank
@@ -58,8 +59,15 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str],
     if not candidates:
         raise ValueError("the knowledge bank is empty: ground some demonstrations first")
     numbers = {"candidates": [{k: c[k] for k in ("task", "steps", "objects", "similarity")} for c in candidates]}
+    # the support under an object is in view wherever the object is (grounding/support.py)
+    scene_objects = [*scene_objects, SUPPORT_LABEL] if SUPPORT_LABEL not in scene_objects else list(scene_objects)
     plan = reasoner.answer(HighLevelPlan(numbers=numbers, instruction=instruction, scene_objects=scene_objects))
-    best = next(c for c in candidates if plan.steps and c["steps"][0]["knowledge_key"] == plan.steps[0].knowledge_key)
+    if not plan.steps:
+        raise ValueError(f"the plan for {instruction!r} has no steps")
+    # the candidate the plan came from: the one with the same steps (entries may share a first step)
+    keys = [step.knowledge_key for step in plan.steps]
+    best = next((c for c in candidates if [s["knowledge_key"] for s in c["steps"]] == keys),
+                next(c for c in candidates if c["steps"] and c["steps"][0]["knowledge_key"] == keys[0]))
     steps, pending = [], None
     for step in plan.steps:
         if step.phase == "grasp":

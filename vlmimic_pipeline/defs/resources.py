@@ -8,7 +8,7 @@ from pathlib import Path
 import dagster as dg
 
 from vlmimic_pipeline.io.ingest import find_videos, video_partition_key
-from vlmimic_pipeline.paths import DAGSTER_HOME, DATASETS
+from vlmimic_pipeline.paths import DAGSTER_HOME, DATASETS, PROJECT_ROOT
 
 
 class ReasonerResource(dg.ConfigurableResource):
@@ -87,3 +87,4 @@ class EvaluationSettings(dg.ConfigurableResource):
     seed: int = 0
     object_pool: str | None = None
     baseline_cache: str = str(DATASETS / "baselines")     # trained baseline policies (a cache, not an artifact)
+    bench_results: str = str(PROJECT_ROOT / "bench" / "results.json")   # the report's performance section

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import pandas as pd
@@ -31,13 +32,17 @@ class EpisodeConfig(BaseModel):
     adapt_iterations: int = Field(4, ge=0)     # N_I: comparison rounds per step before executing it
     failure_rounds: int = Field(2, ge=0)       # retries of a failed step after failure reasoning
     grasp_grid: tuple[int, int] = (3, 3)       # m x n cells of the grasp adaptation's two views
+    # Table 4 (d): what the manipulation comparison looks at (adaptation/iterative.py)
+    comparison: Literal["both", "keypoint", "visual"] = "both"
     # a step the executor reports done is checked by perception when set: the slave must be seen within
     # this distance of the trajectory's end, else it counts as a failed attempt (missed target, slip)
     outcome_tolerance_m: float | None = None
 
     def with_variant(self, variant) -> "EpisodeConfig":
-        """This config with the adapter counts a variant sets (`adapt_iterations`, `failure_rounds`)."""
-        return self.model_copy(update={key: getattr(variant, key) for key in ("adapt_iterations", "failure_rounds")
+        """This config with the adapter settings a variant sets (`adapt_iterations`, `failure_rounds`,
+        `comparison`)."""
+        return self.model_copy(update={key: getattr(variant, key)
+                                       for key in ("adapt_iterations", "failure_rounds", "comparison")
                                        if getattr(variant, key, None) is not None})
 
 
@@ -177,6 +182,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     from vlmimic_pipeline.adaptation.failure import apply_correction, failure_query, step_outcome
     from vlmimic_pipeline.adaptation.iterative import adapt_step
     from vlmimic_pipeline.execution.planner import JointSpacePlanner
+    from vlmimic_pipeline.grounding.support import SUPPORT_LABEL, with_support
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
     from vlmimic_pipeline.sim.tasks import get_task
 
@@ -195,13 +201,14 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         executor = SkillExecutor(panda, planner, controller, config.execution, rng)
         labels = world.instance_labels()
 
-        def look() -> dict[str, ObjectProperties]:
-            return scene_properties(observe_scene(world, camera), labels, config.segmenter)
+        def look(step=None) -> dict[str, ObjectProperties]:
+            seen = scene_properties(observe_scene(world, camera), labels, config.segmenter)
+            return with_support(seen, step.slave) if step is not None and step.master == SUPPORT_LABEL else seen
 
         planning, reason, attempts = 0.0, "", 0
         adaptation, diagnoses, outcomes = [], [], []
         for step in skill.steps:
-            seen = look()
+            seen = look(step)
             missing = [name for name in (step.slave, step.master) if name not in seen]
             if missing:
                 reason = f"{step.description}: {missing} not visible"
@@ -211,7 +218,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             started = time.perf_counter()
             current, trace = adapt_step(step, seen[step.slave], seen[step.master], reasoner,
                                         iterations=config.adapt_iterations, grid=config.grasp_grid,
-                                        samples=config.execution.grasp_samples, rng=adapter_rng)
+                                        samples=config.execution.grasp_samples, rng=adapter_rng,
+                                        comparison=config.comparison)
             planning += time.perf_counter() - started
             adaptation.append(trace.as_dict())
             execution, history = config.execution, []
@@ -247,7 +255,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                     break
                 current, execution, _ = corrected
                 _recover(controller, panda, execution.retreat_m)
-                seen = look()
+                seen = look(step)
                 missing = [name for name in (step.slave, step.master) if name not in seen]
                 if missing:
                     reason += f"; then {missing} not visible for the retry"
@@ -259,7 +267,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         if success:
             reason = ""
         elif not reason:
-            reason = "executed, but the task's success condition is not met"
+            # the judge's own words (simulator state, read here to judge only), after the fact
+            reason = f"executed, but the task's success condition is not met ({task.failure_reason(world, scene)})"
         return EpisodeResult(success, reason, planning, controller.steps_taken, attempts, adaptation, diagnoses,
                              outcomes)
 

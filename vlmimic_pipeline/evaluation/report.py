@@ -160,19 +160,24 @@ def published_table(episodes: pd.DataFrame, horizons: dict[str, str] | None) -> 
                                  "one to one: shown for orientation only.")
 
 
-def ablation_tables(episodes: pd.DataFrame, families: dict[str, str] | None) -> list[Table]:
-    """One table per ablation family present (Table 4 of the paper): its variants and the default."""
-    families = families or {}
+def ablation_tables(episodes: pd.DataFrame, families: dict[str, str] | None,
+                    descriptions: dict[str, str] | None = None) -> list[Table]:
+    """One table per ablation family present (Table 4 of the paper): its variants and the default,
+    with what each variant changes when ``descriptions`` (variant -> text) names it."""
+    families, descriptions = families or {}, descriptions or {}
     tables = []
     for family in dict.fromkeys(families.get(v) for v in _ordered_variants(episodes)):
         if family in (None, "method"):
             continue
         members = ["default"] * ("default" in set(episodes["variant"])) + \
             [v for v in _ordered_variants(episodes) if families.get(v) == family]
+        described = any(v in descriptions for v in members)
         rows = [[v] + [format_rate(*_counts(episodes[(episodes["variant"] == v) & (episodes["env"] == env)]))
-                       for env in _ordered_envs(episodes)] for v in members]
-        tables.append(Table(title=f"Ablation — {family}", columns=["variant"] + _ordered_envs(episodes), rows=rows,
-                            note="successes/trials (rate) over every task evaluated for the variant."))
+                       for env in _ordered_envs(episodes)] + ([descriptions.get(v, "")] if described else [])
+                for v in members]
+        tables.append(Table(title=f"Ablation — {family}",
+                            columns=["variant"] + _ordered_envs(episodes) + (["what it changes"] if described else []),
+                            rows=rows, note="successes/trials (rate) over every task evaluated for the variant."))
     return tables
 
 
@@ -359,6 +364,121 @@ def planning_time_plot(episodes: pd.DataFrame) -> bytes:
 
 
 # ---------------------------------------------------------------------------------------------
+# grounding errors and stage timings
+
+
+GROUNDING_PLOT, TIMING_PLOT = "grounding_errors.png", "stage_timings.png"
+NOT_AVAILABLE = "not available"
+# the method's stages as the asset groups name them, in pipeline order
+STAGES = ("keyframes", "task_recognition", "segmentation", "interaction_extraction", "constraint_learning",
+          "bank_indexing", "adaptation", "sim_evaluation")
+
+
+def grounding_error_table(samples: pd.DataFrame | None, without_truth: Sequence[str] = (),
+                          measures: dict[str, tuple[str, str]] | None = None) -> Table:
+    """Per measure: videos, samples, median, 90th percentile and maximum of the grounding errors
+    (``samples``: video, measure, value, as `evaluation.grounding_errors` computes them)."""
+    title = "Grounding accuracy against the videos' ground truth"
+    if samples is None:
+        return Table(title, [], [], note=f"{NOT_AVAILABLE}: no grounded videos were given to the report.")
+    if samples.empty:
+        reason = (f"none of the {len(without_truth)} ingested video(s) carries ground truth" if without_truth
+                  else "no ingested video was grounded")
+        return Table(title, [], [], note=f"{NOT_AVAILABLE}: {reason}.")
+    measures = measures or {}
+    rows = []
+    for measure in dict.fromkeys(samples["measure"]):
+        found = samples[samples["measure"] == measure]
+        values = found["value"].astype(float).to_numpy()
+        unit = measures.get(measure, ("", ""))[0]
+        rows.append([measure, unit, str(found["video"].nunique()), str(len(values)), f"{np.median(values):.2f}",
+                     f"{np.percentile(values, 90):.2f}", f"{values.max():.2f}"])
+    videos = samples["video"].nunique()
+    note = (f"Errors of the grounded artifacts of {videos} ingested video(s) against their ground_truth "
+            "metadata (evaluation only reads it); object errors after each track's fixed offset at its first "
+            "frame; the gripper against the recorded /hand/pose (0 when that pose was used: privileged).")
+    if without_truth:
+        note += f" {len(without_truth)} video(s) without ground truth are not counted."
+    return Table(title, ["measure", "unit", "videos", "samples", "median", "p90", "max"], rows, note=note)
+
+
+def grounding_error_plot(samples: pd.DataFrame, measures: dict[str, tuple[str, str]] | None = None) -> bytes:
+    """One panel per measure: a histogram of the samples with the median marked."""
+    measures = measures or {}
+    names = list(dict.fromkeys(samples["measure"]))
+    columns = min(3, len(names))
+    rows = math.ceil(len(names) / columns)
+    figure = Figure(figsize=(4.0 * columns, 2.9 * rows), layout="constrained")
+    axes = np.atleast_1d(figure.subplots(rows, columns, squeeze=False).ravel())
+    for axis, name in zip(axes, names):
+        values = samples.loc[samples["measure"] == name, "value"].astype(float).to_numpy()
+        unit = measures.get(name, ("", ""))[0]
+        axis.set_title(f"{name} ({len(values)} samples)", fontsize=10)
+        axis.set_xlabel(f"error ({unit})" if unit else "error")
+        if np.ptp(values) == 0:        # e.g. the recorded hand pose used as the track: a histogram of one bar
+            axis.text(0.5, 0.5, f"every sample {values[0]:g}", ha="center", va="center", transform=axis.transAxes)
+            axis.set_xticks([])
+            axis.set_yticks([])
+            continue
+        discrete = unit == "frames"
+        bins = np.arange(-0.5, values.max() + 1.5) if discrete and values.max() < 60 else 30
+        axis.hist(values, bins=bins, color="C0", alpha=0.8, edgecolor="white")
+        axis.axvline(float(np.median(values)), color="C1", label=f"median {np.median(values):.2f}")
+        axis.set_ylabel("count")
+        axis.legend(frameon=False, fontsize=8)
+        axis.grid(alpha=0.3)
+    for axis in axes[len(names):]:
+        axis.set_visible(False)
+    return _figure_png(figure)
+
+
+def _stage_order(timings: pd.DataFrame) -> list[str]:
+    present = list(dict.fromkeys(timings["stage"].astype(str)))
+    return [s for s in STAGES if s in present] + [s for s in present if s not in STAGES]
+
+
+def stage_timing_table(timings: pd.DataFrame | None) -> Table:
+    """Per stage: materialisations, total, mean and longest step seconds (``timings``: stage, asset,
+    partition, seconds; one row per materialised asset partition behind the report)."""
+    title = "Seconds per stage"
+    if timings is None or timings.empty:
+        return Table(title, [], [], note=f"{NOT_AVAILABLE}: no step timings of the runs behind the report.")
+    rows = []
+    for stage in _stage_order(timings):
+        seconds = timings.loc[timings["stage"] == stage, "seconds"].astype(float)
+        rows.append([stage, str(len(seconds)), f"{seconds.sum():.1f}", f"{seconds.mean():.2f}", f"{seconds.max():.2f}"])
+    total = timings["seconds"].astype(float)
+    rows.append(["all stages", str(len(total)), f"{total.sum():.1f}", f"{total.mean():.2f}", f"{total.max():.2f}"])
+    return Table(title, ["stage", "materialisations", "total s", "mean s", "max s"], rows, emphasised_last_row=True,
+                 note="Step durations of the latest materialisation of every asset partition behind this report "
+                      "(Dagster step statistics); a stage is the asset group of the method's stage.")
+
+
+def stage_timing_plot(timings: pd.DataFrame) -> bytes:
+    """Horizontal bars of total seconds per stage; each materialisation's seconds drawn as a dot."""
+    stages = _stage_order(timings)
+    figure = Figure(figsize=(7.0, 0.45 * len(stages) + 1.4), layout="constrained")
+    axis = figure.subplots()
+    positions = np.arange(len(stages))[::-1]
+    totals = [float(timings.loc[timings["stage"] == s, "seconds"].sum()) for s in stages]
+    axis.barh(positions, totals, color="C0", alpha=0.35, label="total")
+    for position, stage in zip(positions, stages):
+        seconds = timings.loc[timings["stage"] == stage, "seconds"].astype(float).to_numpy()
+        axis.scatter(seconds, np.full(len(seconds), position), s=12, color="C0", zorder=3,
+                     label="one materialisation" if position == positions[0] else None)
+    for position, total in zip(positions, totals):
+        axis.text(total, position + 0.3, f" {total:.1f} s", va="center", fontsize=8)
+    axis.set_yticks(positions, stages)
+    axis.set_xlabel("seconds")
+    axis.set_title("Seconds per stage (total, and per asset partition)")
+    axis.grid(axis="x", alpha=0.3)
+    axis.set_axisbelow(True)
+    figure.legend(frameon=False, fontsize=8, loc="outside lower center", ncols=2)
+    axis.set_xlim(0, max(totals + [1e-3]) * 1.18)
+    return _figure_png(figure)
+
+
+# ---------------------------------------------------------------------------------------------
 # header facts
 
 
@@ -525,13 +645,23 @@ def build_report(
     videos_per_variant: dict[str, int] | None = None,
     iterations_per_variant: dict[str, int] | None = None,
     rounds_per_variant: dict[str, int] | None = None,
+    descriptions: dict[str, str] | None = None,
+    grounding_samples: pd.DataFrame | None = None,
+    videos_without_truth: Sequence[str] = (),
+    grounding_measures: dict[str, tuple[str, str]] | None = None,
+    stage_timings: pd.DataFrame | None = None,
+    bench_results: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write index.html, report.md and the PNG plots into ``out_dir``.
 
-    ``horizons`` (task -> "single"/"long"), ``families`` (variant -> ablation family) and
-    ``videos_per_variant`` / ``iterations_per_variant`` / ``rounds_per_variant`` (variant -> the
-    swept count, for the success-vs-count plots) add the overall, published-figures and ablation
-    tables and the sweep plots.
+    ``horizons`` (task -> "single"/"long"), ``families`` (variant -> ablation family),
+    ``descriptions`` (variant -> what it changes) and ``videos_per_variant`` /
+    ``iterations_per_variant`` / ``rounds_per_variant`` (variant -> the swept count, for the
+    success-vs-count plots) add the overall, published-figures and ablation tables and the sweep plots.
+    ``grounding_samples`` (video, measure, value; see `evaluation.grounding_errors`, whose MEASURES
+    are ``grounding_measures``) and ``stage_timings`` (stage, asset, partition, seconds) add the
+    grounding-error and per-stage sections; without them those sections say "not available".
+    ``bench_results`` (bench/results.json, parsed) adds the performance table and stage-rate plot.
 
     Returns ``{"html": Path, "markdown": Path, "plots": [Path, ...]}``.
     """
@@ -554,7 +684,7 @@ def build_report(
         atomic_write_bytes(out_dir / success_figure.file_name, success_plot(episodes))
         atomic_write_bytes(out_dir / planning_figure.file_name, planning_time_plot(episodes))
         planning_table, *other_effort = effort_tables(episodes)
-        ablations: list[Table | Plot] = list(ablation_tables(episodes, families))
+        ablations: list[Table | Plot] = list(ablation_tables(episodes, families, descriptions))
         sweeps = {"videos_per_variant": videos_per_variant, "iterations_per_variant": iterations_per_variant,
                   "rounds_per_variant": rounds_per_variant}
         for keyword, (file_name, xlabel, caption) in SWEEPS.items():
@@ -568,6 +698,30 @@ def build_report(
                     *other_effort, failure_table(episodes)]
     else:
         sections = [Table(title="Results", columns=[], rows=[], note="No episodes were evaluated.")]
+    sections.append(grounding_error_table(grounding_samples, videos_without_truth, grounding_measures))
+    if grounding_samples is not None and not grounding_samples.empty:
+        figure = Plot(GROUNDING_PLOT, "Grounding errors of the ingested videos against their ground truth; "
+                                      "the orange line is the median.")
+        atomic_write_bytes(out_dir / figure.file_name, grounding_error_plot(grounding_samples, grounding_measures))
+        sections.append(figure)
+    sections.append(stage_timing_table(stage_timings))
+    if stage_timings is not None and not stage_timings.empty:
+        figure = Plot(TIMING_PLOT, "Seconds per stage of the runs behind this report: bars are totals, dots "
+                                   "single asset partitions.")
+        atomic_write_bytes(out_dir / figure.file_name, stage_timing_plot(stage_timings))
+        sections.append(figure)
+    if bench_results is not None:
+        # imported here: the performance section builds on this module's tables and figures
+        from vlmimic_pipeline.evaluation.benchmarks import STAGE_PLOT, benchmark_table, stage_rate_plot, stage_rates
+
+        sections.append(benchmark_table(bench_results))
+        rates = stage_rates(bench_results)
+        if rates:
+            figure = Plot(STAGE_PLOT, "Frames per second of each grounding stage on one 150-frame 320x240 demo "
+                                      "(bench/grounding.py); the dashed line is decoding the video alone.")
+            decode = bench_results.get("grounding", {}).get("decode_frames_per_s")
+            atomic_write_bytes(out_dir / figure.file_name, stage_rate_plot(rates, decode))
+            sections.append(figure)
 
     generated = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     html_path, markdown_path = out_dir / HTML_NAME, out_dir / MARKDOWN_NAME

@@ -13,14 +13,15 @@ from pydantic import BaseModel
 
 from vlmimic_pipeline.skills.constraints import LearningConfig
 
-FAMILIES = ("method", "constraints", "grasp grouping", "videos", "baseline", "adapter iterations", "failure rounds")
+FAMILIES = ("method", "constraints", "grasp grouping", "videos", "baseline", "comparison", "adapter iterations",
+            "failure rounds")
 
 
 class Variant(BaseModel):
     name: str
     description: str
-    family: Literal["method", "constraints", "grasp grouping", "videos", "baseline", "adapter iterations",
-                    "failure rounds"] = "method"
+    family: Literal["method", "constraints", "grasp grouping", "videos", "baseline", "comparison",
+                    "adapter iterations", "failure rounds"] = "method"
     reasoner: str = "geometric"
     grasp_samples: int = 12
     grasp_grouping: Literal["reasoner", "dbscan", "value"] | None = None
@@ -29,6 +30,7 @@ class Variant(BaseModel):
     baseline: str | None = None        # a registered baseline (evaluation/baselines.py) instead of the method
     adapt_iterations: int | None = None     # Table 4: comparison rounds per step (None: the episode default)
     failure_rounds: int | None = None       # Table 4: failure-reasoning retries (None: the episode default)
+    comparison: Literal["both", "keypoint", "visual"] | None = None   # Table 4 (d) (None: the episode default)
 
     @property
     def relearns(self) -> bool:
@@ -81,6 +83,7 @@ def report_labels() -> dict:
 
     return {"horizons": {task_id: cls.horizon for task_id, cls in TASKS.items()},
             "families": {v.name: v.family for v in VARIANTS.values()},
+            "descriptions": {v.name: v.description for v in VARIANTS.values()},
             "videos_per_variant": {v.name: v.videos_per_task for v in VARIANTS.values() if v.videos_per_task},
             "iterations_per_variant": {v.name: v.adapt_iterations for v in VARIANTS.values()
                                        if v.adapt_iterations is not None},
@@ -94,3 +97,10 @@ for _count in range(6):
                              description=f"Table 4: {_count} iterative-comparison round(s) per step"))
     register_variant(Variant(name=f"failure_rounds_{_count}", family="failure rounds", failure_rounds=_count,
                              description=f"Table 4: up to {_count} failure-reasoning retry round(s) per step"))
+
+# Table 4 (d): what the adapter's manipulation comparison looks at; nothing is relearned.
+for _comparison, _text in {"both": "the 3-D keypoints and the two rendered views, converged only when both agree",
+                           "keypoint": "the 3-D keypoints as numbers only, no picture",
+                           "visual": "the two rendered views only (positions as drawn, at pixel resolution)"}.items():
+    register_variant(Variant(name=f"comparison_{_comparison}", family="comparison", comparison=_comparison,
+                             description=f"Table 4 (d): comparison on {_text}"))

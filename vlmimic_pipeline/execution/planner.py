@@ -181,6 +181,25 @@ class JointSpacePlanner:
                     return f"held body {held} hits robot link {link}"
         return ""
 
+    def floor_clearance(self, q) -> float:
+        """Height of the robot's lowest collision vertex above the table plane at ``q`` (inf without a
+        floor); the simulation state is left as found."""
+        if self.floor_z is None:
+            return float("inf")
+        saved = self.panda.save_joints()
+        try:
+            self.panda.set_q(np.asarray(q, dtype=float))
+            states = p.getLinkStates(self.panda.body, self._floor_links, computeForwardKinematics=True,
+                                     physicsClientId=self.client)
+            lowest = float("inf")
+            for state, vertices in zip(states, self._floor_vertices):
+                qx, qy, qz, qw = state[1]
+                row = np.array([2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)])
+                lowest = min(lowest, state[0][2] + float(np.min(vertices @ row)))
+            return lowest - self.floor_z
+        finally:
+            self.panda.restore_joints(saved)
+
     def _link_below_floor(self) -> int | None:
         """The first link whose collision mesh comes within ``margin`` of the table plane, if any."""
         if self.floor_z is None:

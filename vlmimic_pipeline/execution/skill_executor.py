@@ -74,6 +74,27 @@ def slave_trajectory(code: str, slave: ObjectProperties, master: ObjectPropertie
     return [pose_to_matrix(p) for p in run_trajectory_code(code, props)]
 
 
+FLOOR_CLEARANCE_M = 0.003   # beyond the planner's margin: the fingers' clearance over the table at the grasp
+MIN_DOWNWARD_APPROACH = 0.3  # |z| of an approach that comes down on the object (cos of 72 deg off vertical)
+REST_TOLERANCE_M = 0.03     # a slave let go this close above a surface settles on it (a short drop)
+
+
+def rests_at_end(slave_in_master: np.ndarray, slave_extents, master_extents) -> bool:
+    """Would the slave stay put if let go at the trajectory's end (4x4 pose in the master frame)?
+
+    Yes when its bottom is at the master's top (placed on it) or at the master's bottom (set down on
+    the surface the master stands on), or its centre is within the master's box (put in it, or a part
+    of it, as a drawer or a door). No when it is held up in free space, as a lifted cup: letting go
+    there drops it, so the gripper keeps holding.
+    """
+    half_slave, half_master = np.asarray(slave_extents, float) / 2, np.asarray(master_extents, float) / 2
+    centre = np.asarray(slave_in_master, float)[:3, 3]
+    bottom = centre[2] - half_slave[2]
+    on_surface = min(abs(bottom - half_master[2]), abs(bottom + half_master[2])) <= REST_TOLERANCE_M
+    inside = bool(np.all(np.abs(centre) <= half_master + REST_TOLERANCE_M))
+    return bool(on_surface or inside)
+
+
 def _tcp_poses(slave_in_master: list[np.ndarray], master: ObjectProperties,
                T_slave_tcp: np.ndarray) -> list[np.ndarray]:
     return [matrix_to_pose(master.T_world_object @ T @ T_slave_tcp) for T in slave_in_master]
@@ -97,17 +118,41 @@ class SkillExecutor:
     def __init__(self, panda, planner, controller, config: ExecutionConfig, rng: np.random.Generator):
         self.panda, self.planner, self.controller = panda, planner, controller
         self.config, self.rng = config, rng
+        self.release_at_end = True      # of the last step `candidates` was asked for (see rests_at_end)
 
     def candidates(self, region, code: str, slave: ObjectProperties, master: ObjectProperties) -> list[Candidate]:
         out = []
         # the object-centric trajectory does not depend on the grasp: one sandbox run per step
         slave_in_master = slave_trajectory(code, slave, master)
+        self.release_at_end = rests_at_end(slave_in_master[-1], slave.extents, master.extents)
         for T_object_tcp in region.sample(slave.extents, self.rng, self.config.grasp_samples):
+            T_object_tcp = self._clear_of_floor(slave, T_object_tcp)
             for T in (T_object_tcp, _flip_about_approach(T_object_tcp)):
                 grasp = matrix_to_pose(slave.T_world_object @ T)
                 trajectory = _tcp_poses(slave_in_master, master, T)
                 out.append(Candidate(T, _offset(grasp, self.config.pregrasp_offset_m), grasp, trajectory))
         return out
+
+    def _clear_of_floor(self, slave: ObjectProperties, T_object_tcp: np.ndarray) -> np.ndarray:
+        """The grasp backed off along its approach until the fingers stay clear of the table.
+
+        A demonstrator's hand may grasp a flat object (a knife handle) with its fingertips a few mm off
+        the table; the robot's planner keeps a margin from it, so such a grasp has no valid IK. Only a
+        downward approach is backed off, and only by what the clearance lacks.
+        """
+        T_world_tcp = slave.T_world_object @ T_object_tcp
+        down = -float(T_world_tcp[2, 2])
+        if down < MIN_DOWNWARD_APPROACH or getattr(self.planner, "floor_z", None) is None:
+            return T_object_tcp
+        q = self.panda.ik(matrix_to_pose(T_world_tcp), self.panda.q(), restarts=3)
+        if q is None:
+            return T_object_tcp
+        lacking = self.planner.margin + FLOOR_CLEARANCE_M - self.planner.floor_clearance(q)
+        if lacking <= 0:
+            return T_object_tcp
+        backed = np.array(T_object_tcp, float)
+        backed[:3, 3] -= backed[:3, 2] * (lacking / down)
+        return backed
 
     def score(self, candidate: Candidate, ignore: set[int]) -> None:
         """Feasible fraction of pre-grasp, approach and trajectory (IK, limits, collisions).
@@ -200,8 +245,9 @@ class SkillExecutor:
         if carry is None or not self.controller.follow(carry, speed=0.5):
             report.reason = report.reason or "lost track of the trajectory"
             return report
-        self.controller.open()
-        retreat = _offset(self.panda.tcp_pose(), self.config.retreat_m)
-        self.controller.move_tcp_linear(retreat)
+        if self.release_at_end:
+            self.controller.open()
+            retreat = _offset(self.panda.tcp_pose(), self.config.retreat_m)
+            self.controller.move_tcp_linear(retreat)
         report.ok = not report.reason
         return report

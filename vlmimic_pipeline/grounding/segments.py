@@ -114,6 +114,20 @@ def release_frame(apertures: list, grasp: int, end: int) -> int:
     return grasp + max(i for i, a in enumerate(span) if a <= closed)
 
 
+def drop_nested_contacts(table: pd.DataFrame) -> None:
+    """Unkeep (in place) a contact whose grasp-to-release span lies inside an earlier-starting kept
+    contact with another object: one gripper holds one thing, so the fingers closed and opened for
+    that other object (an object inside a drawer being pushed shut touches the hand too)."""
+    for i, row in table.iterrows():
+        for j, other in table.iterrows():
+            if i == j or not other["kept"] or other["object"] == row["object"]:
+                continue
+            earlier = (other["start_frame"], -other["end_frame"]) < (row["start_frame"], -row["end_frame"])
+            if earlier and other["start_frame"] <= row["grasp_frame"] and row["release_frame"] <= other["end_frame"]:
+                table.loc[i, ["kept", "reason"]] = [False, f"within the contact with {other['object']}"]
+                break
+
+
 def parse_segments(observation: VideoObservation, config: SegmentConfig) -> SegmentsResult:
     objects = observation.object_labels()
     best_view = {label: max(f.pixels.get(label, 0) for f in observation.frames) for label in objects}
@@ -152,6 +166,7 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
     table = pd.DataFrame(segments, columns=["object", "start_frame", "end_frame", "grasp_frame", "release_frame",
                                             "hand_path_m", "kept", "reason"])
     table = table.sort_values("start_frame").reset_index(drop=True)
+    drop_nested_contacts(table)
     table.insert(0, "segment", np.arange(len(table)))
     first = observation.frames[0] if observation.frames else None
     mask_labels = {i: label for i, label in enumerate(first.pixels, start=1)} if first else {}

@@ -8,7 +8,9 @@ import pandas as pd
 from vlmimic_pipeline.geometry import interpolate_poses
 from vlmimic_pipeline.grounding.observation import VideoObservation
 from vlmimic_pipeline.grounding.segments import cloud_distance, hand_positions
+from vlmimic_pipeline.grounding.support import SUPPORT_LABEL, support_cloud
 from vlmimic_pipeline.grounding.task import box_of
+from vlmimic_pipeline.perception.objects import estimate_properties
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning.queries import SubtaskRecognition
 from vlmimic_pipeline.skills.families import motion_features
@@ -52,11 +54,30 @@ def segment_numbers(observation: VideoObservation, start: int, end: int, slave: 
             "moved_away_from_master": moved_away.get(master_guess, True)}
 
 
+def add_support(observation: VideoObservation, slave: str, start: int, end: int) -> bool:
+    """Put the support patch under ``slave`` (as seen least occluded in [start, end]) into every frame,
+    as the object `SUPPORT_LABEL`, so the master of a lone object's motion can be tracked like any
+    other (it does not move). False when the slave is never seen well enough to place it."""
+    counts = [len(observation.frames[i].points.get(slave, ())) for i in range(start, end + 1)]
+    if not counts or max(counts) < 12:
+        return False
+    points = observation.frames[start + int(np.argmax(counts))].points[slave]
+    cloud = support_cloud(estimate_properties(slave, points))
+    for frame in observation.frames:
+        frame.points[SUPPORT_LABEL] = cloud
+        frame.pixels[SUPPORT_LABEL] = len(cloud)
+    return True
+
+
 def recognize_subtasks(observation: VideoObservation, segments: pd.DataFrame, reasoner) -> pd.DataFrame:
+    """Grasp and manipulation subtasks per kept segment. A segment with no other object in view gets
+    the support under its slave as master (see grounding/support.py); ``observation`` then holds it."""
     rows = []
     previous_end = -1
     for seg in segments.itertuples():
         numbers = segment_numbers(observation, seg.grasp_frame, seg.release_frame, seg.object)
+        if not numbers["end_distances"] and add_support(observation, seg.object, previous_end + 1, seg.grasp_frame):
+            numbers = segment_numbers(observation, seg.grasp_frame, seg.release_frame, seg.object)
         if not numbers["end_distances"]:
             raise ValueError(f"segment {seg.segment}: no other object visible to act as master")
         answer = reasoner.answer(SubtaskRecognition(numbers=numbers, start_frame=seg.grasp_frame,

@@ -41,14 +41,21 @@ def detect_objects(video, keyframe_indices: list[int], perception: PerceptionCon
 
 
 def task_numbers(detections: pd.DataFrame) -> dict:
-    """Per object: its box on the first and last keyframe it was seen in, and how far it moved."""
+    """Per object: its box on the first and last keyframe it was seen in, how far it moved between them,
+    and how far from its start it ever was (with the vertical part): an object taken somewhere and put
+    back, or pushed a little, has a small net motion but a telling peak."""
     objects = []
     for label, rows in detections.sort_values("keyframe").groupby("label", sort=False):
         first, last = rows.iloc[0], rows.iloc[-1]
+        offsets = np.asarray(rows["centre_xyz"].tolist(), float) - np.asarray(first.centre_xyz, float)
+        peak = int(np.argmax(np.linalg.norm(offsets, axis=1)))
         objects.append({"label": label,
                         "first_min": first.min_xyz, "first_max": first.max_xyz, "first_centre": first.centre_xyz,
                         "last_min": last.min_xyz, "last_max": last.max_xyz, "last_centre": last.centre_xyz,
-                        "moved_m": float(np.linalg.norm(np.subtract(last.centre_xyz, first.centre_xyz)))})
+                        "moved_m": float(np.linalg.norm(np.subtract(last.centre_xyz, first.centre_xyz))),
+                        "peak_moved_m": float(np.linalg.norm(offsets[peak])),
+                        "peak_dz_m": float(offsets[peak][2]),
+                        "peak_centre": rows.iloc[peak].centre_xyz})
     return {"objects": objects}
 
 

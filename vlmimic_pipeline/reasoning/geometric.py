@@ -12,6 +12,7 @@ import re
 import numpy as np
 from pydantic import BaseModel
 
+from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning import queries as q
 from vlmimic_pipeline.reasoning.protocol import register_reasoner
@@ -26,6 +27,7 @@ from vlmimic_pipeline.skills.grasp import dbscan, direction_words
 
 ON_TOLERANCE_M = 0.025       # a supported object's bottom lies this close to its support's top
 MOVED_M = 0.03
+PRESSED_M = 0.003            # below this, an object's motion is perception noise
 REGION_CONVERGED = 1e-3      # normalised units (and metres for widths): the region stopped changing
 ADAPTATION_TOLERANCE_M = 0.01
 GRIPPER_MAX_OPENING_M = 0.08
@@ -73,7 +75,26 @@ def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
     return out
 
 
-PLAN_OBJECT_WEIGHT = 0.5      # how much a candidate task's objects being in view counts against text similarity
+PLAN_OBJECT_WEIGHT = 1.0      # how much a candidate task's objects being in view counts against text similarity
+PLAN_COVERAGE_WEIGHT = 0.25   # ... and how much using the objects in view does
+
+
+def _name_match(role: str, name: str) -> float:
+    if role == name:
+        return 1.0
+    return 0.5 if set(role.split("_")) & set(name.split("_")) else 0.0
+
+
+def match_roles(roles: list[str], scene: list[str]) -> dict[str, tuple[str, float]]:
+    """Each role to a distinct scene object, best matches first (greedy): {role: (object, quality)}."""
+    pairs = sorted(((_name_match(r, s), i, r, s) for i, r in enumerate(roles) for s in scene
+                    if _name_match(r, s) > 0), key=lambda pair: (-pair[0], pair[1], pair[3]))
+    out, taken = {}, set()
+    for quality, _, role, name in pairs:
+        if role not in out and name not in taken:
+            out[role] = (name, quality)
+            taken.add(name)
+    return out
 
 
 @register_reasoner("geometric")
@@ -93,26 +114,56 @@ class GeometricReasoner:
 
     # --- TaskRecognition: which object moved, and where did it end up? ---------------------------
     def _taskrecognition(self, query: q.TaskRecognition) -> dict:
+        """The object that moved most (at its peak, so one taken away and put back counts), named with
+        what it was on or in at the start and end: tasks that move the same kind of object (a lid off a
+        saucepan, a box's hinged lid) then get instructions of their own, so the bank keeps them apart."""
         objects = query.numbers["objects"]
         first = _relations(objects, "first")
         last = _relations(objects, "last")
-        moved = sorted(objects, key=lambda o: -o["moved_m"])
         answer_objects = [{"name": o["label"], "relations": first[o["label"]]} for o in objects]
-        if not moved or moved[0]["moved_m"] < MOVED_M:
+
+        def peak(o: dict) -> float:
+            return float(o.get("peak_moved_m", o["moved_m"]))
+
+        moved = sorted(objects, key=lambda o: -peak(o))
+        if not moved or peak(moved[0]) < PRESSED_M:
             return {"instruction": "no object was moved", "objects": answer_objects}
         main = moved[0]
-        on_last = [r.split(" ", 1)[1] for r in last[main["label"]] if r.startswith("on ")]
-        in_first = [r.split(" ", 1)[1] for r in first[main["label"]] if r.startswith("in ")]
-        if on_last and not any(r == f"on {on_last[0]}" for r in first[main["label"]]):
-            instruction = f"put the {main['label']} on the {on_last[0]}"
+        label = main["label"]
+        if peak(main) < MOVED_M:
+            # a short stroke, mostly downwards, is a press (a button); anything else a nudge
+            down = -float(main.get("peak_dz_m", 0.0)) >= 0.5 * peak(main)
+            return {"instruction": f"{'press' if down else 'nudge'} the {label}", "objects": answer_objects}
+
+        def targets(relations: list[str], kind: str) -> list[str]:
+            return [r.split(" ", 1)[1] for r in relations if r.startswith(kind + " ")]
+
+        on_first, on_last = targets(first[label], "on"), targets(last[label], "on")
+        in_first, in_last = targets(first[label], "in"), targets(last[label], "in")
+        by_label = {o["label"]: o for o in objects}
+        if on_last and on_last[0] not in on_first:
+            instruction = f"put the {label} on the {on_last[0]}"
+        elif in_last and in_last[0] not in in_first:
+            instruction = f"put the {label} in the {in_last[0]}"
         elif in_first:
-            container = next(o for o in objects if o["label"] == in_first[0])
-            c = (np.asarray(container["first_min"]) + np.asarray(container["first_max"])) / 2
+            c = (np.asarray(by_label[in_first[0]]["first_min"]) + np.asarray(by_label[in_first[0]]["first_max"])) / 2
             away = (np.linalg.norm(np.asarray(main["last_centre"]) - c)
                     > np.linalg.norm(np.asarray(main["first_centre"]) - c))
-            instruction = f"{'open' if away else 'close'} the {main['label']}"
+            instruction = f"{'open' if away else 'close'} the {label}"
+        elif on_first and on_first[0] not in on_last:
+            # still touching what it lay on (a hinged lid) is opened; set apart from it, taken off
+            attached = _box_gap(main, by_label[on_first[0]], "last") == 0.0
+            instruction = (f"open the {label} of the {on_first[0]}" if attached
+                           else f"take the {label} off the {on_first[0]}")
+        elif main["moved_m"] < MOVED_M and len(objects) > 1:
+            centre = np.asarray(main.get("peak_centre", main["last_centre"]), float)
+            nearest = min((o for o in objects if o is not main),
+                          key=lambda o: float(np.linalg.norm(np.asarray(o["first_centre"], float) - centre)))
+            instruction = f"bring the {label} to the {nearest['label']} and back"
+        elif main["last_centre"][2] - main["first_centre"][2] >= MOVED_M:
+            instruction = f"pick up the {label}"
         else:
-            instruction = f"move the {main['label']}"
+            instruction = f"move the {label}"
         return {"instruction": instruction, "objects": answer_objects}
 
     # --- SubtaskRecognition: grasp phase, then manipulation phase ---------------------------------
@@ -130,6 +181,8 @@ class GeometricReasoner:
                  "tilt_pour": f"pour the {slave} into the {master}",
                  "press": f"press the {master} with the {slave}",
                  "approach_retreat": f"bring the {slave} to the {master} and back"}
+        if master == SUPPORT_LABEL and family == "prismatic" and n["moved_away_from_master"]:
+            verbs["prismatic"] = f"lift the {slave} off the {master}"
         verb = verbs.get(family, f"move the {slave} relative to the {master}")
         return {"subtasks": [
             {"description": f"grasp the {slave}", "phase": "grasp", "master": slave, "slave": n["hand"]},
@@ -159,22 +212,33 @@ class GeometricReasoner:
 
     # --- HighLevelPlan: the most similar demonstrated task whose objects are in the scene -----------
     def _highlevelplan(self, query: q.HighLevelPlan) -> dict:
-        """The candidate scoring highest on text similarity plus, weighted by PLAN_OBJECT_WEIGHT, the
-        fraction of its objects the scene shows (by name or a shared word): an instruction alone does not
-        tell "open the box" from "open the door", the objects in view do. Roles are then mapped by name."""
+        """The candidate scoring highest on text similarity plus how well its object roles match the
+        scene's objects one to one (an exact name counts 1, a shared word 1/2; weighted by
+        PLAN_OBJECT_WEIGHT) plus the fraction of the scene's objects it uses (PLAN_COVERAGE_WEIGHT): an
+        instruction alone does not tell "open the box" from "open the door", nor one block on a plate
+        from a tower of three blocks on it; the objects in view do. Roles are then mapped by that match."""
         candidates = query.numbers["candidates"]
-        scene = list(query.scene_objects)
+        scene = [s for s in query.scene_objects if s != SUPPORT_LABEL]
 
-        def seen_fraction(candidate) -> float:
-            roles = [r for r in candidate.get("objects", []) if r not in HAND_LABELS]
-            found = [r for r in roles if r in scene or any(set(r.split("_")) & set(s.split("_")) for s in scene)]
-            return len(found) / len(roles) if roles else 0.0
+        def roles_of(candidate) -> list[str]:
+            return [r for r in candidate.get("objects", []) if r not in (*HAND_LABELS, SUPPORT_LABEL)]
 
-        best = max(candidates, key=lambda c: c["similarity"] + PLAN_OBJECT_WEIGHT * seen_fraction(c))
+        def score(candidate) -> float:
+            roles = roles_of(candidate)
+            matched = match_roles(roles, scene)
+            fit = sum(quality for _, quality in matched.values()) / len(roles) if roles else 0.0
+            coverage = len({name for name, _ in matched.values()}) / len(scene) if scene else 0.0
+            return candidate["similarity"] + PLAN_OBJECT_WEIGHT * fit + PLAN_COVERAGE_WEIGHT * coverage
+
+        best = max(candidates, key=score)
+        matched = match_roles(roles_of(best), scene)
         mapping = {}
         for role in best["objects"]:
-            if role in scene or role in HAND_LABELS:     # the demonstrator's hand becomes the robot's gripper
+            # the demonstrator's hand becomes the robot's gripper; the support is wherever the slave stands
+            if role in HAND_LABELS or role == SUPPORT_LABEL:
                 mapping[role] = role
+            elif role in matched:
+                mapping[role] = matched[role][0]
             else:
                 words = set(role.split("_"))
                 ranked = sorted(scene, key=lambda s: -len(words & set(s.split("_"))))

@@ -10,6 +10,7 @@ import numpy as np
 from vlmimic_pipeline.skills.constraints import (
     GraspConstraint, GraspDemo, LearningConfig, ManipulationConstraintRecord, ManipulationDemo,
     learn_grasp_constraints, learn_manipulation_constraints)
+from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.skills.retrieval import DEFAULT_ENCODER, BankIndex
 
 
@@ -98,10 +99,7 @@ class KnowledgeBank:
 def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: LearningConfig = LearningConfig(),
                          encoder: str = DEFAULT_ENCODER) -> KnowledgeBank:
     bank = KnowledgeBank()
-    by_task: dict[str, list[VideoKnowledge]] = defaultdict(list)
-    for video in videos:
-        by_task[video.instruction].append(video)
-    for instruction, group in sorted(by_task.items()):
+    for instruction, group in task_groups(videos):
         sequences = Counter(tuple((s["description"], s["phase"], s["master"], s["slave"]) for s in v.steps)
                             for v in group)
         steps, support = sequences.most_common(1)[0]
@@ -122,6 +120,29 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: Learnin
     bank.build_index(encoder)
     bank.object_descriptors = mean_descriptors(videos)
     return bank
+
+
+def _step_objects(video: VideoKnowledge) -> tuple[str, ...]:
+    return tuple(sorted({step[key] for step in video.steps for key in ("master", "slave")} - set(HAND_LABELS)))
+
+
+def task_groups(videos: list[VideoKnowledge]) -> list[tuple[str, list[VideoKnowledge]]]:
+    """Videos grouped into tasks by instruction and the objects their steps involve, as (task text, videos).
+
+    The same words may name different tasks ("open the door" of a microwave and of a room): such
+    groups get the objects appended to their text, so each keeps an entry (and plan) of its own. A video
+    with no kept interaction has no plan to offer (nor to be retrieved) and is left out.
+    """
+    groups: dict[tuple[str, tuple[str, ...]], list[VideoKnowledge]] = defaultdict(list)
+    for video in videos:
+        if video.steps:
+            groups[(video.instruction, _step_objects(video))].append(video)
+    shared = Counter(instruction for instruction, _ in groups)
+    out = []
+    for (instruction, objects), group in sorted(groups.items()):
+        text = instruction if shared[instruction] == 1 else f"{instruction} ({', '.join(objects)})"
+        out.append((text, group))
+    return out
 
 
 def first_videos_per_task(videos: list[VideoKnowledge], count: int | None) -> list[VideoKnowledge]:

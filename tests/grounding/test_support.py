@@ -1,0 +1,76 @@
+"""The support under a lone object as its master: its frame, and subtask recognition that uses it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vlmimic_pipeline.geometry import yaw_matrix
+from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.grounding.subtasks import recognize_subtasks
+from vlmimic_pipeline.grounding.support import SUPPORT_LABEL, support_properties, with_support
+from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.perception.segmentation import FrameObservation
+from vlmimic_pipeline.reasoning.protocol import make_reasoner
+
+
+def cup(x: float, y: float, bottom: float) -> ObjectProperties:
+    return ObjectProperties("cup", yaw_matrix(0.4, [x, y, bottom + 0.04]), np.array([0.06, 0.06, 0.08]), 100)
+
+
+@pytest.mark.parametrize("x, y, bottom", [(0.5, 0.1, 0.0), (0.35, -0.2, 0.12)])
+def test_the_support_is_a_flat_patch_centred_under_the_slave(x, y, bottom):
+    support = support_properties(cup(x, y, bottom))
+    assert support.label == SUPPORT_LABEL
+    np.testing.assert_allclose(support.T_world_object[:3, 3], [x, y, bottom], atol=1e-6)
+    np.testing.assert_allclose(support.T_world_object[:3, 2], [0, 0, 1], atol=1e-9)    # gravity aligned
+    assert support.extents[:2] == pytest.approx([0.3, 0.3], abs=1e-3)
+    assert support.extents[2] < 0.005
+
+
+@pytest.mark.parametrize("objects, slave, added", [
+    ({"cup": cup(0.5, 0.0, 0.0)}, "cup", True),
+    ({"block": cup(0.5, 0.0, 0.0)}, "cup", False),                              # the slave is not seen
+    ({"cup": cup(0.5, 0.0, 0.0), SUPPORT_LABEL: cup(0.0, 0.0, 0.0)}, "cup", False),   # a real "table" wins
+])
+def test_with_support_adds_it_only_under_a_seen_slave(objects, slave, added):
+    out = with_support(objects, slave)
+    assert (out.get(SUPPORT_LABEL) is not objects.get(SUPPORT_LABEL)) == added
+    assert set(out) == set(objects) | ({SUPPORT_LABEL} if added else set())
+
+
+FRAMES = 10
+CUBE = np.stack(np.meshgrid(*[np.linspace(-0.025, 0.025, 4)] * 3), axis=-1).reshape(-1, 3) + [0.5, 0.0, 0.025]
+
+
+def lone_cube_lifted(visible: bool = True) -> tuple[VideoObservation, pd.DataFrame]:
+    """A 5 cm cube, alone on the table, grasped at frame 2 and lifted 12 cm by frame 7 (still held)."""
+    frames, poses = [], []
+    for i in range(FRAMES):
+        lift = 0.12 * np.clip((i - 2) / 5, 0.0, 1.0)
+        points = CUBE + [0.0, 0.0, lift] if visible else np.zeros((0, 3))
+        frames.append(FrameObservation(i, {"cube": points}, {"cube": len(points)}))
+        poses.append(np.array([0.5, 0.0, 0.05 + lift, 0, 0, 0, 1.0]))
+    observation = VideoObservation(frames=frames, hand_poses=poses, apertures=[0.05] * FRAMES,
+                                   stamps_ns=np.arange(FRAMES, dtype=np.int64), labels={1: "cube"}, privileged=True)
+    segments = pd.DataFrame([{"segment": 0, "object": "cube", "start_frame": 2, "end_frame": FRAMES - 1,
+                              "grasp_frame": 2, "release_frame": FRAMES - 1}])
+    return observation, segments
+
+
+def test_a_lone_object_lifted_gets_the_support_under_it_as_master():
+    observation, segments = lone_cube_lifted()
+    subtasks = recognize_subtasks(observation, segments, make_reasoner("geometric"))
+    manipulation = subtasks[subtasks["phase"] == "manipulation"].iloc[0]
+    assert (manipulation.master, manipulation.slave) == (SUPPORT_LABEL, "cube")
+    assert manipulation.description == "lift the cube off the table"
+    # the support is in every frame, where the cube stood, so interaction extraction can track it
+    assert all(SUPPORT_LABEL in frame.points for frame in observation.frames)
+    assert observation.frames[-1].points[SUPPORT_LABEL][:, 2] == pytest.approx(CUBE[:, 2].min(), abs=2e-3)
+
+
+def test_a_lone_object_never_seen_still_has_no_master():
+    observation, segments = lone_cube_lifted(visible=False)
+    with pytest.raises(ValueError, match="no other object visible"):
+        recognize_subtasks(observation, segments, make_reasoner("geometric"))
