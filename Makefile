@@ -31,7 +31,8 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/vlmimic demos --tasks put_block_on_plate,open_drawer --per-task 5 --env seen --seed 0 --out datasets/demos
-	$(BIN)/vlmimic run --videos datasets/demos
+	@# with one baseline and one adapter ablation beside the default, so the report shows those tables
+	$(BIN)/vlmimic run --videos datasets/demos --variants default,code_as_policies,adapt_iterations_0
 	$(BIN)/vlmimic report --out datasets/report
 
 test: $(STAMP)
