@@ -74,3 +74,18 @@ def test_a_lone_object_never_seen_still_has_no_master():
     observation, segments = lone_cube_lifted(visible=False)
     with pytest.raises(ValueError, match="no other object visible"):
         recognize_subtasks(observation, segments, make_reasoner("geometric"))
+
+
+def test_interactions_of_a_reobserved_video_place_the_support_as_recognition_did():
+    """Each Dagster stage observes the video anew: extraction must put the support back itself."""
+    from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
+
+    same_pass, segments = lone_cube_lifted()
+    subtasks = recognize_subtasks(same_pass, segments, make_reasoner("geometric"))
+    reobserved, _ = lone_cube_lifted()
+    assert SUPPORT_LABEL not in reobserved.frames[0].points
+    expected = extract_interactions(same_pass, subtasks, InteractionConfig())
+    got = extract_interactions(reobserved, subtasks, InteractionConfig())
+    assert [i.master for i in got.interactions] == [SUPPORT_LABEL]
+    pd.testing.assert_frame_equal(got.pose_tracks, expected.pose_tracks)
+    np.testing.assert_allclose(got.interactions[0].keypoints, expected.interactions[0].keypoints)

@@ -10,13 +10,21 @@ from pydantic import BaseModel
 
 from vlmimic_pipeline.geometry import interpolate_poses, invert, matrix_to_pose, pose_to_matrix
 from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.grounding.subtasks import add_support
+from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
+from vlmimic_pipeline.perception.object_model import ObjectView, make_object_model
 from vlmimic_pipeline.perception.objects import (
     ObjectProperties, convex_hull_mesh, estimate_properties, model_points_in_object, relative_pose,
     track_object)
 
+
 class InteractionConfig(BaseModel):
+    """``object_model``: a registered object-model builder (perception/object_model.py): "observed"
+    (the reference frame's points) or "tsdf" (masked depth fused over the frames the object stands still)."""
+
     keypoints: int = 10                  # V_k per trajectory
     icp_max_correspondence_m: float = 0.015
+    object_model: str = "observed"
 
 
 @dataclass
@@ -60,11 +68,33 @@ def _reference_frame(observation: VideoObservation, label: str, start: int, end:
     return earlier[-1]
 
 
-def _track(observation: VideoObservation, label: str, reference: int, end: int,
+def _still_since(subtasks: pd.DataFrame, label: str, frame: int) -> int:
+    """The first frame after ``label`` was last carried (as a slave) before ``frame``; 0 if never."""
+    carried = subtasks[(subtasks["phase"] == "manipulation") & (subtasks["slave"] == label)
+                       & (subtasks["end_frame"] < frame)]
+    return int(carried["end_frame"].max()) + 1 if len(carried) else 0
+
+
+def _view(frame, label: str) -> ObjectView:
+    # the camera (intrinsics, /tf extrinsics) is not privileged
+    return ObjectView(frame.points.get(label, np.zeros((0, 3))), frame.K, frame.T_world_camera,
+                      None if frame.instances is None else frame.instances.shape[:2])
+
+
+def _model_points(observation: VideoObservation, label: str, reference: int, still_from: int, still_to: int,
+                  config: InteractionConfig) -> np.ndarray:
+    """World points of the object's model, from the frames [still_from, still_to] it stands still in."""
+    builder = make_object_model(config.object_model)
+    first, last = min(still_from, reference), max(still_to, reference)
+    views = [_view(observation.frames[i], label) for i in range(first, last + 1)]
+    return builder.build(views, reference - first)
+
+
+def _track(observation: VideoObservation, label: str, reference: int, end: int, still: tuple[int, int],
            config: InteractionConfig) -> tuple[ObjectProperties, list[np.ndarray], np.ndarray, np.ndarray]:
-    points = observation.frames[reference].points[label]
-    props = estimate_properties(label, points)
-    model = model_points_in_object(points, props.T_world_object)
+    # the frame and extents stay the reference view's: a fused surface bulges ~trunc/2 at edges
+    props = estimate_properties(label, observation.frames[reference].points[label])
+    model = model_points_in_object(_model_points(observation, label, reference, *still, config), props.T_world_object)
     track = track_object(model, [observation.frames[i].points.get(label, np.zeros((0, 3)))
                                  for i in range(reference, end + 1)],
                          props.T_world_object, config.icp_max_correspondence_m)
@@ -77,10 +107,19 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
     for manip in subtasks[subtasks["phase"] == "manipulation"].itertuples():
         grasp = subtasks[(subtasks["segment"] == manip.segment) & (subtasks["phase"] == "grasp")].iloc[0]
         start, end = int(manip.start_frame), int(manip.end_frame)   # start = the grasp frame
+        if manip.master == SUPPORT_LABEL and SUPPORT_LABEL not in observation.frames[start].points:
+            # a re-read video (each Dagster stage observes it anew) lacks the support subtask
+            # recognition placed under a lone object: place it the same way
+            add_support(observation, manip.slave, int(grasp.start_frame), start)
         reference = _reference_frame(observation, manip.slave, int(grasp.start_frame), start)
-        slave_props, slave_poses, fitness, slave_model = _track(observation, manip.slave, reference, end, config)
+        # both objects stand still from when they were last carried until the grasp closes
+        slave_still = (_still_since(subtasks, manip.slave, start), start)
+        slave_props, slave_poses, fitness, slave_model = _track(observation, manip.slave, reference, end,
+                                                                slave_still, config)
         master_ref = _reference_frame(observation, manip.master, int(grasp.start_frame), start)
-        master_props, master_poses, _, master_model = _track(observation, manip.master, master_ref, end, config)
+        master_still = (_still_since(subtasks, manip.master, start), start)
+        master_props, master_poses, _, master_model = _track(observation, manip.master, master_ref, end,
+                                                             master_still, config)
         offset_s, offset_m = start - reference, start - master_ref
         slave_track = list(slave_poses[offset_s:])
         master_track = master_poses[offset_m:]

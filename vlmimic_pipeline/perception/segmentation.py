@@ -57,6 +57,8 @@ class FrameObservation:
     points: dict[str, np.ndarray]
     pixels: dict[str, int]
     instances: np.ndarray | None = None     # (H, W) uint16: 1 + the label's index in `labels`, 0 elsewhere
+    K: np.ndarray | None = None             # the camera it was seen with (TSDF object models fuse views)
+    T_world_camera: np.ndarray | None = None
 
     def hand_points(self) -> np.ndarray:
         for label in HAND_LABELS:
@@ -79,7 +81,8 @@ def observation_from_masks(frame, masks: dict[str, np.ndarray], stride: int = 1)
     instances = np.zeros(frame.depth_m.shape, np.uint16)
     for instance_id, label in enumerate(masks, start=1):
         instances[masks[label]] = instance_id
-    return FrameObservation(frame.index, points, {label: int(m.sum()) for label, m in masks.items()}, instances)
+    return FrameObservation(frame.index, points, {label: int(m.sum()) for label, m in masks.items()}, instances,
+                            K=frame.K, T_world_camera=frame.T_world_camera)
 
 
 # registers "pixels"; imported last because it uses `register_segmenter` above
