@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.evaluation.grounding_accuracy import (
-    _pose_errors, grounding_accuracy, instruction_matches, summary)
+    pose_errors, grounding_accuracy, instruction_matches, summary)
 from vlmimic_pipeline.grounding.observation import PerceptionConfig
 
 MAPPING = {"red_box": "block", "blue_disc": "plate", "tan_panel": "drawer", "gripper": "gripper"}
@@ -38,7 +38,7 @@ def test_pose_errors_ignore_a_fixed_frame_offset_and_measure_drift():
     drift = [0, 0, 0, 0.003, 0.006]
     estimated = [[t[0] + offset[0] + d, t[1] + offset[1], t[2], 0, 0, 0, 1] for t, d in zip(truth, drift)]
     table = pd.DataFrame(_track_rows(estimated))
-    translation, rotation = _pose_errors(table, {"objects": [{"name": "block", "poses": truth}]}, MAPPING)
+    translation, rotation = pose_errors(table, {"objects": [{"name": "block", "poses": truth}]}, MAPPING)
     assert translation == pytest.approx(drift[1:], abs=1e-9)
     assert rotation == pytest.approx([0, 0, 0, 0], abs=1e-6)
 
@@ -48,7 +48,7 @@ def test_pose_errors_measure_rotation():
     truth = [[0.5, 0, 0.02, 0, 0, 0, 1]] * 2
     estimated = [[0.5, 0, 0.02, 0, 0, 0, 1], [0.5, 0, 0.02, *q]]
     table = pd.DataFrame(_track_rows(estimated))
-    _, rotation = _pose_errors(table, {"objects": [{"name": "block", "poses": truth}]}, MAPPING)
+    _, rotation = pose_errors(table, {"objects": [{"name": "block", "poses": truth}]}, MAPPING)
     assert rotation == pytest.approx([10.0], abs=1e-6)
 
 

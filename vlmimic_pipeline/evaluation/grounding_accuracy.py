@@ -99,7 +99,9 @@ def instruction_matches(instruction: str, expected: str, mapping: dict[str, str]
     return bool(objects) and all(o in expected_words or o in involved for o in objects)
 
 
-def _pose_errors(tracks: pd.DataFrame, truth: dict, mapping: dict[str, str]) -> tuple[list, list]:
+def pose_errors(tracks: pd.DataFrame, truth: dict, mapping: dict[str, str]) -> tuple[list, list]:
+    """Per tracked frame after each track's first: (translation m, rotation deg) against the true pose
+    of the object ``mapping`` names, once the fixed offset between the two conventions is taken out."""
     poses = {o["name"]: o["poses"] for o in truth.get("objects", [])}
     translation, rotation = [], []
     if tracks.empty:
@@ -212,7 +214,7 @@ def grounding_accuracy(path, perception: PerceptionConfig, reasoner=None) -> Gro
                   and mapping.get(row.slave, row.slave) == gt["slave"])
     n = max(len(expected_segments), 1)
     instruction = grounded["task"].answer.instruction
-    translation, rotation = _pose_errors(grounded["interactions"].pose_tracks, truth, mapping)
+    translation, rotation = pose_errors(grounded["interactions"].pose_tracks, truth, mapping)
     hand_t, hand_r, missing = _gripper_errors(video, observation)
     return GroundingAccuracy(
         str(path), observation.perception, len(expected_segments), boundary / n, phase / n, roles / n,

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vlmimic_pipeline.evaluation.grounding_accuracy import HALF_TURN_Z
-from vlmimic_pipeline.geometry import invert, pose_to_matrix, rotation_angle
+from vlmimic_pipeline.evaluation.grounding_accuracy import HALF_TURN_Z, pose_errors
+from vlmimic_pipeline.geometry import pose_to_matrix, rotation_angle
 
 MEASURES = {  # measure -> (unit, what it is)
     "segment boundary": ("frames", "|grounded - true| start and end frame of each ground-truth segment"),
@@ -53,22 +53,7 @@ def boundary_errors(subtasks: pd.DataFrame, truth: dict) -> list[float]:
 
 def object_pose_errors(tracks: pd.DataFrame, truth: dict) -> tuple[list[float], list[float]]:
     """Per tracked frame after its track's first: (translation m, rotation deg)."""
-    poses = {o["name"]: o["poses"] for o in truth.get("objects", [])}
-    names = _track_names(tracks, truth) if len(tracks) else {}
-    translation, rotation = [], []
-    for (_, label), rows in tracks.groupby(["subtask", "object"], sort=False) if len(tracks) else []:
-        name = names.get(label)
-        if name not in poses:
-            continue
-        rows = rows.sort_values("frame")
-        estimated = [pose_to_matrix([*r.xyz, *r.quat_xyzw]) for r in rows.itertuples()]
-        true = [pose_to_matrix(poses[name][int(f)]) for f in rows["frame"]]
-        offset = invert(true[0]) @ estimated[0]          # the two conventions' origins differ by a fixed offset
-        for T_estimated, T_true in list(zip(estimated, true))[1:]:
-            expected = T_true @ offset
-            translation.append(float(np.linalg.norm(T_estimated[:3, 3] - expected[:3, 3])))
-            rotation.append(float(np.degrees(rotation_angle(expected, T_estimated))))
-    return translation, rotation
+    return pose_errors(tracks, truth, _track_names(tracks, truth) if len(tracks) else {})
 
 
 def gripper_errors(hand_track: pd.DataFrame, recorded: dict[int, np.ndarray]) -> tuple[list[float], list[float]]:
