@@ -166,12 +166,32 @@ def model_normals(tree: cKDTree, neighbours: int = 8) -> np.ndarray:
 _NORMALS: dict[int, np.ndarray] = {}
 
 
-def _point_to_plane_step(moved: np.ndarray, target: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """The small rigid motion that best moves ``moved`` onto the planes through ``target`` (linearised)."""
-    A = np.concatenate([np.cross(moved, normals), normals], axis=1)
-    b = np.einsum("ij,ij->i", target - moved, normals)
-    x = np.linalg.lstsq(A.T @ A + 1e-9 * np.eye(6), A.T @ b, rcond=None)[0]
-    return make_matrix(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:])
+def _point_to_plane_step(moved: np.ndarray, target: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The small rigid motion that best moves ``moved`` onto the planes through ``target`` (linearised),
+    with its rotation angle and translation length."""
+    # written out rather than np.cross / lstsq / scipy Rotation: ICP takes ~20,000 of these steps per
+    # video on a few hundred points, where those functions' call overhead was a third of tracking time
+    A = np.empty((len(moved), 6))
+    A[:, 0] = moved[:, 1] * normals[:, 2] - moved[:, 2] * normals[:, 1]
+    A[:, 1] = moved[:, 2] * normals[:, 0] - moved[:, 0] * normals[:, 2]
+    A[:, 2] = moved[:, 0] * normals[:, 1] - moved[:, 1] * normals[:, 0]
+    A[:, 3:] = normals
+    b = ((target - moved) * normals).sum(axis=1)
+    x = np.linalg.solve(A.T @ A + _DAMPING, A.T @ b)
+    return make_matrix(_rotvec_matrix(x[:3]), x[3:]), float(np.sqrt(x[:3] @ x[:3])), float(np.sqrt(x[3:] @ x[3:]))
+
+
+_DAMPING = 1e-9 * np.eye(6)
+
+
+def _rotvec_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula: the rotation by |rotvec| radians about rotvec."""
+    angle = float(np.sqrt(rotvec @ rotvec))
+    if angle < 1e-12:
+        return np.eye(3)
+    x, y, z = rotvec / angle
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 def icp(observed: np.ndarray, model_tree: cKDTree, T_model_observed: np.ndarray,
@@ -195,9 +215,9 @@ def icp(observed: np.ndarray, model_tree: cKDTree, T_model_observed: np.ndarray,
             inliers = np.isfinite(d)
             if np.count_nonzero(inliers) < 6:
                 return T, 0.0, float("nan")
-            step = _point_to_plane_step(moved[inliers], model[index[inliers]], normals[index[inliers]])
+            step, angle, shift = _point_to_plane_step(moved[inliers], model[index[inliers]], normals[index[inliers]])
             T = step @ T
-            if np.linalg.norm(step[:3, 3]) < 1e-5 and np.arccos(np.clip((np.trace(step[:3, :3]) - 1) / 2, -1, 1)) < 1e-4:
+            if shift < 1e-5 and angle < 1e-4:
                 break
         moved = observed @ T[:3, :3].T + T[:3, 3]
         d, _ = model_tree.query(moved, k=1, distance_upper_bound=distance)
