@@ -12,7 +12,8 @@ RESULTS = {
     "grounding": {"decode_frames_per_s": 900.0,
                   "pixels": {"end_to_end_s": 7.5, "stages": {"keyframes": {"frames_per_s": 800.0},
                                                              "observe": {"frames_per_s": 30.0}}},
-                  "privileged": {"stages": {"keyframes": {"frames_per_s": 850.0}}}},
+                  "privileged": {"stages": {"keyframes": {"frames_per_s": 850.0}}},
+                  "gripper_icp": {"end_to_end_s": 12.0}},
 }
 
 
@@ -24,7 +25,8 @@ def _row(table, measure):
     ("MCAP frames()", "78%", "yes"),
     ("2 workers vs 1, per-video", "1.84x", "yes"),
     ("2 workers vs 1, evaluation", "1.20x", "no"),
-    ("grounding 150 frames 320x240, pixels", "7.50", "yes"),
+    ("grounding 150 frames 320x240, pixel-only", "12.00", "no"),
+    ("grounding 150 frames, pixels segmenter", "7.50", "—"),
 ])
 def test_rows_carry_value_and_whether_the_target_is_met(measure, value, met):
     row = _row(benchmark_table(RESULTS), measure)

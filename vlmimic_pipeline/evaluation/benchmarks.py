@@ -46,8 +46,10 @@ ROWS: tuple[_Row, ...] = (
      ">= 70 %", lambda v: v >= 0.70, "io_decode.py"),
     ("MCAP open (full validation) + frames / floor", ("io_decode", "open_plus_frames_vs_floor_throughput"),
      "{:.0%}", MISSING, None, "io_decode.py"),
-    ("grounding 150 frames 320x240, pixels, s", ("grounding", "pixels", "end_to_end_s"), "{:.2f}",
-     "< 10 s", lambda v: v < 10.0, "grounding.py"),
+    ("grounding 150 frames 320x240, pixel-only (pixels + gripper_icp), s",
+     ("grounding", "gripper_icp", "end_to_end_s"), "{:.2f}", "< 10 s", lambda v: v < 10.0, "grounding.py"),
+    ("grounding 150 frames, pixels segmenter + recorded hand, s", ("grounding", "pixels", "end_to_end_s"),
+     "{:.2f}", MISSING, None, "grounding.py"),
     ("grounding 150 frames, privileged, s", ("grounding", "privileged", "end_to_end_s"), "{:.2f}",
      MISSING, None, "grounding.py"),
     ("unchanged rerun / full run (time)", ("pipeline_incremental", "rerun_vs_full_time"), "{:.2%}",
@@ -95,7 +97,7 @@ def benchmark_table(results: dict[str, Any]) -> Table:
 def stage_rates(results: dict[str, Any]) -> dict[str, dict[str, float]]:
     """{perception: {stage: frames per second}} from bench/grounding.py's figures."""
     out: dict[str, dict[str, float]] = {}
-    for perception in ("privileged", "pixels"):
+    for perception in ("privileged", "pixels", "gripper_icp"):
         stages = _get(results, "grounding", perception, "stages") or {}
         rates = {stage: float(f["frames_per_s"]) for stage, f in stages.items()
                  if isinstance(f, dict) and isinstance(f.get("frames_per_s"), (int, float))}
