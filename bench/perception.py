@@ -19,8 +19,8 @@ from timing import best_of  # noqa: E402
 
 
 def main() -> None:
-    from vlmimic_pipeline.evaluation.grounding_accuracy import ground_with
     from vlmimic_pipeline.grounding.observation import PerceptionConfig
+    from vlmimic_pipeline.grounding.pipeline import ground
     from vlmimic_pipeline.io.mcap_video import DemoVideo
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
 
@@ -36,9 +36,9 @@ def main() -> None:
           f"{cores} core(s) available, best of {args.repeat}")
     for name, config in (("privileged", PerceptionConfig()),
                          ("pixels", PerceptionConfig(segmenter="pixels", hand_pose=args.hand_pose))):
-        total, result = best_of(args.repeat, lambda: ground_with(video, config, reasoner))
+        total, result = best_of(args.repeat, lambda: ground(video, config, reasoner))
         print(f"  {name} ({config.segmenter} + {config.hand_pose}): {total:.2f} s in all")
-        for stage, seconds in result["timings_s"].items():
+        for stage, seconds in result.timings_s.items():
             frames = len(video)
             print(f"    {stage:18s} {seconds:7.3f} s  {frames / max(seconds, 1e-9):8.1f} frames/s")
 

@@ -15,6 +15,8 @@ import platform
 import tempfile
 from pathlib import Path
 
+from vlmimic_pipeline.io.artifacts import atomic_write_bytes
+
 RESULTS = Path(__file__).resolve().parent / "results.json"
 
 
@@ -39,17 +41,7 @@ def merge(script: str, figures: dict, path: Path = RESULTS) -> Path:
         document[script] = json.loads(json.dumps(figures, default=float))   # numpy scalars -> float
         document["measured_at"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
         document["machine"] = machine()
-        fd, temp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as out:
-                json.dump(document, out, indent=2, sort_keys=True)
-                out.write("\n")
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(temp, path)
-        except BaseException:
-            Path(temp).unlink(missing_ok=True)
-            raise
+        atomic_write_bytes(path, (json.dumps(document, indent=2, sort_keys=True) + "\n").encode())
     return path
 
 

@@ -47,14 +47,14 @@ def test_gripper_errors_forgive_the_half_turn_and_skip_frames_without_a_record()
 
 
 def test_a_grounded_demo_gives_samples_and_one_without_truth_is_listed(tiny_demos, tmp_path):
-    from vlmimic_pipeline.evaluation.grounding_accuracy import ground_with
     from vlmimic_pipeline.grounding.observation import PerceptionConfig
+    from vlmimic_pipeline.grounding.pipeline import ground
     from vlmimic_pipeline.io.mcap_video import DemoVideo, copy_without_ground_truth
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
 
     path = tiny_demos["put_block_on_plate"]
-    grounded = ground_with(DemoVideo(path), PerceptionConfig(), make_reasoner("geometric"))
-    tables = (grounded["subtasks"], grounded["interactions"].pose_tracks, grounded["interactions"].hand_track)
+    grounded = ground(DemoVideo(path), PerceptionConfig(), make_reasoner("geometric"))
+    tables = (grounded.subtasks, grounded.interactions.pose_tracks, grounded.interactions.hand_track)
     bare = tmp_path / "bare.mcap"
     copy_without_ground_truth(path, bare)
     samples, without = grounding_error_samples({"with": (path, *tables), "bare": (bare, *tables)})

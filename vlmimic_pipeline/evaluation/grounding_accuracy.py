@@ -18,7 +18,6 @@ Figures (issue 4's targets in brackets):
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import pandas as pd
 
 from vlmimic_pipeline.geometry import invert, pose_to_matrix, rotation_angle
 from vlmimic_pipeline.grounding.observation import PerceptionConfig
+from vlmimic_pipeline.grounding.pipeline import ground
 
 BOUNDARY_FRAMES = 2
 HAND_LABELS = ("gripper", "hand")
@@ -149,38 +149,6 @@ def _median(values) -> float:
     return float(np.median(values)) if len(values) else float("nan")
 
 
-def ground_with(video, perception: PerceptionConfig, reasoner) -> dict:
-    """The grounding stages of `vlmimic ground`, with this perception; returns their results and timings."""
-    from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
-    from vlmimic_pipeline.grounding.keyframes import KeyframeConfig, select_keyframes
-    from vlmimic_pipeline.grounding.observation import observe_video
-    from vlmimic_pipeline.grounding.segments import SegmentConfig, parse_segments
-    from vlmimic_pipeline.grounding.subtasks import recognize_subtasks
-    from vlmimic_pipeline.grounding.task import recognize_task
-
-    timings, started = {}, time.perf_counter()
-
-    def lap(stage):
-        nonlocal started
-        timings[stage] = time.perf_counter() - started
-        started = time.perf_counter()
-
-    keyframes = select_keyframes(video, KeyframeConfig())
-    lap("keyframes")
-    task = recognize_task(video, keyframes, perception, reasoner)
-    lap("task_recognition")
-    observation = observe_video(video, perception)
-    lap("observe")
-    segments = parse_segments(observation, SegmentConfig())
-    lap("video_segments")
-    subtasks = recognize_subtasks(observation, segments.kept, reasoner)
-    lap("subtasks")
-    interactions = extract_interactions(observation, subtasks, InteractionConfig())
-    lap("interactions")
-    return {"task": task, "observation": observation, "segments": segments, "subtasks": subtasks,
-            "interactions": interactions, "timings_s": timings}
-
-
 def grounding_accuracy(path, perception: PerceptionConfig, reasoner=None) -> GroundingAccuracy:
     """Ground one video with ``perception`` and measure it against the video's ground truth."""
     from vlmimic_pipeline.io.mcap_video import DemoVideo, read_ground_truth
@@ -194,14 +162,14 @@ def grounding_accuracy(path, perception: PerceptionConfig, reasoner=None) -> Gro
     mode = "privileged" if perception.segmenter == "instances" or perception.hand_pose == "recorded" else "pixels"
     expected_segments = truth.get("segments", [])
     try:
-        grounded = ground_with(video, perception, reasoner)
+        grounded = ground(video, perception, reasoner)
     except Exception as error:       # a failed grounding scores zero, with its reason
         return GroundingAccuracy(str(path), mode, len(expected_segments), 0.0, 0.0, 0.0, False, "",
                                  truth.get("instruction", ""), float("nan"), float("nan"), float("nan"),
                                  float("nan"), float("nan"), error=f"{type(error).__name__}: {error}")
-    observation = grounded["observation"]
+    observation = grounded.observation
     mapping = label_map(video, observation)
-    subtasks = grounded["subtasks"].sort_values(["start_frame", "subtask"]).reset_index(drop=True)
+    subtasks = grounded.subtasks.sort_values(["start_frame", "subtask"]).reset_index(drop=True)
     boundary = phase = roles = 0
     for i, gt in enumerate(expected_segments):
         if i >= len(subtasks):
@@ -213,14 +181,14 @@ def grounding_accuracy(path, perception: PerceptionConfig, reasoner=None) -> Gro
         roles += (mapping.get(row.master, row.master) == gt["master"]
                   and mapping.get(row.slave, row.slave) == gt["slave"])
     n = max(len(expected_segments), 1)
-    instruction = grounded["task"].answer.instruction
-    translation, rotation = pose_errors(grounded["interactions"].pose_tracks, truth, mapping)
+    instruction = grounded.task.answer.instruction
+    translation, rotation = pose_errors(grounded.interactions.pose_tracks, truth, mapping)
     hand_t, hand_r, missing = _gripper_errors(video, observation)
     return GroundingAccuracy(
         str(path), observation.perception, len(expected_segments), boundary / n, phase / n, roles / n,
         instruction_matches(instruction, truth.get("instruction", ""), mapping, _involved(truth)), instruction,
         truth.get("instruction", ""), _median(translation), _median(rotation), _median(hand_t), _median(hand_r),
-        missing, mapping, {k: round(v, 3) for k, v in grounded["timings_s"].items()})
+        missing, mapping, dict(grounded.timings_s))
 
 
 def accuracy_table(paths, perception: PerceptionConfig, progress=None) -> pd.DataFrame:

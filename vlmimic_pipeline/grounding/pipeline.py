@@ -48,6 +48,7 @@ def ground(video, perception: PerceptionConfig, reasoner,
     task = recognize_task(video, keyframes, perception, reasoner)
     lap("task_recognition")
     observation = observe_video(video, perception)
+    lap("observe")            # segmentation and hand tracking of every frame, shared by the stages after
     segments = parse_segments(observation, SegmentConfig())
     lap("video_segments")
     subtasks = recognize_subtasks(observation, segments.kept, reasoner)
