@@ -9,6 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.geometry import make_matrix, matrix_to_pose, pose_to_matrix, rotation_angle, transform_points
+from vlmimic_pipeline.perception import gripper_tracking
 from vlmimic_pipeline.perception.gripper_tracking import (
     GripperICPTracker, gripper_mask, icp, load_gripper_model, visible_points)
 from vlmimic_pipeline.perception.hand import HAND_TRACKERS
@@ -127,3 +128,24 @@ def test_icp_recovers_a_slide_along_the_faces_the_camera_sees(slide):
     T, fitness, _ = icp(observed, tree, start, distances=(0.02, 0.01, 0.005))
     assert fitness > 0.95
     assert np.linalg.norm(T[:3, 3]) < 0.001 and rotation_angle(T, np.eye(4)) < np.radians(0.5)
+
+
+def test_a_still_gripper_is_followed_from_its_last_pose_alone(monkeypatch):
+    # once a followed frame has set the bar, a first fit as good as it is kept: one start and the
+    # opening refinement per frame, not all six starts
+    frames = [render(pose_at(0), 0.06, i) for i in range(4)]
+    tracker = GripperICPTracker(initial_pose7=matrix_to_pose(pose_at(0)))
+    fits_per_frame, fit = [], GripperICPTracker._fit
+
+    def counting_fit(self, *args, **kwargs):
+        fits_per_frame[-1] += 1
+        return fit(self, *args, **kwargs)
+
+    monkeypatch.setattr(GripperICPTracker, "_fit", counting_fit)
+    monkeypatch.setattr(gripper_tracking, "FOLLOW_GOOD", 1.01)     # only the last frame's score can stop early
+    tracker.reset()
+    for frame in frames:
+        fits_per_frame.append(0)
+        assert tracker.step(frame) is not None
+    assert fits_per_frame[0] == 6         # no bar yet: the last pose and four shifts, then the refinement
+    assert fits_per_frame[1:] == [2, 2, 2]
