@@ -6,7 +6,8 @@ Tracks the demonstrator's gripper in each 320x240 15 fps demo (recorded once int
 from RGB-D and intrinsics only, and compares each frame's pose with the recording's /hand/pose
 channel (ground truth here: only this benchmark reads it). Prints per video and overall: CPU
 seconds per frame, the position error (median, 90th percentile, share over 1 cm), the rotation
-error modulo the fingers' half turn, and lost frames. Merges the overall figures into
+error modulo the fingers' half turn, the opening error against /hand/aperture (median / p90), and
+lost frames. Merges the overall figures into
 bench/results.json under "gripper_tracking".
 """
 
@@ -37,21 +38,24 @@ def track_errors(path) -> dict:
     started = time.process_time()
     estimates = GripperICPTracker().track(frames)
     cpu_s = time.process_time() - started
-    translation, rotation = [], []
+    translation, rotation, opening = [], [], []
     for frame, estimate in zip(frames, estimates):
         if estimate is None or frame.hand_pose is None:
             continue
+        if frame.hand_aperture_m is not None:
+            opening.append(abs(estimate.aperture_m - frame.hand_aperture_m))
         T_est, T_gt = pose_to_matrix(estimate.pose7), pose_to_matrix(frame.hand_pose)
         translation.append(float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3])))
         rotation.append(float(np.degrees(min(rotation_angle(T_gt, T_est),
                                              rotation_angle(T_gt, T_est @ HALF_TURN_Z)))))
     return {"frames": len(frames), "cpu_s": cpu_s, "lost": sum(e is None for e in estimates),
-            "translation_m": translation, "rotation_deg": rotation}
+            "translation_m": translation, "rotation_deg": rotation, "opening_m": opening}
 
 
 def summary(runs: list[dict]) -> dict:
     translation = np.concatenate([r["translation_m"] for r in runs])
     rotation = np.concatenate([r["rotation_deg"] for r in runs])
+    opening = np.concatenate([r["opening_m"] for r in runs])
     frames = sum(r["frames"] for r in runs)
     cpu = sum(r["cpu_s"] for r in runs)
     return {"videos": len(runs), "frames": frames, "cpu_s": round(cpu, 2),
@@ -60,7 +64,9 @@ def summary(runs: list[dict]) -> dict:
             "translation_median_mm": round(1000 * float(np.median(translation)), 2),
             "translation_p90_mm": round(1000 * float(np.percentile(translation, 90)), 2),
             "share_over_1cm": round(float(np.mean(translation > 0.01)), 4),
-            "rotation_median_deg": round(float(np.median(rotation)), 2)}
+            "rotation_median_deg": round(float(np.median(rotation)), 2),
+            "opening_error_median_mm": round(1000 * float(np.median(opening)), 2),
+            "opening_error_p90_mm": round(1000 * float(np.percentile(opening, 90)), 2)}
 
 
 def main() -> None:
@@ -77,7 +83,8 @@ def main() -> None:
             one = summary([run])
             print(f"  {path.name:36s} {one['cpu_ms_per_frame']:6.1f} ms/frame  position median "
                   f"{one['translation_median_mm']:5.2f} mm, p90 {one['translation_p90_mm']:5.1f} mm, "
-                  f"rotation {one['rotation_median_deg']:4.2f} deg, lost {one['lost_frames']}/{one['frames']}",
+                  f"rotation {one['rotation_median_deg']:4.2f} deg, opening {one['opening_error_median_mm']:4.1f} / "
+                  f"{one['opening_error_p90_mm']:4.1f} mm, lost {one['lost_frames']}/{one['frames']}",
                   flush=True)
     overall = summary(runs)
     print(f"overall: {overall}")

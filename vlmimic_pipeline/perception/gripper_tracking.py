@@ -346,13 +346,16 @@ class GripperICPTracker:
         points = camera_points(depth, frame.K)
         neutral = is_neutral(colour_classes(frame.color))
         standing = foreground_mask(depth, points, self._plane) & neutral
-        candidates = standing & ~depth_edges(depth)      # fitting skips the mixed pixels at depth steps
+        moving = standing
         if self._background is not None:
             # what is where it was when the gripper was first seen is the static scene (a plate's grey
             # centre, a pan's body), never the gripper: near contact it would pull the fit onto itself
-            candidates &= ~(depth >= self._background - BACKGROUND_MARGIN_M)
+            moving = standing & ~(depth >= self._background - BACKGROUND_MARGIN_M)
+        candidates = moving & ~depth_edges(depth)      # the pose fit skips the mixed pixels at depth steps
         T_world_camera = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
         world = transform_points(T_world_camera, points.reshape(-1, 3)).reshape(points.shape)
+        # ... but the opening needs them: the fingers are a few pixels wide, nearly all at a depth step
+        self._opening_points = world[moving]
         fit = None
         if self._history:
             fit = self._follow(world, candidates, frame)
@@ -381,11 +384,14 @@ class GripperICPTracker:
         previous, last = self._history
         return last @ (invert(previous) @ last)       # constant velocity, in the body frame
 
+    def _near(self, points: np.ndarray, T_world_tcp: np.ndarray) -> np.ndarray:
+        """The points within ``crop_radius_m`` of the palm's centre at a pose."""
+        palm_centre = transform_points(T_world_tcp, np.array([[0.0, 0.0, -0.07]]))[0]
+        return points[np.linalg.norm(points - palm_centre, axis=1) < self.crop_radius_m]
+
     def _follow(self, world: np.ndarray, candidates: np.ndarray, frame) -> _Fit | None:
         predicted = self._predict()
-        palm_centre = transform_points(predicted, np.array([[0.0, 0.0, -0.07]]))[0]
-        observed = world[candidates]
-        near = observed[np.linalg.norm(observed - palm_centre, axis=1) < self.crop_radius_m]
+        near = self._near(world[candidates], predicted)
         # Seen from one side the gripper slides along its own faces with every point still an inlier,
         # so ICP from one start stalls where the motion changes (a lift after the grasp, a pull):
         # start from the last pose, the constant-velocity prediction and shifts of it along the
@@ -416,7 +422,8 @@ class GripperICPTracker:
         if best is None:
             return None
         self._last_score = best_score
-        return self._fit(near, best.T_world_tcp, distances=(0.005,))
+        return self._fit(near, best.T_world_tcp, distances=(0.005,),
+                         opening_points=self._near(self._opening_points, best.T_world_tcp))
 
     def _depth_agreement(self, frame, fit: _Fit, margin_m: float = 0.01) -> float:
         """Share of the fitted model's camera-facing points the depth image does not see through
@@ -471,13 +478,13 @@ class GripperICPTracker:
         if best is None or best.fitness < self.min_search_fitness:
             return None
         # refine on all the points near the winner, with the opening
-        observed = world[candidates]
-        palm_centre = transform_points(best.T_world_tcp, np.array([[0.0, 0.0, -0.07]]))[0]
-        near = observed[np.linalg.norm(observed - palm_centre, axis=1) < self.crop_radius_m]
-        return self._fit(near, best.T_world_tcp)
+        return self._fit(self._near(world[candidates], best.T_world_tcp), best.T_world_tcp,
+                         opening_points=self._near(self._opening_points, best.T_world_tcp))
 
     def _fit(self, observed: np.ndarray, T_world_tcp: np.ndarray, refine_opening: bool = True,
-             distances=(0.02, 0.01, 0.005)) -> _Fit | None:
+             distances=(0.02, 0.01, 0.005), opening_points: np.ndarray | None = None) -> _Fit | None:
+        """ICP from a pose; with ``refine_opening``, then the opening that best explains
+        ``opening_points`` (default: ``observed``) and ICP again at it."""
         if len(observed) < 30:
             return None
         if len(observed) > self.max_points:
@@ -486,7 +493,7 @@ class GripperICPTracker:
         T = invert(T_world_tcp)
         T, fitness, rmse = icp(observed, self.model.tree(opening), T, distances)
         if refine_opening:
-            opening = self._best_opening(transform_points(T, observed))
+            opening = self._best_opening(transform_points(T, observed if opening_points is None else opening_points))
             T, fitness, rmse = icp(observed, self.model.tree(opening), T, distances=(0.005,))
         # clutter near the gripper (what it holds, what it stands over) lowers the fitness without
         # spoiling the fit, so a fit also passes on a small residual over a fair share of inliers
@@ -495,9 +502,11 @@ class GripperICPTracker:
         return _Fit(invert(T), opening, fitness, rmse)
 
     def _best_opening(self, local: np.ndarray) -> float:
-        """The opening whose fingers lie closest to the observed points around the fingers (TCP frame)."""
+        """The opening whose fingers lie closest to the observed points around the fingers (TCP frame);
+        with (almost) none in view, the last one: seen from behind, the palm hides the fingers at any
+        opening (the depth image then cannot tell one from another)."""
         region = local[(local[:, 2] > -0.044) & (local[:, 2] < 0.012) & (np.abs(local[:, 0]) < 0.02)]
-        if len(region) < 10:
+        if len(region) < 4:         # seen from above, a closed hand shows only a few finger pixels
             return self._opening
         region = region[:: len(region) // 200 + 1]
 
