@@ -7,8 +7,8 @@ the floor every stage pays, for each perception configuration: privileged (recor
 hand pose), pixels (PerceptionConfig(segmenter="pixels", hand_pose="recorded")) and gripper_icp
 (segmenter="pixels", hand_pose="gripper_icp"); then seconds per demo end to end
 (grounding/pipeline.ground). Without VIDEO it records a 150-frame 320x240 `open_drawer` demo
-(30 fps: the task's demonstration lasts 5 s) first. Target: pixels end to end under 10 s on one
-core. Writes figures to bench/results.json under "grounding".
+(30 fps: the task's demonstration lasts 5 s) first. Target: pixel perception (gripper_icp: RGB-D
+and intrinsics only) end to end under 10 s on one core. Writes figures to bench/results.json under "grounding".
 """
 
 from __future__ import annotations
@@ -115,9 +115,10 @@ def main() -> None:
         for stage, (seconds, cpu_s) in stages.items():
             print(f"  {stage:36s} {seconds:7.3f} s ({cpu_s:7.3f} s CPU)  {seconds / decode:6.1f} x decode"
                   f"  {frames / seconds:8.1f} frames/s")
-    if "pixels" in document:
-        document["pixels_meets_target"] = document["pixels"].get("end_to_end_s", float("inf")) < 10.0
-        document["pixels_meets_target_cpu"] = document["pixels"].get("end_to_end_cpu_s", float("inf")) < 10.0
+    # issue 10's target is pixel perception: RGB-D only, which is the gripper_icp configuration
+    if "gripper_icp" in document:
+        document["pixels_meets_target"] = document["gripper_icp"].get("end_to_end_s", float("inf")) < 10.0
+        document["pixels_meets_target_cpu"] = document["gripper_icp"].get("end_to_end_cpu_s", float("inf")) < 10.0
     print(f"wrote {merge('grounding', document)}")
 
 
