@@ -105,7 +105,7 @@ def plan_scenario(bank, task_id: str, env: str, trials: int, segmenter: str, poo
     probe = evaluation_seeds(task_id, env, trials)[0]
     _, objects = observe_scenario(task_id, env, probe, segmenter, object_pool=pool)
     try:
-        skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), make_reasoner("geometric"))
+        skill = adapt_skill(bank, get_task(task_id).description, dict(sorted(objects.items())), make_reasoner("geometric"))
     except (ValueError, StopIteration) as error:
         return {"error": f"adaptation: {type(error).__name__}: {error}"}
     return {"skill": skill.as_dict(), "retrieved": skill.retrieved_task}

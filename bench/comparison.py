@@ -39,7 +39,7 @@ def skill_for_env(task_id: str, env: str, demos: int):
         knowledge.append(video_knowledge_of(ground(DemoVideo(path), PerceptionConfig(), reasoner), path.stem))
     bank = build_knowledge_bank(knowledge, reasoner)
     _, objects = observe_scenario(task_id, env, evaluation_seeds(task_id, env, 1)[0])
-    return adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
+    return adapt_skill(bank, get_task(task_id).description, dict(sorted(objects.items())), reasoner)
 
 
 def true_discrepancies(task: str, env: str, trials: int, skill, comparison: str) -> list[float]:

@@ -33,7 +33,7 @@ def skill_for(task_id: str, demos: int = 2, *, fps: float = 15.0, width: int = 1
         knowledge.append(video_knowledge_of(ground(DemoVideo(path), PerceptionConfig(), reasoner), path.stem))
     bank = build_knowledge_bank(knowledge, reasoner)
     _, objects = observe_scenario(task_id, "seen", evaluation_seeds(task_id, "seen", 1)[0])
-    skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
+    skill = adapt_skill(bank, get_task(task_id).description, dict(sorted(objects.items())), reasoner)
     cached.parent.mkdir(parents=True, exist_ok=True)
     cached.write_text(json.dumps(skill.as_dict()))
     return skill

@@ -129,6 +129,8 @@ def cmd_ground(args) -> None:
         document = ground_video(video, Path(args.out), args.reasoner, args.segmenter, args.hand)
     except VideoFormatError as error:
         raise CommandError(str(error)) from None
+    except ValueError as error:          # what grounding could not find in the video, said once
+        raise CommandError(f"{video}: cannot be grounded: {error}") from None
     (Path(args.out) / "grounding.json").write_text(json.dumps(document, indent=1))
     _emit(document, args.json, f"{video.name}: {document['instruction']!r}, {len(document['segments'])} subtasks, "
                                f"perception {document['perception']}; tables in {args.out}")
@@ -276,10 +278,10 @@ def cmd_evaluate(args) -> None:
             probe = evaluation_seeds(task_id, args.env, 1, args.seed)[0]
             _, objects = observe_scenario(task_id, args.env, probe, object_pool=args.object_pool)
             if variant.relearns:
-                skill, _ = variant_skill(bank_bundle, variant, get_task(task_id).description, sorted(objects),
+                skill, _ = variant_skill(bank_bundle, variant, get_task(task_id).description, dict(sorted(objects.items())),
                                          reasoner)
             else:
-                skill = adapt_skill(bank, get_task(task_id).description, sorted(objects), reasoner)
+                skill = adapt_skill(bank, get_task(task_id).description, dict(sorted(objects.items())), reasoner)
             episodes = run_trials(task_id, args.env, skill, config, trials=args.trials, seed=args.seed,
                                   variant=variant.name, object_pool=args.object_pool, progress=progress,
                                   reasoner=reasoner)

@@ -211,3 +211,109 @@ def test_a_contact_inside_another_objects_contact_is_not_kept(inner_span, kept):
     drop_nested_contacts(table)
     assert table["kept"].tolist() == [True, kept]
     assert table.loc[1, "reason"] == ("" if kept else "within the contact with drawer")
+
+
+# ---- the gripper's opening: where a manipulation starts and ends ---------------------------------
+OPEN, CLOSED = 0.075, 0.045
+# approach open (0-2), close (3-5), hold (6-17), open again (18-20), away open (21-26)
+EXACT = [OPEN] * 3 + [0.07, 0.06, 0.05] + [CLOSED] * 12 + [0.05, 0.06, 0.07] + [OPEN] * 6
+# the same as gripper_icp estimates it: 2 mm steps, noise of that size, one low outlier in the hold
+NOISY = ([0.074, 0.076, 0.074, 0.07, 0.06, 0.05]
+         + [0.046, 0.044, 0.040, 0.046, 0.044, 0.046, 0.044, 0.046, 0.044, 0.044, 0.046, 0.044]
+         + [0.05, 0.06, 0.07] + [0.076, 0.074, 0.076, 0.074, 0.076, 0.074])
+STAMPS = np.arange(len(EXACT), dtype=np.int64) * 66_666_667         # 15 fps
+
+
+@pytest.mark.parametrize("apertures", [EXACT, NOISY], ids=["recorded", "estimated"])
+def test_a_manipulation_runs_from_the_closed_fingers_to_the_opened_ones(apertures):
+    from vlmimic_pipeline.grounding.segments import grasp_frame, release_frame
+
+    assert grasp_frame(apertures, 2, 22) == 6
+    # the ground truth keeps the object attached until the fingers have opened (frame 21), not 17
+    assert release_frame(apertures, STAMPS, 2, 22) == 21
+    # the open value comes from the contact's approach, so a contact ending inside the hold has it too
+    assert release_frame(apertures, STAMPS, 2, 17) == 21
+
+
+def test_fingers_that_never_open_again_release_at_the_last_closed_frame():
+    from vlmimic_pipeline.grounding.segments import release_frame
+
+    holding = EXACT[:18]
+    assert release_frame(holding, STAMPS[:18], 2, 17) == 17
+
+
+@pytest.mark.parametrize("markers, apertures, nearest, expected", [
+    # the fingers closed in the first contact and held through the dip out of ε: one interaction
+    ([(2, 8), (11, 20)], EXACT, True, [(2, 20)]),
+    # closed in the contact, which ends while they still hold: it lasts until they open
+    ([(2, 12)], EXACT, True, [(2, 17)]),
+    # ... unless another object was nearer the hand when they closed (beads beside the held cup)
+    ([(2, 12)], EXACT, False, [(2, 12)]),
+    # already closed when the contact began (a press with closed fingers): nothing to extend
+    ([(7, 9)], EXACT, True, [(7, 9)]),
+    # no opening channel: the markers as they are
+    ([(2, 8), (11, 20)], [None] * len(EXACT), True, [(2, 8), (11, 20)]),
+])
+def test_a_grasped_object_stays_in_contact_while_the_fingers_hold(markers, apertures, nearest, expected):
+    from vlmimic_pipeline.grounding.segments import held_contacts
+
+    assert held_contacts(markers, apertures, lambda frame: nearest) == expected
+
+
+def test_a_video_without_objects_has_no_segments():
+    observation = hand_made_observation()
+    for frame in observation.frames:
+        frame.points = {"hand": frame.points["hand"]}
+        frame.pixels = {"hand": 40}
+    result = parse_segments(observation, SegmentConfig())
+    assert result.segments.empty and result.distances.empty
+
+
+# ---- parts of an object hidden behind the hand ----------------------------------------------------
+# a camera at the world origin looking along +z; 1 px = 1 cm at 1 m
+CAMERA_K = np.array([[100.0, 0.0, 10.0], [0.0, 100.0, 10.0], [0.0, 0.0, 1.0]])
+KNOB = np.array([[0.0, 0.0, 1.0]])                     # projects to pixel (10, 10)
+LID = np.array([[0.05, 0.0, 1.03], [0.06, 0.0, 1.03]])  # 3 cm behind the knob and to the side
+
+
+def occluded_lid_frame(index: int, knob_covered_by: int | None, hand_z: float) -> FrameObservation:
+    """The lid (id 2) with its knob in view, or with pixel (10, 10) showing ``knob_covered_by``
+    (1: the hand, 0: the background) instead."""
+    instances = np.zeros((20, 20), np.uint16)
+    points = {"hand": np.array([[0.0, 0.0, hand_z]]), "lid": LID if knob_covered_by is not None
+              else np.vstack([KNOB, LID])}
+    instances[10, 10] = 2 if knob_covered_by is None else knob_covered_by
+    return FrameObservation(index, points, {"hand": 10, "lid": 100}, instances, K=CAMERA_K,
+                            T_world_camera=np.eye(4))
+
+
+CLOSING = [OPEN] * 3 + [CLOSED] * 2 + [OPEN] * 2           # the fingers close on frames 3-4
+
+
+@pytest.mark.parametrize("covered_by, apertures, in_contact", [
+    (1, CLOSING, True),
+    (0, CLOSING, False),             # seen through: the knob is not there any more
+    (1, [OPEN] * 7, False),          # the hand passes in front of it without closing: no grasp of a hidden part
+], ids=["grasped behind the hand", "seen through", "passing in front"])
+def test_a_part_seen_before_and_grasped_behind_the_hand_still_counts(covered_by, apertures, in_contact):
+    # frames 0-1 the knob is in view, the hand 30 cm away; frames 2-4 the hand is 5 mm from the knob,
+    # which is out of view: covered by the hand, or gone (the background shows where it was)
+    frames = [occluded_lid_frame(i, None, 0.7) for i in range(2)]
+    frames += [occluded_lid_frame(i, covered_by, 0.995) for i in range(2, 5)]
+    frames += [occluded_lid_frame(i, None, 0.7) for i in range(5, 7)]
+    observation = VideoObservation(frames=frames, hand_poses=[None] * 7, apertures=apertures,
+                                   stamps_ns=np.arange(7, dtype=np.int64), labels={1: "hand", 2: "lid"},
+                                   privileged=True)
+    result = parse_segments(observation, SegmentConfig(min_hand_path_m=0.0))
+    assert result.segments[["start_frame", "end_frame"]].values.tolist() == ([[2, 4]] if in_contact else [])
+    lid = result.distances[result.distances["object"] == "lid"].set_index("frame")["distance_m"]
+    assert (lid[3] < 0.012) == in_contact        # the distance table shows the distance the contact came from
+
+
+def test_hidden_points_need_a_camera():
+    from vlmimic_pipeline.grounding.segments import hidden_points
+
+    frame = occluded_lid_frame(0, 1, 0.995)
+    assert len(hidden_points(KNOB, frame)) == 1
+    frame.K = None
+    assert len(hidden_points(KNOB, frame)) == 0

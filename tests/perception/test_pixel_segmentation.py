@@ -109,3 +109,43 @@ def test_shape_name(extents, round_, expected):
                                               ("the blue plate", "blue_disc"), ("green thing", None)])
 def test_resolve_name(phrase, expected):
     assert resolve_name(phrase, ["red_box", "blue_disc", "red_cylinder_2"]) == expected
+
+
+GREEN, BLACK = (40, 200, 40), (20, 20, 22)
+
+
+def test_a_small_part_first_seen_attached_to_an_object_is_part_of_it():
+    # a red tab flush with the side of a green box (a toilet seat's tab): one object, first sight and after
+    segmenter = make_segmenter("pixels")
+    box, tab = (30, 20, 60, 50, 0.05, GREEN), (60, 30, 64, 40, 0.05, RED)
+    first = segmenter.masks(scene([box, tab], 0))
+    later = segmenter.masks(scene([box, tab], 1))
+    assert list(first) == ["green_slab"] and list(later) == ["green_slab"]
+    assert first["green_slab"].sum() == later["green_slab"].sum() == 30 * 30 + 4 * 10
+
+
+def test_an_object_seen_apart_first_stays_apart_when_it_touches_another():
+    segmenter = make_segmenter("pixels")
+    segmenter.masks(scene([(30, 20, 60, 50, 0.05, GREEN), (62, 30, 66, 40, 0.05, RED)], 0))
+    touching = segmenter.masks(scene([(30, 20, 60, 50, 0.05, GREEN), (60, 30, 64, 40, 0.05, RED)], 1))
+    assert sorted(touching) == ["green_slab", "red_panel"]
+
+
+def test_a_neutral_object_put_down_on_a_coloured_one_keeps_its_track():
+    # a black bar (a knife) beside a blue board, then lying on it: not the board's decor
+    segmenter = make_segmenter("pixels")
+    board = (30, 20, 60, 50, 0.012, BLUE)
+    beside = segmenter.masks(scene([board, (18, 25, 28, 28, 0.008, BLACK)], 0))
+    on_it = segmenter.masks(scene([board, (31, 25, 41, 28, 0.0125, BLACK)], 1))
+    assert sorted(beside) == sorted(on_it) == ["black_bar", "blue_slab"]
+    assert on_it["black_bar"].sum() == 10 * 3
+
+
+BROWN, PALE = (140, 97, 56), (226, 230, 222)
+
+
+def test_a_broad_neutral_panel_in_a_coloured_frame_is_an_object_of_its_own():
+    # a pale door (30 x 20 cm) flush in a brown frame: broader than decor, so not the frame's
+    masks = make_segmenter("pixels").masks(scene([(20, 15, 60, 45, 0.05, BROWN), (25, 20, 55, 40, 0.05, PALE)]))
+    assert len(masks) == 2
+    assert sorted(int(m.sum()) for m in masks.values()) == [30 * 20, 40 * 30 - 30 * 20]

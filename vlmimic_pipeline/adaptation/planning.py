@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import defaultdict
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
 
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
+from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.perception.segmentation import HAND_LABELS
+from vlmimic_pipeline.reasoning.geometric import match_roles, size_profile
 from vlmimic_pipeline.reasoning.protocol import describe_reasoner
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.skills.bank import KnowledgeBank
@@ -41,26 +48,62 @@ class AdaptedSkill:
     object_mapping: dict[str, str]
     steps: list[SkillStep]
     reasoner: str
+    # size_profile of each object the steps name, as planned: what finds the object again in another
+    # view of a scene, where perception may name it otherwise (pixel names follow the look)
+    object_sizes: dict[str, list[float]] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"instruction": self.instruction, "retrieved_task": self.retrieved_task,
                 "similarity": self.similarity, "object_mapping": self.object_mapping,
-                "steps": [s.as_dict() for s in self.steps], "reasoner": self.reasoner}
+                "steps": [s.as_dict() for s in self.steps], "reasoner": self.reasoner,
+                "object_sizes": self.object_sizes}
 
     @classmethod
     def from_dict(cls, doc: dict) -> "AdaptedSkill":
         return cls(doc["instruction"], doc["retrieved_task"], doc["similarity"], doc["object_mapping"],
-                   [SkillStep.from_dict(s) for s in doc["steps"]], doc["reasoner"])
+                   [SkillStep.from_dict(s) for s in doc["steps"]], doc["reasoner"], doc.get("object_sizes", {}))
+
+    def step_objects(self) -> list[str]:
+        """The scene objects the steps name, in order of first use (the support excepted)."""
+        names = [name for step in self.steps for name in (step.slave, step.master) if name != SUPPORT_LABEL]
+        return list(dict.fromkeys(names))
 
 
-def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str], reasoner) -> AdaptedSkill:
-    """Plan with the most similar demonstrated task; pair each grasp with its manipulation."""
+def role_sizes(bank: KnowledgeBank, steps: list[dict]) -> dict[str, list[float]]:
+    """Mean size_profile of each object a retrieved plan's steps name, from the demonstrations behind its
+    bank entries (the grasped object's extents at each grasp; slave and master extents of each motion)."""
+    sizes: dict[str, list] = defaultdict(list)
+    for step in steps:
+        key = step["knowledge_key"]
+        if step["phase"] == "grasp" and key in bank.grasp:
+            sizes[step["master"]] += [size_profile(d.extents) for d in bank.grasp[key].demos]
+        elif key in bank.manipulation:
+            for demo in bank.manipulation[key].demos:
+                sizes[step["slave"]].append(size_profile(demo.slave_extents))
+                sizes[step["master"]].append(size_profile(demo.master_extents))
+    return {name: np.mean(found, axis=0).round(4).tolist() for name, found in sizes.items()
+            if found and name not in (*HAND_LABELS, SUPPORT_LABEL)}
+
+
+def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] | Mapping[str, ObjectProperties],
+                reasoner) -> AdaptedSkill:
+    """Plan with the most similar demonstrated task; pair each grasp with its manipulation.
+
+    ``scene_objects`` are the names perception gave the scene's objects, or better its objects by name
+    (ObjectProperties): then roles are matched by size too, which transfers to a scene perception names
+    otherwise (pixel names follow colours, which unseen scenes change)."""
     candidates = bank.retrieve_tasks(instruction)
     if not candidates:
         raise ValueError("the knowledge bank is empty: ground some demonstrations first")
-    numbers = {"candidates": [{k: c[k] for k in ("task", "steps", "objects", "similarity")} for c in candidates]}
+    observed = dict(scene_objects) if isinstance(scene_objects, Mapping) else {}
+    numbers = {"candidates": [{**{k: c[k] for k in ("task", "steps", "objects", "similarity")},
+                               "role_sizes": role_sizes(bank, c["steps"])} for c in candidates]}
+    if observed:
+        numbers["scene_sizes"] = {name: size_profile(props.extents) for name, props in observed.items()
+                                  if name != SUPPORT_LABEL}
     # the support under an object is in view wherever the object is (grounding/support.py)
-    scene_objects = [*scene_objects, SUPPORT_LABEL] if SUPPORT_LABEL not in scene_objects else list(scene_objects)
+    scene_objects = list(scene_objects)
+    scene_objects = [*scene_objects, SUPPORT_LABEL] if SUPPORT_LABEL not in scene_objects else scene_objects
     plan = reasoner.answer(HighLevelPlan(numbers=numbers, instruction=instruction, scene_objects=scene_objects))
     if not plan.steps:
         raise ValueError(f"the plan for {instruction!r} has no steps")
@@ -81,5 +124,37 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str],
         steps.append(SkillStep(pending.description, step.description, step.slave, step.master,
                                bank.grasp[pending.knowledge_key], bank.manipulation[step.knowledge_key]))
         pending = None
-    return AdaptedSkill(instruction, best["task"], float(best["similarity"]), plan.object_mapping, steps,
-                        describe_reasoner(reasoner))
+    skill = AdaptedSkill(instruction, best["task"], float(best["similarity"]), plan.object_mapping, steps,
+                         describe_reasoner(reasoner))
+    # sizes as observed where the scene's objects were given, else as demonstrated for the role mapped there
+    demonstrated = {plan.object_mapping.get(role, role): size
+                    for role, size in role_sizes(bank, best["steps"]).items()}
+    skill.object_sizes = {name: size_profile(observed[name].extents) if name in observed else demonstrated[name]
+                          for name in skill.step_objects() if name in observed or name in demonstrated}
+    return skill
+
+
+def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties]) -> dict[str, str]:
+    """{step object: the name perception gave the object that plays it in ``seen``}, matched one to one by
+    name and size (the geometric reasoner's role match), as the plan was; a step object nothing in view
+    matches is left out."""
+    candidates = [name for name in seen if name != SUPPORT_LABEL]
+    sizes = {name: size_profile(props.extents) for name, props in seen.items()}
+    matched = match_roles(skill.step_objects(), candidates, skill.object_sizes, sizes)
+    return {role: name for role, (name, _) in matched.items()}
+
+
+def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
+                 binding: dict[str, str] | None = None) -> dict[str, ObjectProperties]:
+    """``seen`` renamed by ``binding`` (default: role_binding) so the skill's step objects name the objects
+    that play them in this view, where perception may name them otherwise (pixel names follow the look).
+    Other objects keep their names unless a step object is so called; an unbound step object stays
+    absent, so its step reports it not visible."""
+    binding = role_binding(skill, seen) if binding is None else binding
+    bound = {role: replace(seen[name], label=role) for role, name in binding.items()}
+    players = set(binding.values())
+    for name, props in seen.items():
+        if name not in players:
+            label = name if name not in bound else f"{name} (unbound)"
+            bound[label] = props if label == name else replace(props, label=label)
+    return bound

@@ -19,7 +19,7 @@ from vlmimic_pipeline.adaptation.planning import AdaptedSkill
 from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExecutor
 from vlmimic_pipeline.io.mcap_video import VideoFrame
 from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties
-from vlmimic_pipeline.perception.segmentation import make_segmenter, observe_frame
+from vlmimic_pipeline.perception.segmentation import IGNORED_LABELS, make_segmenter, observe_frame
 
 SETTLE_STEPS = 120
 EPISODE_COLUMNS = ["task", "env", "variant", "seed", "success", "failure_reason", "planning_time_s", "steps",
@@ -63,10 +63,27 @@ def observe_scene(world, camera, index: int = 0) -> VideoFrame:
                       instances=instances)
 
 
+def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: str
+                     ) -> tuple[dict[str, ObjectProperties], dict[str, str]]:
+    """The objects perception finds in ``frame`` and, for the planner's collision model alone, the
+    simulator instance under most of each one's pixels (the model is the simulator's geometry; which
+    bodies the fingers may touch has to be said in its terms). The robot's own pixels are no object:
+    the robot knows where its body is from its joints, as grounding knows the recorded gripper."""
+    robot = np.isin(frame.instances, [i for i, label in labels.items() if label in IGNORED_LABELS])
+    observation = observe_frame(frame, make_segmenter(segmenter_name), labels, exclude=robot)
+    objects = {label: estimate_properties(label, points)
+               for label, points in observation.points.items() if label not in IGNORED_LABELS and len(points) >= 12}
+    under = {}
+    for index, label in enumerate(observation.points, start=1):
+        ids = frame.instances[observation.instances == index]
+        ids = ids[(ids > 0) & ~np.isin(ids, [i for i, name in labels.items() if name in IGNORED_LABELS])]
+        if label in objects and ids.size:
+            under[label] = labels.get(int(np.bincount(ids).argmax()), "")
+    return objects, under
+
+
 def scene_properties(frame: VideoFrame, labels: dict[int, str], segmenter_name: str) -> dict[str, ObjectProperties]:
-    observation = observe_frame(frame, make_segmenter(segmenter_name), labels)
-    return {label: estimate_properties(label, points)
-            for label, points in observation.points.items() if label not in ("robot",) and len(points) >= 12}
+    return observed_objects(frame, labels, segmenter_name)[0]
 
 
 def build_episode_world(task_id: str, env: str, seed: int, object_pool=None):
@@ -95,7 +112,7 @@ def observe_scenario(task_id: str, env: str, seed: int, segmenter: str = "instan
         return frame, scene_properties(frame, world.instance_labels(), segmenter)
 
 
-def variant_skill(knowledge_bank, variant, instruction: str, scene_objects: list[str], reasoner):
+def variant_skill(knowledge_bank, variant, instruction: str, scene_objects, reasoner):
     """(skill, videos used) for a variant that learns differently: its own bank from the default bank's
     grounded videos (a subset, or another learning config), then the same adaptation."""
     from vlmimic_pipeline.adaptation.planning import adapt_skill
@@ -181,6 +198,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     """
     from vlmimic_pipeline.adaptation.failure import apply_correction, failure_query, step_outcome
     from vlmimic_pipeline.adaptation.iterative import adapt_step
+    from vlmimic_pipeline.adaptation.planning import bind_objects, role_binding
     from vlmimic_pipeline.execution.planner import JointSpacePlanner
     from vlmimic_pipeline.grounding.support import SUPPORT_LABEL, with_support
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
@@ -201,8 +219,15 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         executor = SkillExecutor(panda, planner, controller, config.execution, rng)
         labels = world.instance_labels()
 
+        under: dict[str, str] = {}          # step object -> simulator instance label (collision model only)
+
         def look(step=None) -> dict[str, ObjectProperties]:
-            seen = scene_properties(observe_scene(world, camera), labels, config.segmenter)
+            objects, instance_of = observed_objects(observe_scene(world, camera), labels, config.segmenter)
+            # the plan's objects are found again by name and size: perception may name them otherwise here
+            binding = role_binding(skill, objects)
+            under.clear()
+            under.update({role: instance_of.get(name, "") for role, name in binding.items()})
+            seen = bind_objects(skill, objects, binding)
             return with_support(seen, step.slave) if step is not None and step.master == SUPPORT_LABEL else seen
 
         planning, reason, attempts = 0.0, "", 0
@@ -213,8 +238,9 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             if missing:
                 reason = f"{step.description}: {missing} not visible"
                 break
-            ignore = {scene.objects[name] for name in (step.slave, step.master) if name in scene.objects}
-            ignore |= {body for label, (body, _) in scene.parts.items() if label in (step.slave, step.master)}
+            touched = {under.get(name, name) for name in (step.slave, step.master)}
+            ignore = {scene.objects[name] for name in touched if name in scene.objects}
+            ignore |= {body for label, (body, _) in scene.parts.items() if label in touched}
             started = time.perf_counter()
             current, trace = adapt_step(step, seen[step.slave], seen[step.master], reasoner,
                                         iterations=config.adapt_iterations, grid=config.grasp_grid,

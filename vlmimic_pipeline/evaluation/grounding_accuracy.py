@@ -5,7 +5,8 @@ object a pixel-named track is, the recorded instance masks. Grounding itself nev
 
 Figures (issue 4's targets in brackets):
 - ``boundary_within_2``: share of ground-truth segments whose grounded counterpart (same position in
-  the sequence) starts and ends within 2 frames of it [>= 90 %];
+  the sequence) starts and ends within 2 frames of it [>= 90 %]; both follow one definition of where
+  a grasp and a manipulation phase start and end (docs/perception.md, "Segment boundaries");
 - ``object_translation_m`` / ``object_rotation_deg``: median error of the object pose tracks, after
   the fixed offset between the grounded object frame and the ground truth's at the track's first
   frame is taken out (the two conventions put the origin in different places) [< 1 cm, < 5 deg];

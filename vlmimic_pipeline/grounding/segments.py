@@ -2,19 +2,25 @@
 
 Per frame, the distance between the hand's and each object's point cloud; an interaction starts
 when it falls below ε (``contact_threshold_m``) and ends when it rises above; a segment whose hand
-path is shorter than γ (``min_hand_path_m``) is an incidental touch and is dropped.
+path is shorter than γ (``min_hand_path_m``) is an incidental touch and is dropped. Within it, the
+gripper's opening gives the grasp frame (closed) and the release frame (open again), where the
+manipulation starts and ends; a grasp lasts until the fingers open (docs/perception.md, "Segment
+boundaries").
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import pandas as pd
 from pydantic import BaseModel
 from scipy.spatial import cKDTree
 
+from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 
 
 class SegmentConfig(BaseModel):
@@ -89,41 +95,163 @@ def hand_positions(observation: VideoObservation) -> list:
     return out
 
 
-CLOSED_MARGIN_M = 0.002
+CLOSED_MARGIN_M = 0.002          # tolerance on "closed" / "open" for exact (recorded) openings, at most
+CLOSED_SHARE = 0.1               # ... of the closing stroke: a cup's stroke is ~1 cm
+NOISE_TOLERANCE = 3.0            # an estimated opening's tolerance: this many standard deviations of the hold
+OPEN_WINDOW_S = 1.0              # the opening the fingers reach within this long after the hold is "open"
+HOLD_GAP_FRAMES = 2              # a hold goes on through this many frames of a noisy opening above tolerance
+
+
+def _known(apertures: list, start: int, end: int) -> np.ndarray | None:
+    span = apertures[start:end + 1]
+    if not span or any(a is None for a in span):
+        return None
+    return np.asarray(span, float)
+
+
+def closed_opening(span: np.ndarray) -> tuple[float, float]:
+    """(opening while holding, tolerance) over a contact's openings.
+
+    The holding opening is the median of the held frames (those in the lowest third of the stroke
+    above its 10th percentile), not the minimum: an estimated opening (gripper_icp) comes in ~2 mm
+    steps, with outliers and drift of that size. The tolerance grows with the spread of the held
+    frames (only the lowest third: a span can hold a second, wider grasp), so a noisy hold still
+    counts as closed; exact (recorded) openings get `CLOSED_MARGIN_M`, or a tenth of a small stroke.
+    """
+    lowest = float(np.percentile(span, 10))
+    stroke = float(span.max()) - lowest
+    held = span[span <= lowest + stroke / 3]
+    q1, q3 = np.percentile(held, [25, 75])
+    spread = float(q3 - q1) / 1.349        # a standard deviation the closing and opening frames hardly move
+    return float(np.median(held)), max(min(CLOSED_MARGIN_M, CLOSED_SHARE * stroke), NOISE_TOLERANCE * spread)
+
+
+def hold_end(apertures: list, first: int, closed_below: float) -> int:
+    """The last frame of the hold that is closed at ``first``: it goes on while the opening stays below
+    ``closed_below``, through up to `HOLD_GAP_FRAMES` frames above it (or unknown)."""
+    last, misses = first, 0
+    for i in range(first + 1, len(apertures)):
+        if apertures[i] is not None and apertures[i] <= closed_below:
+            last, misses = i, 0
+        else:
+            misses += 1
+            if misses > HOLD_GAP_FRAMES:
+                break
+    return last
+
+
+def closing_in(apertures: list, start: int, end: int) -> tuple[int, float] | None:
+    """(first closed frame, closed-below opening) if the fingers closed on something during the contact
+    [start, end] (open at its start, closed later): a grasp, not a touch. None otherwise or unknown."""
+    span = _known(apertures, start, end)
+    if span is None:
+        return None
+    closed, tolerance = closed_opening(span)
+    grasped = span <= closed + tolerance
+    if span[0] <= closed + tolerance or not grasped.any():
+        return None
+    return start + int(np.argmax(grasped)), closed + tolerance
+
+
+def held_contacts(markers: list[tuple[int, int]], apertures: list,
+                  nearest_at: Callable[[int], bool] = lambda frame: True) -> list[tuple[int, int]]:
+    """Contacts with one object (sorted), each lasting while the gripper holds it: a contact in which
+    the fingers closed on it (a grasp: the object is the nearest to the hand, ``nearest_at``, when they
+    have closed) goes on until they open again, and contacts it then overlaps are one. The distance
+    can leave ε while the hand holds the object, with the held part hidden behind the fingers (a cup
+    tilted to pour, a lid lifted by its knob); a touch with closed fingers (a press), or an object
+    beside the held one (beads in a cup), does not extend."""
+    out: list[tuple[int, int]] = []
+    for start, end in markers:
+        grasp = closing_in(apertures, start, end)
+        if grasp is not None and nearest_at(grasp[0]):
+            end = max(end, hold_end(apertures, *grasp))
+        if out and start <= out[-1][1] + 1:
+            out[-1] = (out[-1][0], max(out[-1][1], end))
+        else:
+            out.append((start, end))
+    return out
+
+
+VOXEL_M = 0.003                  # the remembered cloud of an object is kept at this resolution
+
+
+def _thin(points: np.ndarray) -> np.ndarray:
+    if len(points) == 0:
+        return points
+    cells = np.floor(points / VOXEL_M).astype(np.int64)
+    cells -= cells.min(axis=0)
+    size = cells.max(axis=0) + 1
+    _, first = np.unique((cells[:, 0] * size[1] + cells[:, 1]) * size[2] + cells[:, 2], return_index=True)
+    return points[np.sort(first)]
+
+
+def hidden_points(remembered: np.ndarray, frame) -> np.ndarray:
+    """The points of ``remembered`` (an untouched object as seen before, world frame) that ``frame``
+    shows the hand in front of: they are still there, behind the fingers reaching for them. Those in
+    view of anything else are not kept (another object in front may have moved it: a drawer pushed
+    shut carries what is inside). Without a camera on the frame, or a hand in it, none."""
+    if len(remembered) == 0 or frame.K is None or frame.T_world_camera is None or frame.instances is None:
+        return np.zeros((0, 3))
+    in_camera = transform_points(invert(frame.T_world_camera), remembered)
+    ahead = in_camera[:, 2] > 1e-6
+    uv = np.full((len(remembered), 2), -1, np.int64)
+    uv[ahead] = np.floor((in_camera[ahead] @ frame.K.T)[:, :2] / in_camera[ahead, 2:3]).astype(np.int64)
+    height, width = frame.instances.shape
+    inside = ahead & (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+    hand = [1 + i for i, label in enumerate(frame.pixels) if label in HAND_LABELS]
+    ids = np.zeros(len(remembered), np.int64)
+    ids[inside] = frame.instances[uv[inside, 1], uv[inside, 0]]
+    return remembered[inside & np.isin(ids, hand)]
 
 
 def grasp_frame(apertures: list, start: int, end: int) -> int:
-    """First frame of a contact at which the gripper has closed (opening near its minimum).
+    """First frame of a contact at which the gripper has closed (opening near its holding value).
 
     Manipulation starts there: before it the hand is still closing in on the object. Without an
     opening channel, the contact's first frame.
     """
-    span = apertures[start:end + 1]
-    if not span or any(a is None for a in span):
+    span = _known(apertures, start, end)
+    if span is None:
         return start
-    closed = min(span) + CLOSED_MARGIN_M
-    return start + next(i for i, a in enumerate(span) if a <= closed)
+    closed, tolerance = closed_opening(span)
+    return start + int(np.argmax(span <= closed + tolerance))
 
 
-def release_frame(apertures: list, grasp: int, end: int) -> int:
-    """Last frame of a contact at which the gripper is still closed; the manipulation ends there."""
-    span = apertures[grasp:end + 1]
-    if not span or any(a is None for a in span):
+def release_frame(apertures: list, stamps_ns, start: int, end: int) -> int:
+    """The frame at which the gripper has let go of the object: the first after the end of the hold that
+    began at the contact's grasp frame at which the opening is back within tolerance of the open value
+    (the opening it reaches within `OPEN_WINDOW_S` of the hold's end). The manipulation ends there, as
+    the ground truth's does (docs/perception.md, "Segment boundaries"). Without an opening channel,
+    the contact's last frame; if the fingers do not open again, the hold's last frame.
+    """
+    span = _known(apertures, start, end)
+    if span is None:
         return end
-    closed = min(span) + CLOSED_MARGIN_M
-    return grasp + max(i for i, a in enumerate(span) if a <= closed)
+    closed, tolerance = closed_opening(span)        # over the whole contact: its stroke needs the approach
+    grasp = start + int(np.argmax(span <= closed + tolerance))
+    held = min(hold_end(apertures, grasp, closed + tolerance), end)     # held_contacts ran the contact on
+    stamps = np.asarray(stamps_ns)
+    after = [i for i in range(held + 1, len(apertures))
+             if apertures[i] is not None and stamps[i] - stamps[held] <= OPEN_WINDOW_S * 1e9]
+    opening = np.asarray([apertures[i] for i in after], float)
+    if not after or np.percentile(opening, 80) <= closed + 2 * tolerance:
+        return held
+    return after[int(np.argmax(opening >= np.percentile(opening, 80) - tolerance))]
 
 
 def drop_nested_contacts(table: pd.DataFrame) -> None:
     """Unkeep (in place) a contact whose grasp-to-release span lies inside an earlier-starting kept
-    contact with another object: one gripper holds one thing, so the fingers closed and opened for
-    that other object (an object inside a drawer being pushed shut touches the hand too)."""
+    contact with another object (its markers, or up to its release, which can come after the hand
+    has moved out of ε): one gripper holds one thing, so the fingers closed and opened for that other
+    object (an object inside a drawer being pushed shut touches the hand too)."""
     for i, row in table.iterrows():
         for j, other in table.iterrows():
             if i == j or not other["kept"] or other["object"] == row["object"]:
                 continue
             earlier = (other["start_frame"], -other["end_frame"]) < (row["start_frame"], -row["end_frame"])
-            if earlier and other["start_frame"] <= row["grasp_frame"] and row["release_frame"] <= other["end_frame"]:
+            outer_end = max(other["end_frame"], other["release_frame"])
+            if earlier and other["start_frame"] <= row["grasp_frame"] and row["release_frame"] <= outer_end:
                 table.loc[i, ["kept", "reason"]] = [False, f"within the contact with {other['object']}"]
                 break
 
@@ -133,36 +261,71 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
     best_view = {label: max(f.pixels.get(label, 0) for f in observation.frames) for label in objects}
     rows = []
     last_points = {label: np.zeros((0, 3)) for label in objects}
+    remembered = {label: np.zeros((0, 3)) for label in objects}
     last_distance = {label: float("inf") for label in objects}
+    last_with_hidden = {label: float("inf") for label in objects}
+    eps = config.contact_threshold_m
     for index, (frame, stamp) in enumerate(zip(observation.frames, observation.stamps_ns)):
         hand = observation.hand_cloud(index)
         for label in objects:
             # A mostly hidden object is measured where it was last seen while untouched (objects
             # do not move by themselves); once in contact, it stays in contact until seen again.
+            with_hidden = float("nan")
             if frame.pixels.get(label, 0) >= config.min_visible_fraction * best_view[label]:
                 last_points[label] = frame.points[label]
                 distance = cloud_distance(hand, last_points[label])
-            elif last_distance[label] < config.contact_threshold_m:
+                # ... and a partly hidden one also by the parts of it last seen while untouched that
+                # the hand now covers (a knob under the closing fingers); once it has been touched
+                # it may have moved, so only what is seen is remembered again
+                covered = hidden_points(remembered[label], frame)
+                with_hidden = min(distance, cloud_distance(hand, covered))
+                if np.isfinite(with_hidden):
+                    untouched = last_with_hidden[label] >= eps and with_hidden >= eps
+                    if untouched or last_with_hidden[label] < eps <= with_hidden:
+                        # one view needs no thinning; the covered parts would pile up over frames
+                        remembered[label] = (_thin(np.vstack([frame.points[label], covered]))
+                                             if untouched and len(covered) else frame.points[label])
+                    last_with_hidden[label] = with_hidden
+            elif last_distance[label] < eps:
                 distance = float("nan")
             else:
                 distance = cloud_distance(hand, last_points[label])
             if np.isfinite(distance):
                 last_distance[label] = distance
-            rows.append((frame.index, int(stamp), label, distance))
-    distances = pd.DataFrame(rows, columns=["frame", "stamp_ns", "object", "distance_m"])
+            rows.append((frame.index, int(stamp), label, distance, with_hidden))
+    distances = pd.DataFrame(rows, columns=["frame", "stamp_ns", "object", "distance_m", "with_hidden_m"])
+    nearest = (distances.assign(d=distances[["distance_m", "with_hidden_m"]].min(axis=1))
+               .pivot_table(index="frame", columns="object", values="d").fillna(np.inf).idxmin(axis=1))
     hands = hand_positions(observation)
     segments = []
     for label in objects:
-        d = distances[distances["object"] == label]["distance_m"].to_numpy()
-        for start, end in find_markers(d, config.contact_threshold_m, config.min_contact_frames,
-                                       config.max_gap_frames):
+
+        def nearest_at(index: int, label=label) -> bool:
+            return nearest.get(observation.frames[index].index) == label
+
+        rows_of = distances["object"] == label
+        d = distances.loc[rows_of, "distance_m"].to_numpy(copy=True)
+        markers = find_markers(d, eps, config.min_contact_frames, config.max_gap_frames)
+        # the covered parts count only for a contact in which the fingers closed: a grasp of a part
+        # hidden behind them, not the hand passing in front of an object
+        hidden = distances.loc[rows_of, "with_hidden_m"].fillna(distances.loc[rows_of, "distance_m"]).to_numpy()
+        grasps = []
+        for start, end in find_markers(hidden, eps, config.min_contact_frames, config.max_gap_frames):
+            closing = closing_in(observation.apertures, start, end)
+            if closing is not None and nearest_at(closing[0]):
+                grasps.append((start, end))
+                d[start:end + 1] = hidden[start:end + 1]
+        distances.loc[rows_of, "distance_m"] = d
+        for start, end in held_contacts(sorted(markers + grasps), observation.apertures, nearest_at):
             hand_path = path_length(hands[start:end + 1])
             kept = hand_path >= config.min_hand_path_m
             grasp = grasp_frame(observation.apertures, start, end)
             segments.append({"object": label, "start_frame": start, "end_frame": end, "grasp_frame": grasp,
-                             "release_frame": release_frame(observation.apertures, grasp, end),
+                             "release_frame": release_frame(observation.apertures, observation.stamps_ns,
+                                                            start, end),
                              "hand_path_m": hand_path, "kept": kept,
                              "reason": "" if kept else f"hand path {hand_path:.3f} m < γ"})
+    distances = distances.drop(columns="with_hidden_m")
     table = pd.DataFrame(segments, columns=["object", "start_frame", "end_frame", "grasp_frame", "release_frame",
                                             "hand_path_m", "kept", "reason"])
     table = table.sort_values("start_frame").reset_index(drop=True)

@@ -89,5 +89,5 @@ def recognize_subtasks(observation: VideoObservation, segments: pd.DataFrame, re
                 span = (seg.grasp_frame, seg.release_frame)
             rows.append({"subtask": len(rows), "segment": seg.segment, **subtask.model_dump(),
                          "start_frame": span[0], "end_frame": span[1]})
-        previous_end = seg.end_frame
+        previous_end = seg.release_frame       # the next approach starts once the fingers have let go
     return pd.DataFrame(rows, columns=SUBTASK_COLUMNS)

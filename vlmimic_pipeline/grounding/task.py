@@ -42,8 +42,8 @@ def detect_objects(video, keyframe_indices: list[int], perception: PerceptionCon
 
 def task_numbers(detections: pd.DataFrame) -> dict:
     """Per object: its box on the first and last keyframe it was seen in, how far it moved between them,
-    and how far from its start it ever was (with the vertical part): an object taken somewhere and put
-    back, or pushed a little, has a small net motion but a telling peak."""
+    and how far from its start it ever was (with the vertical part, and its box there): an object taken
+    somewhere and put back, or pushed a little, has a small net motion but a telling peak."""
     objects = []
     for label, rows in detections.sort_values("keyframe").groupby("label", sort=False):
         first, last = rows.iloc[0], rows.iloc[-1]
@@ -55,7 +55,8 @@ def task_numbers(detections: pd.DataFrame) -> dict:
                         "moved_m": float(np.linalg.norm(np.subtract(last.centre_xyz, first.centre_xyz))),
                         "peak_moved_m": float(np.linalg.norm(offsets[peak])),
                         "peak_dz_m": float(offsets[peak][2]),
-                        "peak_centre": rows.iloc[peak].centre_xyz})
+                        "peak_centre": rows.iloc[peak].centre_xyz,
+                        "peak_min": rows.iloc[peak].min_xyz, "peak_max": rows.iloc[peak].max_xyz})
     return {"objects": objects}
 
 

@@ -5,7 +5,10 @@ is cut into parts of one colour class that are continuous in depth; parts of neu
 (white, gray, black: decals, rims, handles) join the coloured part they touch, so a plate with a
 white centre or a drawer with a dark handle stays one object. Parts are associated over time with
 the tracks of earlier frames by colour and nearest centroid, so an object that is hidden (by the
-hand, at contact) keeps its track and its name when it shows again.
+hand, at contact) keeps its track and its name when it shows again. Tracks decide what is one object
+over time: a small part first seen attached to a bigger object in depth (a toilet seat's tab) is a
+part of that object from then on, and a neutral object tracked on its own (a knife) stays apart when
+it is put down on a coloured one instead of joining it as decor.
 
 Names come from what the pixels show: the dominant colour and a coarse shape from the object's
 first sighting ("red_box", "blue_disc", "tan_panel"). The rule needs no history, so an evaluation
@@ -15,6 +18,7 @@ instance labels are never read.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -127,6 +131,10 @@ class Part:
 
 _KERNEL = np.ones((3, 3), np.uint8)
 NEUTRAL_JOIN_RATIO = 0.5     # a neutral part joins a coloured one at least half its size
+# ... and is broad in at most one direction beyond this (its second largest spread along the support or
+# up from it): a plate's white centre or a frame's dark edge strip is decor, a pale door in a brown
+# frame an object of its own
+NEUTRAL_DECOR_MAX_M = 0.13
 
 
 def depth_edges(depth: np.ndarray, jump_m: float = 0.012) -> np.ndarray:
@@ -163,8 +171,9 @@ def foreground_mask(depth: np.ndarray, points: np.ndarray, plane: SupportPlane,
 
 def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: SupportPlane,
                 exclude: np.ndarray | None = None, min_pixels: int = 8,
-                min_height_m: float = 0.005) -> FrameParts:
-    """Coloured parts of what stands on the support plane, with touching neutral parts merged in."""
+                min_height_m: float = 0.005, apart: Callable[[Part], bool] | None = None) -> FrameParts:
+    """Coloured parts of what stands on the support plane, with touching neutral parts merged in
+    (but not a neutral part ``apart`` says is an object of its own: one put down on a coloured one)."""
     points = camera_points(depth, K)
     foreground = foreground_mask(depth, points, plane, min_height_m)
     if exclude is not None:
@@ -195,6 +204,10 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     for g, mask in raw:
         if g != 0:
             continue
+        if (_spreads(points[mask], plane)[1] > NEUTRAL_DECOR_MAX_M
+                or apart is not None and apart(_part(_neutral_shade(classes, mask), mask, points))):
+            neutral_parts.append(mask)
+            continue
         # join the coloured part sharing the longest border, if it is continuous in depth there
         ring = cv2.dilate(mask.astype(np.uint8), kernel, iterations=2).astype(bool) & ~mask
         best, best_border = None, 0
@@ -215,9 +228,19 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     for (g, _), mask in zip(chromatic, merged):
         parts.append(_part(g, mask, points))
     for mask in neutral_parts:
-        shades = np.bincount(classes[mask], minlength=len(COLOURS))[:len(NEUTRAL)]
-        parts.append(_part(int(np.argmax(shades)), mask, points))
+        parts.append(_part(_neutral_shade(classes, mask), mask, points))
     return FrameParts(parts, points, foreground)
+
+
+def _spreads(points: np.ndarray, plane: SupportPlane) -> np.ndarray:
+    """How far a part's points reach along the support's two axes and up from it, largest first
+    (10-90 percentile: the few pixels bleeding over an edge do not count)."""
+    local = points @ plane.basis().T
+    return np.sort(np.percentile(local, 90, axis=0) - np.percentile(local, 10, axis=0))[::-1]
+
+
+def _neutral_shade(classes: np.ndarray, mask: np.ndarray) -> int:
+    return int(np.argmax(np.bincount(classes[mask], minlength=len(COLOURS))[:len(NEUTRAL)]))
 
 
 def _touches_in_depth(points: np.ndarray, mask: np.ndarray, border: np.ndarray, gap_m: float = 0.01) -> bool:
@@ -267,6 +290,20 @@ def object_name(colour: int, points: np.ndarray, plane: SupportPlane) -> str:
     return f"{COLOURS[colour]}_{shape_name(points, plane)}"
 
 
+SHAPES = ("disc", "slab", "panel", "bar", "cylinder", "box", "blob")
+
+
+def look_name_parts(label: str) -> tuple[str, str] | None:
+    """(colour, shape) of a label this segmenter made ("red_box", "gray_disc_2"); None for any other
+    label (a recording's instance names such as "red_block" or "plate")."""
+    words = label.split("_")
+    if len(words) == 3 and words[2].isdigit():
+        words = words[:2]
+    if len(words) == 2 and words[0] in COLOURS and words[1] in SHAPES:
+        return words[0], words[1]
+    return None
+
+
 SYNONYMS = {"block": "box", "cube": "box", "brick": "box", "crate": "box", "cabinet": "box", "plate": "disc",
             "dish": "disc", "saucer": "disc", "lid": "disc", "can": "cylinder", "cup": "cylinder",
             "mug": "cylinder", "bottle": "cylinder", "jar": "cylinder", "board": "slab", "tray": "slab",
@@ -295,11 +332,18 @@ def resolve_name(phrase: str, labels: list[str]) -> str | None:
 
 @dataclass
 class Track:
-    label: str
+    label: str                  # a part's track carries the label of the object it is a part of
     colour: int
     centroid: np.ndarray
     last_seen: int
     seen: int = 1
+    part_of: str | None = None
+    pixels: int = 0             # at its last sighting as its track's biggest part
+
+
+OWN_SIZE_RATIO = 0.33    # a part this close in size to a track's last sighting may be that object
+PART_RATIO = 0.15        # an attached part has at most this share of its carrier's pixels ...
+PART_MAX_M = 0.12        # ... and no side longer than this: a tab, a handle, a knob; not a drawer's front
 
 
 @dataclass
@@ -351,25 +395,59 @@ class PixelSegmenter:
               ) -> dict[str, np.ndarray]:
         """Masks by track label; ``labels`` (the recording's names) is ignored by design."""
         plane = self.plane_for(frame)
-        found = frame_parts(frame.color, frame.depth_m, frame.K, plane, exclude, self.min_pixels)
+        found = frame_parts(frame.color, frame.depth_m, frame.K, plane, exclude, self.min_pixels,
+                            apart=lambda part: self._own_object(part, frame.index))
         out: dict[str, np.ndarray] = {}
         self.state.frames += 1
         claimed: set[int] = set()
+        placed: list[tuple[Part, Track]] = []
         for part in sorted(found.parts, key=lambda p: -p.pixels):
             track = self._match(part, frame.index)
             if track is None:
-                if part.pixels < self.min_new_pixels:
+                carrier = self._carrier(part, placed, found.points, plane)
+                if carrier is not None:
+                    # first seen attached to a bigger object (a seat's tab, a pan's handle): a part of it,
+                    # for as long as the track lasts, so the contact is with one object, not two
+                    track = Track(carrier.label, part.colour, part.centroid, frame.index, part_of=carrier.label)
+                    self.state.tracks.append(track)
+                elif part.pixels < self.min_new_pixels:
                     continue
-                track = self._new_track(part, found.points[part.mask], plane, frame.index)
+                else:
+                    track = self._new_track(part, found.points[part.mask], plane, frame.index)
             else:
                 # the biggest part of a track moves its centroid; fragments only join it
                 if id(track) not in claimed:
-                    track.centroid = part.centroid
+                    track.centroid, track.pixels = part.centroid, part.pixels
                     track.seen += 1
                 track.last_seen = frame.index
             claimed.add(id(track))
+            placed.append((part, track))
             out[track.label] = out[track.label] | part.mask if track.label in out else part.mask
         return out
+
+    def _carrier(self, part: Part, placed: list[tuple[Part, Track]], points: np.ndarray,
+                 plane: SupportPlane) -> Track | None:
+        """The bigger object of this frame a small new part is attached to: it shares a border with it,
+        continuous in depth (see PART_RATIO, PART_MAX_M); the one sharing the longest border."""
+        if _spreads(points[part.mask], plane)[0] > PART_MAX_M:
+            return None
+        ring = cv2.dilate(part.mask.astype(np.uint8), _KERNEL, iterations=2).astype(bool) & ~part.mask
+        best, best_border = None, 0
+        for other, track in placed:
+            if part.pixels > PART_RATIO * other.pixels:
+                continue
+            border = ring & other.mask
+            n = int(np.count_nonzero(border))
+            if n > best_border and _touches_in_depth(points, part.mask, border):
+                best, best_border = track, n
+        return best
+
+    def _own_object(self, part: Part, index: int) -> bool:
+        """Whether a neutral part is an object tracked on its own (a knife put down on a board): its
+        track, of about its size, was last seen apart; a coloured object's neutral decor never was."""
+        track = self._match(part, index)
+        return (track is not None and track.part_of is None and track.pixels > 0
+                and OWN_SIZE_RATIO <= part.pixels / track.pixels <= 1 / OWN_SIZE_RATIO)
 
     def _match(self, part: Part, index: int) -> Track | None:
         """The nearest track of the part's colour within the gate; a track hidden for a while (carried
@@ -391,6 +469,6 @@ class PixelSegmenter:
         label, n = base, 2
         while label in taken:
             label, n = f"{base}_{n}", n + 1
-        track = Track(label, part.colour, part.centroid, index)
+        track = Track(label, part.colour, part.centroid, index, pixels=part.pixels)
         self.state.tracks.append(track)
         return track

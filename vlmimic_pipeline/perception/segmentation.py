@@ -41,11 +41,12 @@ class RecordedInstanceSegmenter:
 
     privileged = True
 
-    def masks(self, frame, labels: dict[int, str]) -> dict[str, np.ndarray]:
+    def masks(self, frame, labels: dict[int, str], exclude: np.ndarray | None = None) -> dict[str, np.ndarray]:
         if frame.instances is None:
             raise ValueError(f"frame {frame.index} has no /camera/instances image; "
                              "the 'instances' segmenter needs that privileged channel")
-        return {label: frame.instances == instance_id for instance_id, label in labels.items()
+        keep = True if exclude is None else ~exclude
+        return {label: (frame.instances == instance_id) & keep for instance_id, label in labels.items()
                 if label not in IGNORED_LABELS}
 
 
@@ -70,8 +71,11 @@ class FrameObservation:
         return [label for label in self.points if label not in HAND_LABELS]
 
 
-def observe_frame(frame, segmenter: Segmenter, labels: dict[int, str], stride: int = 1) -> FrameObservation:
-    return observation_from_masks(frame, segmenter.masks(frame, labels), stride)
+def observe_frame(frame, segmenter: Segmenter, labels: dict[int, str], stride: int = 1,
+                  exclude: np.ndarray | None = None) -> FrameObservation:
+    """The frame's objects; ``exclude`` marks pixels that are no object (the robot's or the hand's own)."""
+    masks = segmenter.masks(frame, labels) if exclude is None else segmenter.masks(frame, labels, exclude=exclude)
+    return observation_from_masks(frame, masks, stride)
 
 
 def observation_from_masks(frame, masks: dict[str, np.ndarray], stride: int = 1) -> FrameObservation:

@@ -13,6 +13,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
+from vlmimic_pipeline.perception.pixel_segmentation import look_name_parts
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning import queries as q
 from vlmimic_pipeline.reasoning.protocol import register_reasoner
@@ -52,6 +53,23 @@ def _box_gap(a: dict, b: dict, when: str) -> float:
     return float(np.linalg.norm(np.maximum(0.0, np.maximum(amin - bmax, bmin - amax))))
 
 
+BLOCK_HEIGHT_SHARE = 0.5     # a block stands at least this share of its short side tall; a plate or a board does not
+
+
+def _is_block(obj: dict, when: str) -> bool:
+    low, high = _box(obj, when)
+    extents = high - low
+    return bool(extents[2] >= BLOCK_HEIGHT_SHARE * min(extents[0], extents[1]))
+
+
+def _is_over(obj: dict, below: dict) -> bool:
+    """At its peak, ``obj``'s box overlaps ``below``'s footprint (first seen) and is above its top."""
+    omin, omax = np.asarray(obj["peak_min"], float), np.asarray(obj["peak_max"], float)
+    bmin, bmax = _box(below, "first")
+    overlap = np.all(omin[:2] <= bmax[:2]) and np.all(bmin[:2] <= omax[:2])
+    return bool(overlap and omin[2] >= bmax[2] - ON_TOLERANCE_M)
+
+
 def _is_inside(inner: dict, outer: dict, when: str) -> bool:
     """Inner's box touches outer's and its centre lies within outer's box grown by the tolerance."""
     imin, imax = _box(inner, when)
@@ -77,20 +95,70 @@ def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
 
 PLAN_OBJECT_WEIGHT = 1.0      # how much a candidate task's objects being in view counts against text similarity
 PLAN_COVERAGE_WEIGHT = 0.25   # ... and how much using the objects in view does
+SIZE_SCALE = 0.35             # rms log size ratio at which two objects' sizes count as e^-1 alike
+LOOK_COLOUR_WEIGHT = 0.05     # a shared colour only breaks ties between look-named objects (colours change)
+LOOK_SHAPE_FLOOR = 0.6        # the share of a look-named match its size earns with another shape word
+MIN_ROLE_QUALITY = 0.2        # below this an object does not play a role at all
+
+
+def size_profile(extents) -> list[float]:
+    """[long, short] horizontal extents and height: an object's size whatever its yaw."""
+    x, y, z = (float(v) for v in extents)
+    return [round(max(x, y), 4), round(min(x, y), 4), round(z, 4)]
+
+
+def _size_match(a, b) -> float:
+    """1 for equal sizes, falling off with the rms log ratio of the two size profiles."""
+    ratio = np.log(np.maximum(np.asarray(a, float), 1e-3) / np.maximum(np.asarray(b, float), 1e-3))
+    return float(np.exp(-np.sqrt(np.mean(ratio ** 2)) / SIZE_SCALE))
 
 
 def _name_match(role: str, name: str) -> float:
+    """Names of a recording's instances count whole (1) or by a shared word (1/2). Names made from the
+    pixels' look ("red_box") count by their shape word: an unseen scene changes colours, so a shared
+    colour only breaks ties (LOOK_COLOUR_WEIGHT)."""
+    role_look, name_look = look_name_parts(role), look_name_parts(name)
+    if role_look and name_look:
+        return _same(role_look[1], name_look[1]) + LOOK_COLOUR_WEIGHT * _same(role_look[0], name_look[0])
     if role == name:
         return 1.0
     return 0.5 if set(role.split("_")) & set(name.split("_")) else 0.0
 
 
-def match_roles(roles: list[str], scene: list[str]) -> dict[str, tuple[str, float]]:
-    """Each role to a distinct scene object, best matches first (greedy): {role: (object, quality)}."""
-    pairs = sorted(((_name_match(r, s), i, r, s) for i, r in enumerate(roles) for s in scene
-                    if _name_match(r, s) > 0), key=lambda pair: (-pair[0], pair[1], pair[3]))
+def _same(a: str, b: str) -> float:
+    return 1.0 if a == b else 0.0
+
+
+def role_quality(role: str, name: str, role_size=None, name_size=None) -> float:
+    """How well scene object ``name`` plays ``role``: by name alone, or, with both size profiles known,
+    by name and size. An instance name counts twice as much as the size (a recording's names are the
+    objects' own, so the one so named plays the role whatever its size); between look-based names the
+    size decides and the shape word only weighs it (looks change between scenes, sizes transfer: an
+    object of another size is not the role's, whatever it looks like)."""
+    if role_size is None or name_size is None:
+        return _name_match(role, name)
+    size = _size_match(role_size, name_size)
+    role_look, name_look = look_name_parts(role), look_name_parts(name)
+    if role_look and name_look:
+        weight = LOOK_SHAPE_FLOOR + (1.0 - LOOK_SHAPE_FLOOR) * _same(role_look[1], name_look[1])
+        return size * weight + LOOK_COLOUR_WEIGHT * _same(role_look[0], name_look[0])
+    return (2 * _name_match(role, name) + size) / 3
+
+
+def match_roles(roles: list[str], scene: list[str], role_sizes: dict | None = None,
+                scene_sizes: dict | None = None) -> dict[str, tuple[str, float]]:
+    """Each role to a distinct scene object, best matches first (greedy): {role: (object, quality)}.
+    ``role_sizes`` / ``scene_sizes`` (size_profile by name) add size to the match where known."""
+    role_sizes, scene_sizes = role_sizes or {}, scene_sizes or {}
+    pairs = []
+    for i, role in enumerate(roles):
+        for name in scene:
+            sized = role in role_sizes and name in scene_sizes
+            quality = role_quality(role, name, role_sizes.get(role), scene_sizes.get(name))
+            if quality > 0 and (not sized or quality >= MIN_ROLE_QUALITY):
+                pairs.append((quality, i, role, name))
     out, taken = {}, set()
-    for quality, _, role, name in pairs:
+    for quality, _, role, name in sorted(pairs, key=lambda pair: (-pair[0], pair[1], pair[3])):
         if role not in out and name not in taken:
             out[role] = (name, quality)
             taken.add(name)
@@ -142,7 +210,9 @@ class GeometricReasoner:
         in_first, in_last = targets(first[label], "in"), targets(last[label], "in")
         by_label = {o["label"]: o for o in objects}
         if on_last and on_last[0] not in on_first:
-            instruction = f"put the {label} on the {on_last[0]}"
+            # onto a thing that is itself a block (not a plate or a board) is stacking
+            stacked = _is_block(main, "last") and _is_block(by_label[on_last[0]], "last")
+            instruction = f"{'stack' if stacked else 'put'} the {label} on the {on_last[0]}"
         elif in_last and in_last[0] not in in_first:
             instruction = f"put the {label} in the {in_last[0]}"
         elif in_first:
@@ -151,15 +221,19 @@ class GeometricReasoner:
                     > np.linalg.norm(np.asarray(main["first_centre"]) - c))
             instruction = f"{'open' if away else 'close'} the {label}"
         elif on_first and on_first[0] not in on_last:
-            # still touching what it lay on (a hinged lid) is opened; set apart from it, taken off
-            attached = _box_gap(main, by_label[on_first[0]], "last") == 0.0
-            instruction = (f"open the {label} of the {on_first[0]}" if attached
+            # a hinged lid stays up at the top of what it lay on; one taken off comes down beside it
+            support_top = float(by_label[on_first[0]]["first_max"][2])
+            still_up = float(main["last_min"][2]) >= support_top - ON_TOLERANCE_M
+            instruction = (f"open the {label} of the {on_first[0]}" if still_up
                            else f"take the {label} off the {on_first[0]}")
         elif main["moved_m"] < MOVED_M and len(objects) > 1:
             centre = np.asarray(main.get("peak_centre", main["last_centre"]), float)
             nearest = min((o for o in objects if o is not main),
                           key=lambda o: float(np.linalg.norm(np.asarray(o["first_centre"], float) - centre)))
-            instruction = f"bring the {label} to the {nearest['label']} and back"
+            # held over the other's top and brought back: what it held went into the other (a pour)
+            poured = "peak_min" in main and _is_over(main, nearest)
+            instruction = (f"pour from the {label} into the {nearest['label']}" if poured
+                           else f"bring the {label} to the {nearest['label']} and back")
         elif main["last_centre"][2] - main["first_centre"][2] >= MOVED_M:
             instruction = f"pick up the {label}"
         else:
@@ -213,25 +287,30 @@ class GeometricReasoner:
     # --- HighLevelPlan: the most similar demonstrated task whose objects are in the scene -----------
     def _highlevelplan(self, query: q.HighLevelPlan) -> dict:
         """The candidate scoring highest on text similarity plus how well its object roles match the
-        scene's objects one to one (an exact name counts 1, a shared word 1/2; weighted by
-        PLAN_OBJECT_WEIGHT) plus the fraction of the scene's objects it uses (PLAN_COVERAGE_WEIGHT): an
-        instruction alone does not tell "open the box" from "open the door", nor one block on a plate
-        from a tower of three blocks on it; the objects in view do. Roles are then mapped by that match."""
+        scene's objects one to one (role_quality: by name, and by size where the numbers carry both the
+        candidate's ``role_sizes`` and the scene's ``scene_sizes``; weighted by PLAN_OBJECT_WEIGHT) plus
+        the fraction of the scene's objects it uses (PLAN_COVERAGE_WEIGHT): an instruction alone does not
+        tell "open the box" from "open the door", nor one block on a plate from a tower of three blocks
+        on it; the objects in view do. Roles are then mapped by that match."""
         candidates = query.numbers["candidates"]
         scene = [s for s in query.scene_objects if s != SUPPORT_LABEL]
+        scene_sizes = query.numbers.get("scene_sizes", {})
 
         def roles_of(candidate) -> list[str]:
             return [r for r in candidate.get("objects", []) if r not in (*HAND_LABELS, SUPPORT_LABEL)]
 
+        def matched_roles(candidate) -> dict[str, tuple[str, float]]:
+            return match_roles(roles_of(candidate), scene, candidate.get("role_sizes"), scene_sizes)
+
         def score(candidate) -> float:
             roles = roles_of(candidate)
-            matched = match_roles(roles, scene)
+            matched = matched_roles(candidate)
             fit = sum(quality for _, quality in matched.values()) / len(roles) if roles else 0.0
             coverage = len({name for name, _ in matched.values()}) / len(scene) if scene else 0.0
             return candidate["similarity"] + PLAN_OBJECT_WEIGHT * fit + PLAN_COVERAGE_WEIGHT * coverage
 
         best = max(candidates, key=score)
-        matched = match_roles(roles_of(best), scene)
+        matched = matched_roles(best)
         mapping = {}
         for role in best["objects"]:
             # the demonstrator's hand becomes the robot's gripper; the support is wherever the slave stands

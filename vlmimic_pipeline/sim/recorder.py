@@ -29,7 +29,13 @@ class RecordingSummary:
 
 
 def ground_truth_segments(frames: list[DemoFrame], waypoints: list[Waypoint]) -> list[dict]:
-    """Grasp segment (approach .. contact) and manipulation segment (contact .. release) per held object."""
+    """Grasp segment (approach .. contact) and manipulation segment (contact .. release) per held object.
+
+    Contact is the first frame the object is attached (the fingers have closed), release the last
+    (they have opened: the demonstrator lets go at the end of the release leg); the next approach
+    starts at the first detached frame. Grounding ends its phases at the same instants, seen in the
+    gripper's opening (docs/perception.md, "Segment boundaries").
+    """
     masters = {w.attach: w.master for w in waypoints if w.attach is not None and w.master is not None}
     segments, approach_start, contact = [], 0, None
     for frame in frames:

@@ -1,0 +1,107 @@
+"""High-level planning and finding a plan's objects again: roles matched by size and shape, not colour."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from tests.adaptation.test_iterative import PLATE, SMALL_BLOCK, block_step, observed
+from vlmimic_pipeline.adaptation.planning import (
+    AdaptedSkill,
+    bind_objects,
+    role_binding,
+    role_sizes,
+)
+from vlmimic_pipeline.reasoning import queries as q
+from vlmimic_pipeline.reasoning.geometric import role_quality, size_profile
+from vlmimic_pipeline.reasoning.protocol import make_reasoner
+from vlmimic_pipeline.skills.bank import KnowledgeBank
+
+BIG_CUBE = [0.07, 0.07, 0.07]
+CABINET = [0.3, 0.36, 0.3]
+
+
+def pixel_skill() -> AdaptedSkill:
+    """A block-on-plate skill planned on a scene whose pixels named the block red_box, the plate blue_disc."""
+    step = dataclasses.replace(block_step(), slave="red_box", master="blue_disc")
+    return AdaptedSkill("put the block on the plate", "put the red_box on the blue_disc", 0.9,
+                        {"red_box": "red_box", "blue_disc": "blue_disc"}, [step], "geometric",
+                        {"red_box": size_profile(SMALL_BLOCK), "blue_disc": size_profile(PLATE)})
+
+
+@pytest.mark.parametrize("seen, expected", [
+    # an unseen scene: other colours, and a bigger cube beside the block
+    ({"purple_box": SMALL_BLOCK, "cyan_disc": PLATE, "red_box": BIG_CUBE},
+     {"red_box": "purple_box", "blue_disc": "cyan_disc"}),
+    # the shape word may change with the view; the size still finds the block
+    ({"green_cylinder": SMALL_BLOCK, "white_slab": PLATE, "brown_box": CABINET},
+     {"red_box": "green_cylinder", "blue_disc": "white_slab"}),
+    # nothing of the plate's size in view: it stays unbound (the step reports it not visible)
+    ({"yellow_box": SMALL_BLOCK, "brown_box": CABINET}, {"red_box": "yellow_box"}),
+])
+def test_a_plans_objects_are_found_by_size_and_shape_not_colour(seen, expected):
+    objects = {name: observed(name, [0.5, 0.0, 0.05], extents) for name, extents in seen.items()}
+    assert role_binding(pixel_skill(), objects) == expected
+
+
+def test_bound_objects_carry_the_plans_names_and_the_rest_keep_theirs():
+    objects = {name: observed(name, [0.5, 0.0, 0.05], extents)
+               for name, extents in {"purple_box": SMALL_BLOCK, "cyan_disc": PLATE, "red_box": BIG_CUBE}.items()}
+    bound = bind_objects(pixel_skill(), objects)
+    assert sorted(bound) == ["blue_disc", "red_box", "red_box (unbound)"]
+    assert bound["red_box"].extents.tolist() == SMALL_BLOCK and bound["red_box"].label == "red_box"
+    assert bound["red_box (unbound)"].extents.tolist() == BIG_CUBE
+
+
+def test_a_recordings_instance_names_still_decide_over_size():
+    skill = dataclasses.replace(pixel_skill(), steps=[block_step()],
+                                object_sizes={"block": size_profile(SMALL_BLOCK), "plate": size_profile(PLATE)})
+    objects = {"block": observed("block", [0.5, 0, 0.04], [0.06, 0.06, 0.06]),
+               "cube": observed("cube", [0.4, 0, 0.03], SMALL_BLOCK),
+               "plate": observed("plate", [0.6, 0, 0.01], PLATE)}
+    assert role_binding(skill, objects) == {"block": "block", "plate": "plate"}
+
+
+@pytest.mark.parametrize("role, name, better_than", [
+    ("red_box", "purple_box", "red_cylinder"),      # the shape word counts, the colour only breaks ties
+    ("red_box", "red_box_2", "blue_box"),            # ... which it does between equal shapes
+    ("red_block", "red_block", "blue_block"),        # instance names (not made from a look) count whole
+])
+def test_role_quality_by_name(role, name, better_than):
+    assert role_quality(role, name) > role_quality(role, better_than)
+
+
+OPEN_BOX = {"similarity": 0.5, "objects": ["blue_box", "gripper", "yellow_box"],
+            "role_sizes": {"yellow_box": size_profile([0.3, 0.36, 0.02]), "blue_box": size_profile(CABINET)},
+            "steps": [{"description": "pull the yellow_box out of the blue_box", "phase": "manipulation",
+                       "master": "blue_box", "slave": "yellow_box", "knowledge_key": "open box"}]}
+BLOCK_ON_PLATE = {"similarity": 0.5, "objects": ["blue_disc", "gripper", "red_box"],
+                  "role_sizes": {"red_box": size_profile(SMALL_BLOCK), "blue_disc": size_profile(PLATE)},
+                  "steps": [{"description": "put the red_box on the blue_disc", "phase": "manipulation",
+                             "master": "blue_disc", "slave": "red_box", "knowledge_key": "block on plate"}]}
+# an unseen block-on-plate scene whose colours happen to spell the open-box task's names
+SCENE = {"yellow_box": SMALL_BLOCK, "blue_box": BIG_CUBE, "cyan_disc": PLATE}
+
+
+@pytest.mark.parametrize("with_sizes, expected", [(True, "block on plate"), (False, "open box")])
+def test_sizes_in_view_choose_the_plan_that_colour_names_would_miss(with_sizes, expected):
+    numbers = {"candidates": [OPEN_BOX, BLOCK_ON_PLATE]}
+    if with_sizes:
+        numbers["scene_sizes"] = {name: size_profile(extents) for name, extents in SCENE.items()}
+    answer = make_reasoner("geometric").answer(q.HighLevelPlan(numbers=numbers, instruction="do it",
+                                                               scene_objects=sorted(SCENE)))
+    assert [step.knowledge_key for step in answer.steps] == [expected]
+    if with_sizes:
+        assert answer.object_mapping["red_box"] == "yellow_box" and answer.object_mapping["blue_disc"] == "cyan_disc"
+
+
+def test_role_sizes_come_from_the_demonstrations_behind_a_plans_entries():
+    step = block_step()
+    bank = KnowledgeBank(grasp={step.grasp.description: step.grasp},
+                         manipulation={step.manipulation.description: step.manipulation})
+    steps = [{"description": "grasp the block", "phase": "grasp", "master": "block", "slave": "gripper",
+              "knowledge_key": "grasp the block"},
+             {"description": "put the block on the plate", "phase": "manipulation", "master": "plate",
+              "slave": "block", "knowledge_key": "put the block on the plate"}]
+    assert role_sizes(bank, steps) == {"block": size_profile(SMALL_BLOCK), "plate": size_profile(PLATE)}
