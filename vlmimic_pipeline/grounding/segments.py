@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 
 
@@ -196,7 +197,7 @@ def hidden_points(remembered: np.ndarray, frame) -> np.ndarray:
     in_camera = transform_points(invert(frame.T_world_camera), remembered)
     ahead = in_camera[:, 2] > 1e-6
     uv = np.full((len(remembered), 2), -1, np.int64)
-    uv[ahead] = np.floor((in_camera[ahead] @ frame.K.T)[:, :2] / in_camera[ahead, 2:3]).astype(np.int64)
+    uv[ahead] = np.floor(project(in_camera[ahead], frame.K)).astype(np.int64)
     height, width = frame.instances.shape
     inside = ahead & (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
     hand = [1 + i for i, label in enumerate(frame.pixels) if label in HAND_LABELS]

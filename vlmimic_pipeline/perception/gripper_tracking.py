@@ -33,7 +33,7 @@ from vlmimic_pipeline.paths import PROJECT_ROOT
 from vlmimic_pipeline.perception.hand import HandEstimate, register_hand_tracker
 from vlmimic_pipeline.perception.pixel_segmentation import (
     camera_points, colour_classes, depth_edges, fit_support_plane, foreground_mask, is_neutral)
-from vlmimic_pipeline.perception.pointcloud import backproject
+from vlmimic_pipeline.perception.pointcloud import backproject, project
 
 GRIPPER_URDF = PROJECT_ROOT / "assets" / "urdf" / "floating_gripper.urdf"
 MAX_OPENING_M = 0.08
@@ -257,9 +257,7 @@ def visible_points(points_world: np.ndarray, T_world_camera: np.ndarray | None, 
     T = np.eye(4) if T_world_camera is None else T_world_camera
     camera = transform_points(invert(T), points_world)
     z = camera[:, 2]
-    safe = np.maximum(z, 1e-3)
-    u = np.floor((K[0, 0] * camera[:, 0] / safe + K[0, 2]) / cell).astype(int)
-    v = np.floor((K[1, 1] * camera[:, 1] / safe + K[1, 2]) / cell).astype(int)
+    u, v = np.floor(project(np.column_stack([camera[:, :2], np.maximum(z, 1e-3)]), K) / cell).astype(int).T
     height, width = shape[0] // cell + 1, shape[1] // cell + 1
     index = np.nonzero((z > 1e-3) & (u >= 0) & (u < width) & (v >= 0) & (v < height))[0]
     key = v[index] * width + u[index]
@@ -433,8 +431,7 @@ class GripperICPTracker:
         T = np.eye(4) if frame.T_world_camera is None else frame.T_world_camera
         camera = transform_points(invert(T), model[seen])
         z = camera[:, 2]
-        u = np.round(frame.K[0, 0] * camera[:, 0] / z + frame.K[0, 2]).astype(int)
-        v = np.round(frame.K[1, 1] * camera[:, 1] / z + frame.K[1, 2]).astype(int)
+        u, v = np.round(project(camera, frame.K)).astype(int).T
         inside = (u >= 0) & (u < frame.depth_m.shape[1]) & (v >= 0) & (v < frame.depth_m.shape[0])
         if not inside.any():
             return 0.0

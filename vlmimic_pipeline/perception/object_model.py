@@ -17,6 +17,7 @@ import numpy as np
 
 from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.perception.objects import MIN_POINTS
+from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.registry import Registry
 
 
@@ -62,8 +63,7 @@ def depth_image(view: ObjectView) -> np.ndarray:
     T_camera_world = np.eye(4) if view.T_world_camera is None else invert(view.T_world_camera)
     local = transform_points(T_camera_world, view.points_world)
     local = local[local[:, 2] > 1e-6]
-    u = np.rint(view.K[0, 0] * local[:, 0] / local[:, 2] + view.K[0, 2]).astype(int)
-    v = np.rint(view.K[1, 1] * local[:, 1] / local[:, 2] + view.K[1, 2]).astype(int)
+    u, v = np.rint(project(local, view.K)).astype(int).T
     inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
     depth = np.full(height * width, np.inf)
     np.minimum.at(depth, v[inside] * width + u[inside], local[inside, 2])

@@ -1,4 +1,4 @@
-"""Back-projection of depth images into point clouds."""
+"""Back-projection of depth images into point clouds, and projection of points into images."""
 
 from __future__ import annotations
 
@@ -21,6 +21,13 @@ def backproject(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = No
     x = (u - K[0, 2]) * z / K[0, 0]
     y = (v - K[1, 2]) * z / K[1, 1]
     return np.stack([x, y, z], axis=1)
+
+
+def project(points_camera: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N, 2) pixel coordinates (u, v, unrounded) of camera-frame points (OpenCV axes, z > 0)."""
+    z = points_camera[:, 2]
+    return np.stack([K[0, 0] * points_camera[:, 0] / z + K[0, 2], K[1, 1] * points_camera[:, 1] / z + K[1, 2]],
+                    axis=1)
 
 
 def backproject_world(depth_m: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray | None,
