@@ -199,7 +199,6 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
             raw.append((int(g), mask))
     chromatic = [(g, m) for g, m in raw if g != 0]
     merged = [m.copy() for _, m in chromatic]
-    kernel = np.ones((3, 3), np.uint8)
     neutral_parts = []
     for g, mask in raw:
         if g != 0:
@@ -208,18 +207,10 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
                 or apart is not None and apart(_part(_neutral_shade(classes, mask), mask, points))):
             neutral_parts.append(mask)
             continue
-        # join the coloured part sharing the longest border, if it is continuous in depth there
-        ring = cv2.dilate(mask.astype(np.uint8), kernel, iterations=2).astype(bool) & ~mask
-        best, best_border = None, 0
-        size = np.count_nonzero(mask)
-        for i, (_, other) in enumerate(chromatic):
-            # decor is smaller than what carries it: a coloured fringe never swallows a white body
-            if np.count_nonzero(other) < NEUTRAL_JOIN_RATIO * size:
-                continue
-            border = ring & other
-            n = int(np.count_nonzero(border))
-            if n > best_border and _touches_in_depth(points, mask, border):
-                best, best_border = i, n
+        # join the coloured part sharing the longest border, if it is continuous in depth there; decor
+        # is smaller than what carries it: a coloured fringe never swallows a white body
+        best = _attached_to(mask, [other for _, other in chromatic], points,
+                            NEUTRAL_JOIN_RATIO * np.count_nonzero(mask))
         if best is None:
             neutral_parts.append(mask)
         else:
@@ -241,6 +232,21 @@ def _spreads(points: np.ndarray, plane: SupportPlane) -> np.ndarray:
 
 def _neutral_shade(classes: np.ndarray, mask: np.ndarray) -> int:
     return int(np.argmax(np.bincount(classes[mask], minlength=len(COLOURS))[:len(NEUTRAL)]))
+
+
+def _attached_to(mask: np.ndarray, others: list[np.ndarray], points: np.ndarray, min_pixels: float) -> int | None:
+    """Index of the mask in ``others`` (of at least ``min_pixels``) that shares the longest border with
+    ``mask``, continuous in depth there; None if none does."""
+    ring = cv2.dilate(mask.astype(np.uint8), _KERNEL, iterations=2).astype(bool) & ~mask
+    best, best_border = None, 0
+    for i, other in enumerate(others):
+        if np.count_nonzero(other) < min_pixels:
+            continue
+        border = ring & other
+        n = int(np.count_nonzero(border))
+        if n > best_border and _touches_in_depth(points, mask, border):
+            best, best_border = i, n
+    return best
 
 
 def _touches_in_depth(points: np.ndarray, mask: np.ndarray, border: np.ndarray, gap_m: float = 0.01) -> bool:
@@ -431,16 +437,8 @@ class PixelSegmenter:
         continuous in depth (see PART_RATIO, PART_MAX_M); the one sharing the longest border."""
         if _spreads(points[part.mask], plane)[0] > PART_MAX_M:
             return None
-        ring = cv2.dilate(part.mask.astype(np.uint8), _KERNEL, iterations=2).astype(bool) & ~part.mask
-        best, best_border = None, 0
-        for other, track in placed:
-            if part.pixels > PART_RATIO * other.pixels:
-                continue
-            border = ring & other.mask
-            n = int(np.count_nonzero(border))
-            if n > best_border and _touches_in_depth(points, part.mask, border):
-                best, best_border = track, n
-        return best
+        best = _attached_to(part.mask, [other.mask for other, _ in placed], points, part.pixels / PART_RATIO)
+        return None if best is None else placed[best][1]
 
     def _own_object(self, part: Part, index: int) -> bool:
         """Whether a neutral part is an object tracked on its own (a knife put down on a board): its
