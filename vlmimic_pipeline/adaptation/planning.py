@@ -96,8 +96,9 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
     if not candidates:
         raise ValueError("the knowledge bank is empty: ground some demonstrations first")
     observed = dict(scene_objects) if isinstance(scene_objects, Mapping) else {}
+    sizes_of = [role_sizes(bank, c["steps"]) for c in candidates]
     numbers = {"candidates": [{**{k: c[k] for k in ("task", "steps", "objects", "similarity")},
-                               "role_sizes": role_sizes(bank, c["steps"])} for c in candidates]}
+                               "role_sizes": sizes} for c, sizes in zip(candidates, sizes_of)]}
     if observed:
         numbers["scene_sizes"] = {name: size_profile(props.extents) for name, props in observed.items()
                                   if name != SUPPORT_LABEL}
@@ -128,7 +129,7 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
                          describe_reasoner(reasoner))
     # sizes as observed where the scene's objects were given, else as demonstrated for the role mapped there
     demonstrated = {plan.object_mapping.get(role, role): size
-                    for role, size in role_sizes(bank, best["steps"]).items()}
+                    for role, size in sizes_of[candidates.index(best)].items()}
     skill.object_sizes = {name: size_profile(observed[name].extents) if name in observed else demonstrated[name]
                           for name in skill.step_objects() if name in observed or name in demonstrated}
     return skill
