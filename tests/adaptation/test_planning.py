@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from tests.adaptation.test_iterative import PLATE, SMALL_BLOCK, block_step, observed
 from vlmimic_pipeline.adaptation.planning import (
     AdaptedSkill,
     bind_objects,
+    oriented_as_demonstrated,
     role_binding,
     role_sizes,
+    step_objects_oriented,
 )
+from vlmimic_pipeline.geometry import yaw_matrix
+from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.reasoning import queries as q
 from vlmimic_pipeline.reasoning.geometric import role_quality, size_profile
 from vlmimic_pipeline.reasoning.protocol import make_reasoner
@@ -105,3 +110,45 @@ def test_role_sizes_come_from_the_demonstrations_behind_a_plans_entries():
              {"description": "put the block on the plate", "phase": "manipulation", "master": "plate",
               "slave": "block", "knowledge_key": "put the block on the plate"}]
     assert role_sizes(bank, steps) == {"block": size_profile(SMALL_BLOCK), "plate": size_profile(PLATE)}
+
+
+# ---- frames turned as demonstrated -------------------------------------------------------------
+KNIFE = [0.25, 0.028, 0.017]
+
+
+def yawed(label: str, xyz, extents, yaw: float) -> ObjectProperties:
+    return ObjectProperties(label, yaw_matrix(yaw, xyz), np.asarray(extents, float), 500)
+
+
+def test_an_elongated_object_turned_past_45_degrees_gets_the_demonstrations_long_axis_as_x():
+    # perception's +x faces the robot, which for a knife lying at 54 deg is its short axis
+    seen = yawed("knife", [0.47, -0.18, 0.01], [0.028, 0.25, 0.017], np.radians(144.0))
+    turned = oriented_as_demonstrated(seen, KNIFE)
+    np.testing.assert_allclose(turned.extents, KNIFE)
+    np.testing.assert_allclose(turned.T_world_object[:3, 3], seen.T_world_object[:3, 3])
+    # of the two quarter turns, the one whose +x faces the robot base (at the origin) more
+    x_axis = turned.T_world_object[:3, 0]
+    assert x_axis[:2] @ -seen.T_world_object[:2, 3] > 0
+    assert np.degrees(np.arctan2(x_axis[1], x_axis[0])) % 360 == pytest.approx(234.0)
+
+
+@pytest.mark.parametrize("extents", [KNIFE, [0.05, 0.05, 0.05], [0.30, 0.25, 0.02]])
+def test_a_frame_that_matches_or_is_nearly_square_stays_as_perceived(extents):
+    seen = yawed("object", [0.5, 0.1, 0.02], extents, 0.3)
+    assert oriented_as_demonstrated(seen, [0.30, 0.22, 0.02] if extents[0] == 0.30 else extents) is seen
+
+
+def test_a_steps_slave_and_master_are_turned_and_other_objects_left_alone():
+    step = block_step()
+    board = [0.32, 0.18, 0.02]
+    step = dataclasses.replace(
+        step, grasp=dataclasses.replace(step.grasp, demos=[dataclasses.replace(d, extents=KNIFE) for d in step.grasp.demos]),
+        manipulation=dataclasses.replace(step.manipulation, demos=[
+            dataclasses.replace(d, master_extents=board) for d in step.manipulation.demos]))
+    seen = {"block": yawed("block", [0.45, -0.2, 0.01], [0.028, 0.25, 0.017], np.radians(144.0)),
+            "plate": yawed("plate", [0.6, 0.05, 0.01], [0.18, 0.32, 0.02], np.radians(100.0)),
+            "bar": yawed("bar", [0.7, -0.3, 0.01], [0.027, 0.107, 0.025], 0.6)}
+    out = step_objects_oriented(step, seen)
+    np.testing.assert_allclose(out["block"].extents, KNIFE)
+    np.testing.assert_allclose(out["plate"].extents, board)
+    assert out["bar"] is seen["bar"]

@@ -118,3 +118,52 @@ def test_rests_at_end_lets_go_only_where_the_slave_stays(slave_in_master, slave,
     from vlmimic_pipeline.execution.skill_executor import rests_at_end
 
     assert rests_at_end(make_matrix(np.eye(3), slave_in_master), slave, master) is rests
+
+
+# ---- a held object that falls out on the way ---------------------------------------------------
+class _Hand:
+    """A scripted arm: the fingers close to ``grasped_m`` and read ``after_carry_m`` once carried."""
+
+    def __init__(self, grasped_m: float, after_carry_m: float):
+        self.width, self.after_carry_m, self.grasped_m = 0.08, after_carry_m, grasped_m
+
+    def q(self):
+        return np.zeros(7)
+
+    def gripper_width(self):
+        return self.width
+
+    def tcp_pose(self):
+        return np.array([0.5, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0])
+
+    def open(self, width=0.08):
+        self.width = width
+
+    def grasp(self):
+        self.width = self.grasped_m
+        return self.width
+
+    def follow(self, path, speed=1.0):
+        if path == ["carry"]:
+            self.width = self.after_carry_m
+        return True
+
+    def move_tcp_linear(self, pose):
+        return True
+
+
+@pytest.mark.parametrize("after_carry_m, reason", [(0.0, "the object slipped out of the grasp during the carry"),
+                                                   (0.019, "")])
+def test_fingers_that_meet_during_the_carry_report_a_slip(monkeypatch, after_carry_m, reason):
+    from types import SimpleNamespace
+
+    from vlmimic_pipeline.execution.skill_executor import Candidate
+
+    hand = _Hand(grasped_m=0.02, after_carry_m=after_carry_m)
+    planner = SimpleNamespace(cartesian_path=lambda q, trajectory, ignore=None: (["carry"], 1.0))
+    executor = SkillExecutor(hand, planner, hand, ExecutionConfig(), np.random.default_rng(0))
+    candidate = Candidate(np.eye(4), np.zeros(7), np.zeros(7), [np.zeros(7)], 1.0, np.zeros(7), ["approach"], None)
+    monkeypatch.setattr(executor, "candidates", lambda *args: [candidate])
+    monkeypatch.setattr(executor, "_select", lambda candidates, ignore: (candidate, SimpleNamespace(path=["pre"]), ""))
+    report = executor.run_pair("put the knife on the board", None, "", None, None, set())
+    assert (report.ok, report.reason) == (not reason, reason)

@@ -195,6 +195,8 @@ def test_an_unknown_family_is_refused(reasoner):
 @pytest.mark.parametrize("reason, family, change, parameters", [
     ("put the block on the plate: grasp closed on nothing", "lift_carry_place", "shrink_grasp_region",
      {"scale": 0.5}),
+    ("put the knife on the board: the object slipped out of the grasp during the carry", "lift_carry_place",
+     "shrink_grasp_region", {"scale": 0.5}),
     ("no feasible candidate (best fraction 0.10)", "lift_carry_place", "widen_grasp_region",
      {"scale": 1.5, "cone_deg": 10.0}),
     ("no feasible candidate (best fraction 0.42)", "lift_carry_place", "raise_lift", {"delta_m": 0.03}),

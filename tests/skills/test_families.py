@@ -207,3 +207,43 @@ def test_describe(family, parameters, words):
     text = f.describe(family, parameters, "block", "plate")
     for word in words:
         assert word in text
+
+
+# ---- placement orientation ---------------------------------------------------------------------
+def yawed_carry(start_yaw_deg: float, end_yaw_deg: float) -> dict:
+    """A carry whose slave starts and ends at the given yaws in the master frame (a knife onto a board)."""
+    keypoints = lift_carry_place([0.15, 0.10, 0.015], [0.0, 0.0, 0.035], 0.135)
+    quats = [Rotation.from_euler("z", a, degrees=True).as_quat().tolist()
+             for a in (start_yaw_deg, start_yaw_deg, end_yaw_deg, end_yaw_deg)]
+    return {"keypoints": [k[:3] + q for k, q in zip(keypoints, quats)], "slave_extents": [0.25, 0.03, 0.02],
+            "master_extents": [0.32, 0.18, 0.02]}
+
+
+def test_demos_that_end_along_one_axis_learn_a_placement_yaw():
+    # started at -14..15 deg, every demo laid the slave along the master's x (179 deg is the same axis)
+    demos = [yawed_carry(s, e) for s, e in ((15, -1), (-14, 1), (9, 179), (11, -2))]
+    assert np.degrees(f.fit_family("lift_carry_place", demos)["place_yaw"]) == pytest.approx(-0.75, abs=0.1)
+
+
+def test_demos_set_down_as_they_came_learn_no_placement_yaw():
+    demos = [yawed_carry(s, s + 3) for s in (52, -59, -43, 76)]
+    assert f.fit_family("lift_carry_place", demos)["place_yaw"] is None
+
+
+@pytest.mark.parametrize("start_yaw_deg, end_yaw_deg", [(50.0, 0.0), (-55.0, 0.0), (120.0, 180.0), (0.0, 0.0)])
+def test_a_learned_placement_yaw_turns_the_slave_the_nearer_way_during_the_carry(start_yaw_deg, end_yaw_deg):
+    demos = [yawed_carry(10, 0), yawed_carry(-10, 0)]
+    start = [0.2, 0.1, 0.025] + Rotation.from_euler("z", start_yaw_deg, degrees=True).as_quat().tolist()
+    trajectory = run_family("lift_carry_place", demos, start, [0.25, 0.03, 0.02], [0.32, 0.18, 0.02])
+    yaws = Rotation.from_quat(trajectory[:, 3:]).as_euler("zyx", degrees=True)[:, 0]
+    assert yaws[0] == pytest.approx(start_yaw_deg, abs=1e-6)
+    assert np.angle(np.exp(1j * np.radians(yaws[-1] - end_yaw_deg)), deg=True) == pytest.approx(0.0, abs=1e-6)
+    # turned while carried over, not while lifting off or setting down
+    assert yaws[1] == pytest.approx(start_yaw_deg, abs=1e-6)
+
+
+def test_knowledge_learned_before_placement_yaws_still_generates_code():
+    parameters = {k: v for k, v in f.fit_family("lift_carry_place", [CARRY_DEMO]).items() if k != "place_yaw"}
+    trajectory = np.asarray(run_trajectory_code(f.trajectory_code("lift_carry_place", parameters, poses=8),
+                                                f.props_for([0.2, 0.1, 0.025] + IDENTITY_Q, BLOCK, PLATE), 5.0))
+    np.testing.assert_allclose(trajectory[:, 3:], np.tile(IDENTITY_Q, (8, 1)), atol=1e-9)

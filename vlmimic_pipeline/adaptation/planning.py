@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
+from vlmimic_pipeline.geometry import yaw_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning.geometric import match_roles, size_profile
@@ -159,3 +160,45 @@ def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
             label = name if name not in bound else f"{name} (unbound)"
             bound[label] = props if label == name else replace(props, label=label)
     return bound
+
+
+# a quarter turn must explain the extents clearly better (log ratio sum) before a frame is turned
+QUARTER_TURN_MARGIN = float(np.log(1.5))
+
+
+def oriented_as_demonstrated(props: ObjectProperties, demonstrated_extents,
+                             facing_point=(0.0, 0.0, 0.0)) -> ObjectProperties:
+    """``props`` with its frame turned a quarter about z when that makes its horizontal extents match the
+    demonstrated object's (x long where the demonstration's x was long).
+
+    Perception's frame puts +x on the box axis facing the robot; an elongated object turned past 45 degrees
+    from where it was demonstrated gets its other axis as x, and a grasp region or a trajectory learned
+    in the demonstration's frame would land across the object. Of the two quarter turns, the one whose +x
+    faces the robot more is taken, as perception's convention would have it."""
+    have, want = np.maximum(np.asarray(props.extents, float)[:2], 1e-3), np.maximum(
+        np.asarray(demonstrated_extents, float)[:2], 1e-3)
+    same = float(np.abs(np.log(have / want)).sum())
+    swapped = float(np.abs(np.log(have[::-1] / want)).sum())
+    if swapped >= same - QUARTER_TURN_MARGIN:
+        return props
+    T = np.asarray(props.T_world_object, float)
+    to_facing = np.asarray(facing_point, float)[:2] - T[:2, 3]
+    turns = [T @ yaw_matrix(sign * np.pi / 2) for sign in (1.0, -1.0)]
+    turned = max(turns, key=lambda M: float(M[:2, 0] @ to_facing))
+    extents = np.asarray(props.extents, float)[[1, 0, 2]]
+    return replace(props, T_world_object=turned, extents=extents)
+
+
+def step_objects_oriented(step: SkillStep, seen: Mapping[str, ObjectProperties]) -> dict[str, ObjectProperties]:
+    """``seen`` with the step's slave and master turned as their demonstrations were (oriented_as_demonstrated):
+    the slave as the objects the grasp was learned on, the master as the motion's demonstrations."""
+    from vlmimic_pipeline.adaptation.iterative import demonstrated_extents
+
+    out = dict(seen)
+    demos = step.manipulation.demos
+    wanted = {step.slave: demonstrated_extents(step.grasp) if step.grasp.demos else None,
+              step.master: np.mean([d.master_extents for d in demos], axis=0) if demos else None}
+    for name, extents in wanted.items():
+        if name in out and name != SUPPORT_LABEL and extents is not None:
+            out[name] = oriented_as_demonstrated(out[name], extents)
+    return out

@@ -198,7 +198,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     """
     from vlmimic_pipeline.adaptation.failure import apply_correction, failure_query, step_outcome
     from vlmimic_pipeline.adaptation.iterative import adapt_step
-    from vlmimic_pipeline.adaptation.planning import bind_objects, role_binding
+    from vlmimic_pipeline.adaptation.planning import bind_objects, role_binding, step_objects_oriented
     from vlmimic_pipeline.execution.planner import JointSpacePlanner
     from vlmimic_pipeline.grounding.support import SUPPORT_LABEL, with_support
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
@@ -228,7 +228,10 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             under.clear()
             under.update({role: instance_of.get(name, "") for role, name in binding.items()})
             seen = bind_objects(skill, objects, binding)
-            return with_support(seen, step.slave) if step is not None and step.master == SUPPORT_LABEL else seen
+            if step is None:
+                return seen
+            seen = step_objects_oriented(step, seen)
+            return with_support(seen, step.slave) if step.master == SUPPORT_LABEL else seen
 
         planning, reason, attempts = 0.0, "", 0
         adaptation, diagnoses, outcomes = [], [], []

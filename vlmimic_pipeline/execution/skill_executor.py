@@ -77,6 +77,7 @@ def slave_trajectory(code: str, slave: ObjectProperties, master: ObjectPropertie
 FLOOR_CLEARANCE_M = 0.003   # beyond the planner's margin: the fingers' clearance over the table at the grasp
 MIN_DOWNWARD_APPROACH = 0.3  # |z| of an approach that comes down on the object (cos of 72 deg off vertical)
 REST_TOLERANCE_M = 0.03     # a slave let go this close above a surface settles on it (a short drop)
+EMPTY_GRASP_M = 0.002       # the fingers closed this far hold nothing
 
 
 def rests_at_end(slave_in_master: np.ndarray, slave_extents, master_extents) -> bool:
@@ -229,7 +230,7 @@ class SkillExecutor:
             report.reason = "approach to the grasp failed"
             return report
         width = self.controller.grasp()
-        if width < 0.002:
+        if width < EMPTY_GRASP_M:
             report.reason = "grasp closed on nothing"
             return report
         # re-plan from the actual grasp (contact may have shifted the hand); the scored path from the
@@ -244,6 +245,10 @@ class SkillExecutor:
             report.reason = f"trajectory only {fraction:.0%} feasible from the actual grasp"
         if carry is None or not self.controller.follow(carry, speed=0.5):
             report.reason = report.reason or "lost track of the trajectory"
+            return report
+        if self.panda.gripper_width() < EMPTY_GRASP_M:
+            # the fingers met: what they held fell out on the way (a grasp on an edge or a corner)
+            report.reason = "the object slipped out of the grasp during the carry"
             return report
         if self.release_at_end:
             self.controller.open()

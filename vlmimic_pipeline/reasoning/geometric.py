@@ -403,6 +403,7 @@ class GeometricReasoner:
         "not visible"                                 give_up: perception, not the skill, failed
         "trajectory code refused"                     regenerate_code
         "grasp closed on nothing"                     shrink_grasp_region (scale 0.5): fingers missed
+        "slipped out of the grasp"                    shrink_grasp_region (scale 0.5): held by an edge
         "no feasible candidate (best fraction f)"     f < 0.2: widen_grasp_region (scale 1.5, cone +10°);
                                                       else raise_lift (+3 cm) for lift_carry_place,
                                                       resample_grasp (2x samples) otherwise
@@ -486,6 +487,7 @@ def _adapt_lift_carry_place(parameters, demonstrated, adapted, demo_sizes, sizes
     end_m = np.linalg.norm([*(delta[:2] * sizes[0][:2] / 2), delta[2]])
     goal = np.asarray(parameters["goal_xy_normalised"], float) - delta[:2]
     return float(max(end_m, abs(delta[3]))), {
+        **parameters,
         "goal_xy_normalised": goal.round(4).tolist(),
         "place_clearance_m": round(float(np.clip(parameters["place_clearance_m"] - delta[2], -0.01, 0.03)), 4),
         "lift_m": round(float(max(0.0, parameters["lift_m"] - delta[3])), 4)}
@@ -571,6 +573,9 @@ FAILURE_RULES: list[tuple[str, object]] = [
     (r"trajectory code refused", lambda m, n: ("the sandbox refused the trajectory code", "regenerate_code", {})),
     (r"grasp closed on nothing",
      lambda m, n: _closed_on_nothing(n)),
+    (r"slipped out of the grasp",
+     lambda m, n: ("slip: the fingers closed on nothing during the carry, so the grasp held the object by an "
+                   "edge; grasp nearer the region's centre", "shrink_grasp_region", {"scale": 0.5})),
     (r"no feasible candidate \(best fraction ([0-9.]+)\)", _no_feasible_candidate),
     (r"trajectory only ([0-9.]+)% feasible", lambda m, n: _partly_feasible(float(m.group(1)) / 100, n)),
     (r"no path to|did not reach the pre-grasp",

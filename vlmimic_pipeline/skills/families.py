@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -200,16 +202,17 @@ def fit_family(family: str, demos: list[dict]) -> dict:
     ``master_extents``. Parameters are normalised by object properties where the family allows.
     """
     if family == "lift_carry_place":
-        goal_xy, clearance, lift = [], [], []
+        goal_xy, clearance, lift, end_yaw = [], [], [], []
         for demo in demos:
             k = np.asarray(demo["keypoints"], float)
             m, s = np.asarray(demo["master_extents"]), np.asarray(demo["slave_extents"])
             goal_xy.append(k[-1, :2] / (m[:2] / 2))
             clearance.append(k[-1, 2] - (m[2] / 2 + s[2] / 2))
             lift.append(k[:, 2].max() - max(k[0, 2], k[-1, 2]))
+            end_yaw.append(_yaw_of(k[-1, 3:7]))
         return {"goal_xy_normalised": np.mean(goal_xy, axis=0).round(4).tolist(),
                 "place_clearance_m": round(float(np.clip(np.mean(clearance), -0.01, 0.03)), 4),
-                "lift_m": round(float(np.mean(lift)), 4)}
+                "lift_m": round(float(np.mean(lift)), 4), "place_yaw": _consistent_axis(end_yaw)}
     if family == "prismatic":
         directions, ratios = [], []
         for demo in demos:
@@ -230,6 +233,25 @@ def fit_family(family: str, demos: list[dict]) -> dict:
     if family in _NEW_FITS:
         return _NEW_FITS[family](demos)
     raise ValueError(f"unknown trajectory family {family!r}")
+
+
+# the demonstrations' final slave axes (yaw mod 180 deg in the master frame) must agree this well
+# (mean resultant length of the doubled angles, 1 = identical) to be a learned placement orientation
+PLACE_YAW_AGREEMENT = 0.9
+
+
+def _yaw_of(quaternion) -> float:
+    x, y, z, w = (float(v) for v in quaternion)
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _consistent_axis(yaws: list[float]) -> float | None:
+    """The demonstrations' common final axis (yaw in [-90, 90) deg), or None when they do not agree: a
+    slave laid along its master (a knife on a board) has one; a block set down as it came has none."""
+    doubled = np.mean(np.exp(2j * np.asarray(yaws, float)))
+    if len(yaws) < 2 or abs(doubled) < PLACE_YAW_AGREEMENT:
+        return None
+    return round(float(np.angle(doubled) / 2), 4)
 
 
 def _rounded(values) -> list[float]:
@@ -372,6 +394,7 @@ _CODE = {
 GOAL_XY_NORMALISED = {goal_xy_normalised!r}
 PLACE_CLEARANCE_M = {place_clearance_m!r}
 LIFT_M = {lift_m!r}
+PLACE_YAW = {place_yaw!r}
 
 
 def estimate_parameters(props):
@@ -381,7 +404,20 @@ def estimate_parameters(props):
     goal = [GOAL_XY_NORMALISED[0] * master[0] / 2, GOAL_XY_NORMALISED[1] * master[1] / 2,
             master[2] / 2 + slave[2] / 2 + PLACE_CLEARANCE_M]
     carry_z = max(start[2], goal[2]) + LIFT_M
-    return {{"start": list(start[:3]), "orientation": list(start[3:7]), "goal": goal, "carry_z": carry_z}}
+    turn = 0.0
+    if PLACE_YAW is not None:
+        x, y, z, w = start[3:7]
+        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        turn = (PLACE_YAW - yaw + math.pi / 2) % math.pi - math.pi / 2
+    return {{"start": list(start[:3]), "orientation": list(start[3:7]), "goal": goal, "carry_z": carry_z,
+            "turn": turn}}
+
+
+def turned(quaternion, angle):
+    x, y, z, w = quaternion
+    c = math.cos(angle / 2)
+    s = math.sin(angle / 2)
+    return [c * x - s * y, c * y + s * x, c * z + s * w, c * w - s * z]
 
 
 def generate_trajectory(params, props):
@@ -389,7 +425,10 @@ def generate_trajectory(params, props):
     g = params["goal"]
     z = params["carry_z"]
     path = resample_path([s, [s[0], s[1], z], [g[0], g[1], z], g], {poses})
-    return [p + list(params["orientation"]) for p in path]
+    span = max(math.hypot(g[0] - s[0], g[1] - s[1]), 1e-6)
+    turn = params.get("turn", 0.0)
+    return [p + turned(params["orientation"], turn * min(1.0, math.hypot(p[0] - s[0], p[1] - s[1]) / span))
+            for p in path]
 ''',
     "prismatic": '''
 DIRECTION = {direction!r}
@@ -646,6 +685,8 @@ FAMILIES: tuple[str, ...] = tuple(sorted(_CODE))
 def trajectory_code(family: str, parameters: dict, poses: int = TRAJECTORY_POSES) -> str:
     """Python source of the family's trajectory code with the fitted parameters as constants."""
     spatial = "" if family in _ORIGINAL_FAMILIES else _SPATIAL
+    if family == "lift_carry_place":
+        parameters = {"place_yaw": None, **parameters}      # knowledge learned before place_yaw existed
     return _COMMON + spatial + _CODE[family].format(poses=poses, **parameters)
 
 
@@ -653,7 +694,9 @@ def describe(family: str, parameters: dict, slave: str, master: str) -> str:
     """The semantic constraint Φ_s in words."""
     if family == "lift_carry_place":
         return (f"lift the {slave} about {parameters['lift_m'] * 100:.0f} cm clear, carry it over the "
-                f"{master} and lower it until it rests on the {master}'s top, keeping its orientation")
+                f"{master} and lower it until it rests on the {master}'s top, "
+                + ("keeping its orientation" if parameters.get("place_yaw") is None else
+                   f"turning it to lie at {math.degrees(parameters['place_yaw']):.0f} deg to the {master}'s x axis"))
     if family == "prismatic":
         return (f"move the {slave} straight along the {master}'s axis "
                 f"{[round(x, 2) for x in parameters['direction']]} by {parameters['distance_ratio']:.0%} of the "
