@@ -32,7 +32,7 @@ def grasp_constraints(context: dg.AssetExecutionContext, interactions, subtasks,
 
 
 @dg.asset(partitions_def=videos, group_name="constraint_learning", kinds={"parquet", "python"},
-          code_version=f"manipulation-constraints-2+{ManipulationConstraint.template_version()}")
+          code_version=f"manipulation-constraints-3+{ManipulationConstraint.template_version()}")
 def manipulation_constraints(context: dg.AssetExecutionContext, interactions, reasoner: ReasonerResource,
                              config: ConstraintLearningConfig) -> dg.Output:
     """Semantic constraint and sandbox-checked trajectory code per manipulation subtask."""
