@@ -149,3 +149,43 @@ def test_a_broad_neutral_panel_in_a_coloured_frame_is_an_object_of_its_own():
     masks = make_segmenter("pixels").masks(scene([(20, 15, 60, 45, 0.05, BROWN), (25, 20, 55, 40, 0.05, PALE)]))
     assert len(masks) == 2
     assert sorted(int(m.sum()) for m in masks.values()) == [30 * 20, 40 * 30 - 30 * 20]
+
+
+
+GRAY = (128, 128, 130)
+
+
+def test_a_handle_at_a_wide_panels_far_edge_stays_with_it_as_the_panel_turns():
+    # a white panel with a black handle standing 3 cm off its right end (a depth step: two parts); the
+    # panel then shows more of itself to the left (a door turning), until its centroid is further from
+    # the handle than the gate: the handle still touches where the panel's track was, so it stays
+    segmenter = make_segmenter("pixels")
+    handle = (48, 26, 54, 34, 0.08, BLACK)
+    frames = [segmenter.masks(scene([(left, 24, 48, 36, 0.05, WHITE), handle], i))
+              for i, left in enumerate((30, 20, 10))]
+    assert all(list(masks) == list(frames[0]) for masks in frames) and len(frames[0]) == 1
+    assert frames[-1][next(iter(frames[-1]))][27:33, 49:53].all()
+
+
+def test_a_fragment_that_stays_put_is_matched_where_its_track_was_before_the_frame():
+    # a gray bar beside a white box is a fragment of the box's track; the box then moves away, taking
+    # the track's centroid beyond the gate from the bar, which is matched against where it was
+    segmenter = make_segmenter("pixels")
+    bar = (46, 20, 50, 30, 0.05, GRAY)
+    segmenter.masks(scene([(30, 20, 40, 30, 0.05, WHITE), bar], 0))
+    moved = segmenter.masks(scene([(20, 20, 30, 30, 0.05, WHITE), bar], 1))
+    assert len(moved) == 1
+    assert next(iter(moved.values()))[21:29, 47:49].all()
+
+
+def test_what_a_moving_neutral_object_uncovers_is_not_taken_for_it():
+    # a white box stands on its own beside a blue board; it moves a little and a black strip of its
+    # size shows next to it on the board (the shaded inside a door uncovers in its frame): the strip
+    # is the board's decor, the box keeps its track alone
+    segmenter = make_segmenter("pixels")
+    board = (20, 20, 60, 50, 0.012, BLUE)
+    before = segmenter.masks(scene([board, (8, 30, 16, 38, 0.05, WHITE)], 0))
+    after = segmenter.masks(scene([board, (6, 30, 14, 38, 0.05, WHITE), (21, 30, 29, 38, 0.0125, BLACK)], 1))
+    assert sorted(before) == sorted(after) == ["blue_slab", "white_box"]
+    assert after["white_box"].sum() == before["white_box"].sum()
+    assert after["blue_slab"].sum() == 40 * 30

@@ -127,6 +127,7 @@ class Part:
     mask: np.ndarray            # (H, W) bool
     centroid: np.ndarray        # camera frame
     pixels: int
+    sample: np.ndarray | None = None    # up to SAMPLE_POINTS of its camera-frame points, for nearness
 
 
 _KERNEL = np.ones((3, 3), np.uint8)
@@ -170,10 +171,11 @@ def foreground_mask(depth: np.ndarray, points: np.ndarray, plane: SupportPlane,
 
 
 def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: SupportPlane,
-                exclude: np.ndarray | None = None, min_pixels: int = 8,
-                min_height_m: float = 0.005, apart: Callable[[Part], bool] | None = None) -> FrameParts:
+                exclude: np.ndarray | None = None, min_pixels: int = 8, min_height_m: float = 0.005,
+                apart: Callable[[list[Part]], list[bool]] | None = None) -> FrameParts:
     """Coloured parts of what stands on the support plane, with touching neutral parts merged in
-    (but not a neutral part ``apart`` says is an object of its own: one put down on a coloured one)."""
+    (but not the neutral parts ``apart`` says are objects of their own: one put down on a coloured
+    one; it is asked about all of the frame's candidates at once, so it can compare them)."""
     points = camera_points(depth, K)
     foreground = foreground_mask(depth, points, plane, min_height_m)
     if exclude is not None:
@@ -200,11 +202,18 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     chromatic = [(g, m) for g, m in raw if g != 0]
     merged = [m.copy() for _, m in chromatic]
     neutral_parts = []
+    candidates = []
     for g, mask in raw:
         if g != 0:
             continue
-        if (_spreads(points[mask], plane)[1] > NEUTRAL_DECOR_MAX_M
-                or apart is not None and apart(_part(_neutral_shade(classes, mask), mask, points))):
+        if _spreads(points[mask], plane)[1] > NEUTRAL_DECOR_MAX_M:
+            neutral_parts.append(mask)
+        else:
+            candidates.append(mask)
+    own = (apart([_part(_neutral_shade(classes, mask), mask, points) for mask in candidates])
+           if apart is not None and candidates else [False] * len(candidates))
+    for mask, is_own in zip(candidates, own):
+        if is_own:
             neutral_parts.append(mask)
             continue
         # join the coloured part sharing the longest border, if it is continuous in depth there; decor
@@ -262,8 +271,25 @@ def _touches_in_depth(points: np.ndarray, mask: np.ndarray, border: np.ndarray, 
     return float(distances.min()) < gap_m
 
 
+SAMPLE_POINTS = 400
+
+
+def _sample(points: np.ndarray) -> np.ndarray:
+    return points[::max(1, len(points) // SAMPLE_POINTS)]
+
+
+def _near(a: np.ndarray | None, b: np.ndarray | None, within_m: float) -> bool:
+    """Whether two point samples come within ``within_m`` of each other."""
+    if a is None or b is None or not len(a) or not len(b):
+        return False
+    from scipy.spatial import cKDTree
+
+    return bool(np.isfinite(cKDTree(b).query(a, k=1, distance_upper_bound=within_m)[0]).any())
+
+
 def _part(colour: int, mask: np.ndarray, points: np.ndarray) -> Part:
-    return Part(colour, mask, points[mask].mean(axis=0), int(np.count_nonzero(mask)))
+    inside = points[mask]
+    return Part(colour, mask, inside.mean(axis=0), int(np.count_nonzero(mask)), _sample(inside))
 
 
 # -- names ----------------------------------------------------------------------------------------
@@ -345,11 +371,13 @@ class Track:
     seen: int = 1
     part_of: str | None = None
     pixels: int = 0             # at its last sighting as its track's biggest part
+    sample: np.ndarray | None = None    # camera-frame points of all its parts at its last sighting
 
 
 OWN_SIZE_RATIO = 0.33    # a part this close in size to a track's last sighting may be that object
 PART_RATIO = 0.15        # an attached part has at most this share of its carrier's pixels ...
 PART_MAX_M = 0.12        # ... and no side longer than this: a tab, a handle, a knob; not a drawer's front
+TOUCH_M = 0.02           # a part this near a track's last points continues it, however far its centroid is
 
 
 @dataclass
@@ -401,14 +429,18 @@ class PixelSegmenter:
               ) -> dict[str, np.ndarray]:
         """Masks by track label; ``labels`` (the recording's names) is ignored by design."""
         plane = self.plane_for(frame)
+        # every part of this frame is matched against where the tracks were before it: a track's
+        # biggest part moving its centroid must not push its other parts out of the gate
+        before = {id(t): t.centroid for t in self.state.tracks}
         found = frame_parts(frame.color, frame.depth_m, frame.K, plane, exclude, self.min_pixels,
-                            apart=lambda part: self._own_object(part, frame.index))
+                            apart=lambda parts: self._own_objects(parts, frame.index))
         out: dict[str, np.ndarray] = {}
         self.state.frames += 1
         claimed: set[int] = set()
         placed: list[tuple[Part, Track]] = []
+        samples: dict[int, tuple[Track, list[np.ndarray]]] = {}
         for part in sorted(found.parts, key=lambda p: -p.pixels):
-            track = self._match(part, frame.index)
+            track = self._match(part, frame.index, before)
             if track is None:
                 carrier = self._carrier(part, placed, found.points, plane)
                 if carrier is not None:
@@ -428,7 +460,10 @@ class PixelSegmenter:
                 track.last_seen = frame.index
             claimed.add(id(track))
             placed.append((part, track))
+            samples.setdefault(id(track), (track, []))[1].append(part.sample)
             out[track.label] = out[track.label] | part.mask if track.label in out else part.mask
+        for track, parts in samples.values():
+            track.sample = np.concatenate(parts)
         return out
 
     def _carrier(self, part: Part, placed: list[tuple[Part, Track]], points: np.ndarray,
@@ -440,26 +475,43 @@ class PixelSegmenter:
         best = _attached_to(part.mask, [other.mask for other, _ in placed], points, part.pixels / PART_RATIO)
         return None if best is None else placed[best][1]
 
-    def _own_object(self, part: Part, index: int) -> bool:
-        """Whether a neutral part is an object tracked on its own (a knife put down on a board): its
-        track, of about its size, was last seen apart; a coloured object's neutral decor never was."""
-        track = self._match(part, index)
-        return (track is not None and track.part_of is None and track.pixels > 0
-                and OWN_SIZE_RATIO <= part.pixels / track.pixels <= 1 / OWN_SIZE_RATIO)
+    def _own_objects(self, parts: list[Part], index: int) -> list[bool]:
+        """Which of a frame's neutral parts are objects tracked on their own (a knife put down on a
+        board): the part nearest its track, of about the track's size, where the track was last seen
+        apart; a coloured object's neutral decor never was. Only the nearest: what a moving neutral
+        object uncovers (a door frame's shaded inside) is near it too, but is not it."""
+        tracks = [self._match(part, index) for part in parts]
+        nearest: dict[int, int] = {}
+        for i, (part, track) in enumerate(zip(parts, tracks)):
+            if track is None:
+                continue
+            j = nearest.get(id(track))
+            if j is None or (np.linalg.norm(track.centroid - part.centroid)
+                             < np.linalg.norm(track.centroid - parts[j].centroid)):
+                nearest[id(track)] = i
+        return [track is not None and nearest[id(track)] == i and track.part_of is None and track.pixels > 0
+                and OWN_SIZE_RATIO <= part.pixels / track.pixels <= 1 / OWN_SIZE_RATIO
+                for i, (part, track) in enumerate(zip(parts, tracks))]
 
-    def _match(self, part: Part, index: int) -> Track | None:
+    def _match(self, part: Part, index: int, centroids: dict[int, np.ndarray] | None = None) -> Track | None:
         """The nearest track of the part's colour within the gate; a track hidden for a while (carried
-        behind the hand) may have gone further, so its gate grows with the frames it was missed."""
+        behind the hand) may have gone further, so its gate grows with the frames it was missed.
+        ``centroids`` (by track id) overrides where tracks are taken to be."""
         candidates = [t for t in self.state.tracks if t.colour == part.colour
                       or (is_neutral(t.colour) and is_neutral(part.colour))]
         if not candidates:
             return None
-        distances = [float(np.linalg.norm(t.centroid - part.centroid)) for t in candidates]
-        k = int(np.argmin(distances))
-        track = candidates[k]
-        missed = max(index - track.last_seen - 1, 0)
-        gate = min(self.gate_m + self.gate_growth_m * missed, self.max_gate_m)
-        return track if distances[k] <= gate else None
+        where = centroids or {}
+        distances = [float(np.linalg.norm(where.get(id(t), t.centroid) - part.centroid)) for t in candidates]
+        # a part within its gate or touching what the track last was (a handle at a wide door's far
+        # edge, its centroid beyond the gate from the door's); the nearest centroid among those
+        for k in np.argsort(distances, kind="stable"):
+            track = candidates[k]
+            missed = max(index - track.last_seen - 1, 0)
+            gate = min(self.gate_m + self.gate_growth_m * missed, self.max_gate_m)
+            if distances[k] <= gate or _near(part.sample, track.sample, TOUCH_M):
+                return track
+        return None
 
     def _new_track(self, part: Part, points: np.ndarray, plane: SupportPlane, index: int) -> Track:
         base = object_name(part.colour, points, plane)
