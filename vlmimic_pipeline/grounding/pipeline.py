@@ -45,10 +45,10 @@ def ground(video, perception: PerceptionConfig, reasoner,
 
     keyframes = select_keyframes(video, KeyframeConfig())
     lap("keyframes")
-    task = recognize_task(video, keyframes, perception, reasoner)
-    lap("task_recognition")
     observation = observe_video(video, perception)
     lap("observe")            # segmentation and hand tracking of every frame, shared by the stages after
+    task = recognize_task(video, keyframes, perception, reasoner, observation)
+    lap("task_recognition")
     segments = parse_segments(observation, SegmentConfig())
     lap("video_segments")
     subtasks = recognize_subtasks(observation, segments.kept, reasoner)

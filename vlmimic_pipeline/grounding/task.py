@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from vlmimic_pipeline.grounding.observation import PerceptionConfig, observe_video
+from vlmimic_pipeline.grounding.observation import PerceptionConfig, VideoObservation, observe_video
+from vlmimic_pipeline.perception.segmentation import make_segmenter
 from vlmimic_pipeline.reasoning.queries import TaskRecognition, TaskRecognitionAnswer
 
 
@@ -24,10 +25,19 @@ class TaskResult:
     perception: str
 
 
-def detect_objects(video, keyframe_indices: list[int], perception: PerceptionConfig) -> tuple[pd.DataFrame, str]:
-    observation = observe_video(video, perception, indices=sorted(keyframe_indices))
+def detect_objects(video, keyframe_indices: list[int], perception: PerceptionConfig,
+                   observation: VideoObservation | None = None) -> tuple[pd.DataFrame, str]:
+    """Boxes of the objects on the keyframes. A segmenter that tracks objects over time (not a recorded
+    channel) names them by what it has followed, so it sees every frame up to the last keyframe, as
+    the segments stage does (or its ``observation`` of the video is reused): fed the keyframes alone,
+    it would follow other objects under other names."""
+    keys = sorted(keyframe_indices)
+    if observation is None:
+        frames = keys if make_segmenter(perception.segmenter).privileged else range(keys[-1] + 1 if keys else 0)
+        observation = observe_video(video, perception, indices=list(frames))
+    wanted = set(keys)
     rows = []
-    for frame in observation.frames:
+    for frame in (f for f in observation.frames if f.index in wanted):
         for label in frame.object_labels():
             points = frame.points[label]
             if len(points) < 12:
@@ -60,8 +70,9 @@ def task_numbers(detections: pd.DataFrame) -> dict:
     return {"objects": objects}
 
 
-def recognize_task(video, keyframes: pd.DataFrame, perception: PerceptionConfig, reasoner) -> TaskResult:
-    detections, mode = detect_objects(video, keyframes["frame"].tolist(), perception)
+def recognize_task(video, keyframes: pd.DataFrame, perception: PerceptionConfig, reasoner,
+                   observation: VideoObservation | None = None) -> TaskResult:
+    detections, mode = detect_objects(video, keyframes["frame"].tolist(), perception, observation)
     numbers = task_numbers(detections)
     query = TaskRecognition(numbers=numbers, images=list(keyframes["jpeg"].iloc[[0, -1]]))
     return TaskResult(detections, reasoner.answer(query), numbers, mode)
