@@ -15,7 +15,9 @@ from pydantic import BaseModel
 
 # gripper_tracking registers "gripper_icp" with the hand trackers; imported here, where trackers are made
 from vlmimic_pipeline.perception import gripper_tracking  # noqa: F401
+from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.perception.hand import hand_model_points, make_hand_tracker
+from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.perception.segmentation import (
     FrameObservation, make_segmenter, observation_from_masks)
 
@@ -31,6 +33,9 @@ class PerceptionConfig(BaseModel):
     segmenter: str = "instances"
     hand_pose: str = "recorded"
     stride: int = 1
+    # a tracking segmenter's track seen in fewer than this share of the frames is noise, not an object
+    # (a fringe of the neighbouring hue on a shaded side, a piece showing between the fingers)
+    min_track_share: float = 0.05
 
 
 @dataclass
@@ -68,6 +73,138 @@ class VideoObservation:
 
 def _accepts_exclude(segmenter) -> bool:
     return "exclude" in inspect.signature(segmenter.masks).parameters
+
+
+def _transient_labels(frames: list[FrameObservation], min_share: float) -> set[str]:
+    """Object labels seen in fewer than ``min_share`` of ``frames`` (objects stay in view; noise does not)."""
+    counts: dict[str, int] = {}
+    for frame in frames:
+        for label in frame.object_labels():
+            counts[label] = counts.get(label, 0) + (frame.pixels[label] > 0)
+    return {label for label, n in counts.items() if n < min_share * len(frames)}
+
+
+def _drop_labels(frame: FrameObservation, drop: set[str]) -> None:
+    """Remove ``drop`` from a frame's clouds and its instance image (whose ids follow the label order)."""
+    labels = list(frame.pixels)
+    if not drop & set(labels):
+        return
+    if frame.instances is not None:
+        remap = np.zeros(len(labels) + 1, frame.instances.dtype)
+        kept = [label for label in labels if label not in drop]
+        for old, label in enumerate(labels, start=1):
+            remap[old] = 1 + kept.index(label) if label in kept else 0
+        frame.instances = remap[frame.instances]
+    for label in drop:
+        frame.points.pop(label, None)
+        frame.pixels.pop(label, None)
+
+
+SAME_PLACE_M = 0.003      # voxel of the "same place" test: static surfaces seen twice agree this closely
+STATIC_SHARE = 0.9        # an object this much of whose points are where they are later has not moved
+SWALLOWED_SHARE = 0.1     # ... and this share of another's points there (at least SWALLOWED_POINTS) are its own
+SWALLOWED_POINTS = 30
+
+
+def _cells(points: np.ndarray) -> np.ndarray:
+    """Sorted voxel keys of a cloud (for membership tests by searchsorted)."""
+    cells = np.floor(points / SAME_PLACE_M).astype(np.int64) + (1 << 20)
+    return np.unique((cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2])
+
+
+def _near_cells(points: np.ndarray) -> np.ndarray:
+    """Voxel keys of a cloud and of the voxels next to them: what lies within about a voxel of it."""
+    steps = np.array([[x, y, z] for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1)]) * SAME_PLACE_M
+    return np.unique(np.concatenate([_cells(points + step) for step in steps]))
+
+
+def _inside(points: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    if not len(points) or not len(keys):
+        return np.zeros(len(points), bool)
+    cells = np.floor(points / SAME_PLACE_M).astype(np.int64) + (1 << 20)
+    mine = (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
+    at = np.clip(np.searchsorted(keys, mine), 0, len(keys) - 1)
+    return keys[at] == mine
+
+
+def return_swallowed(frames: list[FrameObservation]) -> None:
+    """Give back, with hindsight, the surface one pixel track swallowed of another (in place).
+
+    Two objects of one neutral colour that touch (a grey lid on a grey pan) are one part to a
+    segmenter until they come apart, and the part's track keeps only one of them. Once both are seen
+    apart, at the frame B is seen best with A beside it, the points A showed earlier where B is then,
+    while B has not moved (what B showed then, if anything, is still where it is or hidden behind
+    something else), and A is not (A has left), are B's: objects do not move by themselves, so B was
+    there all along.
+    """
+    labels = [label for label in dict.fromkeys(l for f in frames for l in f.object_labels())]
+    for b in labels:
+        both = [i for i, f in enumerate(frames) if len(f.points.get(b, ())) and len(
+            [a for a in f.object_labels() if a != b and len(f.points[a])])]
+        if not both:
+            continue
+        j = max(both, key=lambda i: len(frames[i].points[b]))
+        where_b = _near_cells(frames[j].points[b])
+        for a in labels:
+            if a == b or not len(frames[j].points.get(a, ())):
+                continue
+            where_a = _near_cells(frames[j].points[a])
+            for i, frame in enumerate(frames):
+                if i == j or not len(frame.points.get(a, ())):
+                    continue
+                # B wholly swallowed (or hidden) has nothing to show it stood still but A's points;
+                # what B showed that something else hides at j (the hand) may be there still
+                b_points = frame.points.get(b, np.zeros((0, 3)))
+                if len(b_points):
+                    ids = _ids_at(b_points, frames[j])
+                    kept = _inside(b_points, where_b) | ((ids > 0) & (ids != 1 + list(frames[j].pixels).index(b)))
+                    if np.mean(kept) < STATIC_SHARE:
+                        continue
+                a_points = frame.points[a]
+                theirs = _inside(a_points, where_b) & ~_inside(a_points, where_a)
+                if theirs.sum() < max(SWALLOWED_POINTS, SWALLOWED_SHARE * len(a_points)):
+                    continue
+                _move_points(frame, a, b, theirs)
+
+
+def _pixels(points: np.ndarray, frame: FrameObservation) -> tuple[np.ndarray, np.ndarray]:
+    """(uv, inside) of world points in the frame's image (camera-frame points without a camera pose)."""
+    camera = points if frame.T_world_camera is None else transform_points(invert(frame.T_world_camera), points)
+    uv = np.full((len(points), 2), -1, int)
+    ahead = camera[:, 2] > 1e-6
+    uv[ahead] = np.round(project(camera[ahead], frame.K)).astype(int)
+    h, w = frame.instances.shape
+    return uv, ahead & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+
+
+def _ids_at(points: np.ndarray, frame: FrameObservation) -> np.ndarray:
+    """The frame's instance id where each world point falls (-1 outside the image, or no image)."""
+    ids = np.full(len(points), -1, np.int64)
+    if frame.instances is None or frame.K is None or not len(points):
+        return ids
+    uv, ok = _pixels(points, frame)
+    ids[ok] = frame.instances[uv[ok, 1], uv[ok, 0]]
+    return ids
+
+
+def _move_points(frame: FrameObservation, source: str, target: str, which: np.ndarray) -> None:
+    """Move the ``which`` points of ``source`` to ``target`` in a frame, clouds and instance image."""
+    if target not in frame.pixels:      # a new label takes the next instance id
+        frame.points[target], frame.pixels[target] = np.zeros((0, 3)), 0
+    moved = frame.points[source][which]
+    frame.points[source] = frame.points[source][~which]
+    frame.points[target] = np.vstack([frame.points[target], moved])
+    labels = list(frame.pixels)
+    if frame.instances is not None and frame.K is not None:
+        uv, ok = _pixels(moved, frame)
+        source_id, target_id = 1 + labels.index(source), 1 + labels.index(target)
+        hit = frame.instances[uv[ok, 1], uv[ok, 0]] == source_id
+        frame.instances[uv[ok, 1][hit], uv[ok, 0][hit]] = target_id
+        frame.pixels[source] = int(np.count_nonzero(frame.instances == source_id))
+        frame.pixels[target] = int(np.count_nonzero(frame.instances == target_id))
+    else:
+        frame.pixels[source] -= int(which.sum())
+        frame.pixels[target] += int(which.sum())
 
 
 def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObservation:
@@ -123,6 +260,11 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
     if indices is not None:
         stamps = stamps[list(indices)]
     if not segmenter.privileged:
+        transient = _transient_labels(frames, config.min_track_share)
+        for frame in frames:
+            _drop_labels(frame, transient)
+        seen_labels = [label for label in seen_labels if label not in transient]
+        return_swallowed(frames)
         if hand_label not in seen_labels:
             seen_labels.append(hand_label)
         labels = {i: label for i, label in enumerate(seen_labels, start=1)}

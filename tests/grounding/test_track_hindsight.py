@@ -1,0 +1,56 @@
+"""Pixel tracks revised once the whole video is seen: transient tracks dropped, swallowed surfaces given back."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vlmimic_pipeline.grounding.observation import _drop_labels, _transient_labels, return_swallowed
+from vlmimic_pipeline.perception.segmentation import FrameObservation
+
+W, H, F = 80, 60, 100.0
+K = np.array([[F, 0, W / 2], [0, F, H / 2], [0, 0, 1.0]])
+
+
+def frame(index: int, patches: list[tuple[str, int, int, int, int, float]]) -> FrameObservation:
+    """Camera-frame clouds of flat patches facing the camera: (label, u0, v0, u1, v1, depth_m)."""
+    points, pixels = {}, {}
+    instances = np.zeros((H, W), np.uint16)
+    for label, u0, v0, u1, v1, z in patches:
+        v, u = np.mgrid[v0:v1, u0:u1]
+        cloud = np.stack([(u - W / 2) * z / F, (v - H / 2) * z / F, np.full(u.shape, z)], axis=-1).reshape(-1, 3)
+        points[label] = np.vstack([points[label], cloud]) if label in points else cloud
+        pixels.setdefault(label, 0)
+    for k, (label, u0, v0, u1, v1, _) in enumerate(patches):
+        instances[v0:v1, u0:u1] = 1 + list(points).index(label)
+    pixels = {label: int(np.count_nonzero(instances == 1 + i)) for i, label in enumerate(points)}
+    return FrameObservation(index, points, pixels, instances, K=K, T_world_camera=None)
+
+
+def test_a_track_seen_in_a_few_frames_only_is_dropped_and_the_ids_follow():
+    frames = [frame(i, [("cup", 10, 10, 20, 20, 0.9)] + ([("fringe", 30, 30, 32, 32, 0.9)] if i == 3 else [])
+                    + [("plate", 40, 40, 60, 50, 0.95)]) for i in range(30)]
+    assert _transient_labels(frames, 0.05) == {"fringe"}
+    _drop_labels(frames[3], {"fringe"})
+    assert list(frames[3].pixels) == ["cup", "plate"] and "fringe" not in frames[3].points
+    assert set(np.unique(frames[3].instances)) == {0, 1, 2}
+    assert frames[3].pixels["plate"] == int(np.count_nonzero(frames[3].instances == 2)) == 20 * 10
+
+
+def test_the_surface_a_track_swallowed_is_given_back_once_the_two_are_seen_apart():
+    # a lid (near) and the pan under it (farther) are one part, "lid", until the lid is lifted away;
+    # the pan then shows where the lid's part had its pan-coloured wall all along
+    merged = frame(0, [("lid", 10, 10, 30, 30, 0.90), ("lid", 10, 30, 30, 40, 0.95)])
+    apart = frame(1, [("lid", 50, 10, 70, 30, 0.80), ("pan", 10, 30, 30, 40, 0.95)])
+    return_swallowed([merged, apart])
+    assert len(merged.points["lid"]) == 20 * 20 and len(merged.points["pan"]) == 20 * 10
+    assert merged.pixels == {"lid": 20 * 20, "pan": 20 * 10}
+    assert (merged.instances[30:40, 10:30] == 2).all() and (merged.instances[10:30, 10:30] == 1).all()
+
+
+def test_a_surface_is_not_given_back_to_an_object_that_has_moved():
+    # the "pan" shows its near end at frame 0 and has been moved by frame 1: what the lid's part held
+    # where the pan is at frame 1 was not the pan's
+    first = frame(0, [("lid", 10, 10, 30, 30, 0.90), ("lid", 10, 30, 30, 40, 0.95), ("pan", 60, 40, 70, 50, 0.95)])
+    later = frame(1, [("lid", 50, 10, 70, 30, 0.80), ("pan", 10, 30, 30, 40, 0.95)])
+    return_swallowed([first, later])
+    assert len(first.points["lid"]) == 20 * 30
