@@ -54,3 +54,21 @@ def test_a_surface_is_not_given_back_to_an_object_that_has_moved():
     later = frame(1, [("lid", 50, 10, 70, 30, 0.80), ("pan", 10, 30, 30, 40, 0.95)])
     return_swallowed([first, later])
     assert len(first.points["lid"]) == 20 * 30
+
+
+def test_what_a_track_shows_later_where_another_was_is_not_taken_from_it():
+    # beads seen in a cup at first, poured out later: the cup's bottom then shows where they were,
+    # which stays the cup's
+    beads = frame(0, [("cup", 10, 10, 30, 30, 0.90), ("beads", 15, 15, 25, 25, 0.95)])
+    emptied = frame(1, [("cup", 10, 10, 30, 30, 0.90), ("cup", 15, 15, 25, 25, 0.95)])
+    return_swallowed([beads, emptied])
+    assert len(emptied.points["cup"]) == 20 * 20 + 10 * 10 and "beads" not in emptied.points
+
+
+def test_what_the_hand_hides_of_an_object_does_not_count_as_moved():
+    # the pan's handle shows at frame 0 and is behind the gripper at frame 1, where the pan, apart from
+    # the lid, shows its wall: the pan has not moved, so the wall the lid's part held is given back
+    first = frame(0, [("lid", 10, 10, 30, 30, 0.90), ("lid", 10, 30, 30, 40, 0.95), ("pan", 30, 30, 40, 34, 0.95)])
+    later = frame(1, [("lid", 50, 10, 70, 30, 0.80), ("pan", 10, 30, 30, 40, 0.95), ("gripper", 30, 28, 42, 36, 0.7)])
+    return_swallowed([first, later])
+    assert len(first.points["lid"]) == 20 * 20 and len(first.points["pan"]) == 20 * 10 + 10 * 4

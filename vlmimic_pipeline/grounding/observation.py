@@ -132,7 +132,7 @@ def return_swallowed(frames: list[FrameObservation]) -> None:
 
     Two objects of one neutral colour that touch (a grey lid on a grey pan) are one part to a
     segmenter until they come apart, and the part's track keeps only one of them. Once both are seen
-    apart, at the frame B is seen best with A beside it, the points A showed earlier where B is then,
+    apart, at the frame j B is seen best with A beside it, the points A showed before j where B is then,
     while B has not moved (what B showed then, if anything, is still where it is or hidden behind
     something else), and A is not (A has left), are B's: objects do not move by themselves, so B was
     there all along.
@@ -149,8 +149,9 @@ def return_swallowed(frames: list[FrameObservation]) -> None:
             if a == b or not len(frames[j].points.get(a, ())):
                 continue
             where_a = _near_cells(frames[j].points[a])
-            for i, frame in enumerate(frames):
-                if i == j or not len(frame.points.get(a, ())):
+            # only before j: after it, what A shows where B was is what B uncovered (a cup emptied of its beads)
+            for i, frame in enumerate(frames[:j]):
+                if not len(frame.points.get(a, ())):
                     continue
                 # B wholly swallowed (or hidden) has nothing to show it stood still but A's points;
                 # what B showed that something else hides at j (the hand) may be there still
