@@ -89,3 +89,23 @@ def test_interactions_of_a_reobserved_video_place_the_support_as_recognition_did
     assert [i.master for i in got.interactions] == [SUPPORT_LABEL]
     pd.testing.assert_frame_equal(got.pose_tracks, expected.pose_tracks)
     np.testing.assert_allclose(got.interactions[0].keypoints, expected.interactions[0].keypoints)
+
+
+def test_a_slave_out_of_view_after_its_release_is_measured_where_it_was_last_seen():
+    # a handle pulled 10 cm from a cabinet beside it, then turned away from the camera (from frame 7 on,
+    # before the release at frame 9): its master is the cabinet it was last seen next to, not the table
+    frames, poses = [], []
+    cabinet = CUBE * 4 + [-1.5, 0.0, 0.0]
+    for i in range(FRAMES):
+        pull = 0.10 * np.clip((i - 2) / 4, 0.0, 1.0)
+        handle = CUBE * 0.4 + [0.5 - 0.4 * 0.5 + 0.01 - pull, 0.0, 0.05] if i < 7 else np.zeros((0, 3))
+        frames.append(FrameObservation(i, {"handle": handle, "cabinet": cabinet},
+                                       {"handle": len(handle), "cabinet": len(cabinet)}))
+        poses.append(np.array([0.5 - pull, 0.0, 0.06, 0, 0, 0, 1.0]))
+    observation = VideoObservation(frames=frames, hand_poses=poses, apertures=[0.05] * FRAMES,
+                                   stamps_ns=np.arange(FRAMES, dtype=np.int64), labels={1: "handle", 2: "cabinet"},
+                                   privileged=True)
+    segments = pd.DataFrame([{"segment": 0, "object": "handle", "start_frame": 2, "end_frame": FRAMES - 1,
+                              "grasp_frame": 2, "release_frame": FRAMES - 1}])
+    subtasks = recognize_subtasks(observation, segments, make_reasoner("geometric"))
+    assert subtasks[subtasks["phase"] == "manipulation"].iloc[0].master == "cabinet"

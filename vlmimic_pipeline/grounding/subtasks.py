@@ -35,9 +35,12 @@ def segment_numbers(observation: VideoObservation, start: int, end: int, slave: 
     keypoints = interpolate_poses(np.asarray(keypoints, float), KEYPOINTS)
     centres = [c for c in (_centre(observation.frames[i].points.get(slave, np.zeros((0, 3)))) for i in (start, end))
                if c is not None]
-    # where the slave was left: the first frame from the release on in which it is in view again
-    last = next((f for f in observation.frames[end:] if len(f.points.get(slave, ())) >= 12),
-                observation.frames[end])
+    # where the slave was left: the first frame from the release on in which it is in view again, or,
+    # if it never is (a door's handle turned away from the camera), the last one before in which it was
+    in_view = [f for f in observation.frames if len(f.points.get(slave, ())) >= 12]
+    last = next((f for f in in_view if f.index >= observation.frames[end].index),
+                next((f for f in reversed(in_view) if f.index <= observation.frames[end].index),
+                     observation.frames[end]))
     slave_points = last.points.get(slave, np.zeros((0, 3)))
     others = [label for label in last.object_labels() if label != slave]
     end_distances = {label: cloud_distance(slave_points, last.points[label]) for label in others}
