@@ -189,3 +189,15 @@ def test_what_a_moving_neutral_object_uncovers_is_not_taken_for_it():
     assert sorted(before) == sorted(after) == ["blue_slab", "white_box"]
     assert after["white_box"].sum() == before["white_box"].sum()
     assert after["blue_slab"].sum() == 40 * 30
+
+
+def test_a_standing_neutral_object_cut_in_two_keeps_both_pieces():
+    # a white box stands alone; a blue bar flush with its top then lies across it (a cup tilted over
+    # another): both white pieces are where the box was, so neither becomes the bar's decor
+    segmenter = make_segmenter("pixels")
+    segmenter.masks(scene([(30, 20, 46, 32, 0.05, WHITE)], 0))
+    cut = segmenter.masks(scene([(30, 20, 46, 32, 0.05, WHITE), (36, 18, 40, 34, 0.05, BLUE)], 1))
+    white = next(label for label in cut if label.startswith("white"))
+    blue = next(label for label in cut if label.startswith("blue"))
+    assert cut[white][21:31, 31:35].all() and cut[white][21:31, 41:45].all()
+    assert not cut[blue][:, :36].any() and not cut[blue][:, 40:].any()

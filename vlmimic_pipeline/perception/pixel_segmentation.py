@@ -278,13 +278,18 @@ def _sample(points: np.ndarray) -> np.ndarray:
     return points[::max(1, len(points) // SAMPLE_POINTS)]
 
 
-def _near(a: np.ndarray | None, b: np.ndarray | None, within_m: float) -> bool:
-    """Whether two point samples come within ``within_m`` of each other."""
+def _share_near(a: np.ndarray | None, b: np.ndarray | None, within_m: float) -> float:
+    """The share of sample ``a``'s points within ``within_m`` of sample ``b``'s."""
     if a is None or b is None or not len(a) or not len(b):
-        return False
+        return 0.0
     from scipy.spatial import cKDTree
 
-    return bool(np.isfinite(cKDTree(b).query(a, k=1, distance_upper_bound=within_m)[0]).any())
+    return float(np.isfinite(cKDTree(b).query(a, k=1, distance_upper_bound=within_m)[0]).mean())
+
+
+def _near(a: np.ndarray | None, b: np.ndarray | None, within_m: float) -> bool:
+    """Whether two point samples come within ``within_m`` of each other."""
+    return _share_near(a, b, within_m) > 0
 
 
 def _part(colour: int, mask: np.ndarray, points: np.ndarray) -> Part:
@@ -378,6 +383,7 @@ OWN_SIZE_RATIO = 0.33    # a part this close in size to a track's last sighting 
 PART_RATIO = 0.15        # an attached part has at most this share of its carrier's pixels ...
 PART_MAX_M = 0.12        # ... and no side longer than this: a tab, a handle, a knob; not a drawer's front
 TOUCH_M = 0.02           # a part this near a track's last points continues it, however far its centroid is
+SAME_PLACE_M = 0.005     # points this near a track's last ones are where it was (a static object's own)
 
 
 @dataclass
@@ -478,8 +484,9 @@ class PixelSegmenter:
     def _own_objects(self, parts: list[Part], index: int) -> list[bool]:
         """Which of a frame's neutral parts are objects tracked on their own (a knife put down on a
         board): the part nearest its track, of about the track's size, where the track was last seen
-        apart; a coloured object's neutral decor never was. Only the nearest: what a moving neutral
-        object uncovers (a door frame's shaded inside) is near it too, but is not it."""
+        apart; a coloured object's neutral decor never was. Only the nearest, or a piece lying where the
+        track's points were: what a moving neutral object uncovers (a door frame's shaded inside) is
+        near it too, but is not it."""
         tracks = [self._match(part, index) for part in parts]
         nearest: dict[int, int] = {}
         for i, (part, track) in enumerate(zip(parts, tracks)):
@@ -489,9 +496,15 @@ class PixelSegmenter:
             if j is None or (np.linalg.norm(track.centroid - part.centroid)
                              < np.linalg.norm(track.centroid - parts[j].centroid)):
                 nearest[id(track)] = i
-        return [track is not None and nearest[id(track)] == i and track.part_of is None and track.pixels > 0
-                and OWN_SIZE_RATIO <= part.pixels / track.pixels <= 1 / OWN_SIZE_RATIO
-                for i, (part, track) in enumerate(zip(parts, tracks))]
+        def own(i: int, part: Part, track: Track | None) -> bool:
+            if track is None or track.part_of is not None or track.pixels <= 0:
+                return False
+            if nearest[id(track)] == i:
+                return OWN_SIZE_RATIO <= part.pixels / track.pixels <= 1 / OWN_SIZE_RATIO
+            # another piece of it, where it already was (a standing cup cut in two by one tilted over it)
+            return _share_near(part.sample, track.sample, SAME_PLACE_M) >= 0.5
+
+        return [own(i, part, track) for i, (part, track) in enumerate(zip(parts, tracks))]
 
     def _match(self, part: Part, index: int, centroids: dict[int, np.ndarray] | None = None) -> Track | None:
         """The nearest track of the part's colour within the gate; a track hidden for a while (carried
