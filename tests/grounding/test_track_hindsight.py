@@ -72,3 +72,14 @@ def test_what_the_hand_hides_of_an_object_does_not_count_as_moved():
     later = frame(1, [("lid", 50, 10, 70, 30, 0.80), ("pan", 10, 30, 30, 40, 0.95), ("gripper", 30, 28, 42, 36, 0.7)])
     return_swallowed([first, later])
     assert len(first.points["lid"]) == 20 * 20 and len(first.points["pan"]) == 20 * 10 + 10 * 4
+
+
+def test_nothing_is_given_to_an_object_seen_best_while_carried():
+    # a cup first stands apart (frame 0), is out of view (frame 1), then is held over the target,
+    # hiding part of it (frame 2, the cup's best view): the target's surface it comes near at frame 2
+    # was never the cup's
+    first = frame(0, [("target", 10, 10, 30, 30, 0.90), ("cup", 60, 40, 65, 45, 0.95)])
+    hidden = frame(1, [("target", 10, 10, 30, 30, 0.90)])
+    held = frame(2, [("target", 10, 10, 25, 30, 0.90), ("cup", 25, 10, 35, 20, 0.90)])
+    return_swallowed([first, hidden, held])
+    assert len(hidden.points["target"]) == 20 * 20 and "cup" not in hidden.points

@@ -144,7 +144,12 @@ def return_swallowed(frames: list[FrameObservation]) -> None:
         if not both:
             continue
         j = max(both, key=lambda i: len(frames[i].points[b]))
-        where_b = _near_cells(frames[j].points[b])
+        where_b, nearest = _near_cells(frames[j].points[b]), _nearest_depth(frames[j])
+        # B must stand where it was first seen: seen best while carried (a cup tilted over another to
+        # pour), it only passes by what it comes near
+        first_b = next(f.points[b] for f in frames if len(f.points.get(b, ())))
+        if np.mean(_still_there(first_b, where_b, frames[j], nearest)) < STATIC_SHARE:
+            continue
         for a in labels:
             if a == b or not len(frames[j].points.get(a, ())):
                 continue
@@ -153,19 +158,48 @@ def return_swallowed(frames: list[FrameObservation]) -> None:
             for i, frame in enumerate(frames[:j]):
                 if not len(frame.points.get(a, ())):
                     continue
-                # B wholly swallowed (or hidden) has nothing to show it stood still but A's points;
-                # what B showed that something else hides at j (the hand) may be there still
+                # B wholly swallowed (or hidden) has nothing to show it stood still but A's points
                 b_points = frame.points.get(b, np.zeros((0, 3)))
-                if len(b_points):
-                    ids = _ids_at(b_points, frames[j])
-                    kept = _inside(b_points, where_b) | ((ids > 0) & (ids != 1 + list(frames[j].pixels).index(b)))
-                    if np.mean(kept) < STATIC_SHARE:
-                        continue
+                if len(b_points) and np.mean(_still_there(b_points, where_b, frames[j], nearest)) < STATIC_SHARE:
+                    continue
                 a_points = frame.points[a]
                 theirs = _inside(a_points, where_b) & ~_inside(a_points, where_a)
                 if theirs.sum() < max(SWALLOWED_POINTS, SWALLOWED_SHARE * len(a_points)):
                     continue
                 _move_points(frame, a, b, theirs)
+
+
+HIDDEN_M = 0.01           # a point is hidden where the frame shows something this much nearer the camera
+
+
+def _nearest_depth(frame: FrameObservation) -> np.ndarray | None:
+    """Per pixel, the camera depth of the nearest point the frame shows (inf where none); None without
+    a camera and an instance image."""
+    if frame.instances is None or frame.K is None:
+        return None
+    nearest = np.full(frame.instances.shape, np.inf)
+    seen = [p for p in frame.points.values() if len(p)]
+    if seen:
+        seen = np.vstack(seen)
+        uv, ok = _pixels(seen, frame)
+        np.minimum.at(nearest, (uv[ok, 1], uv[ok, 0]), _depth(seen[ok], frame))
+    return nearest
+
+
+def _still_there(points: np.ndarray, where: np.ndarray, frame: FrameObservation,
+                 nearest: np.ndarray | None) -> np.ndarray:
+    """Which of an object's earlier points are where it is in ``frame`` (``where``), or hidden there
+    behind something nearer the camera (the hand, another object; ``nearest``: `_nearest_depth`)."""
+    hidden = np.zeros(len(points), bool)
+    if nearest is not None and len(points):
+        uv, ok = _pixels(points, frame)
+        hidden[ok] = nearest[uv[ok, 1], uv[ok, 0]] < _depth(points[ok], frame) - HIDDEN_M
+    return _inside(points, where) | hidden
+
+
+def _depth(points: np.ndarray, frame: FrameObservation) -> np.ndarray:
+    camera = points if frame.T_world_camera is None else transform_points(invert(frame.T_world_camera), points)
+    return camera[:, 2]
 
 
 def _pixels(points: np.ndarray, frame: FrameObservation) -> tuple[np.ndarray, np.ndarray]:
@@ -176,16 +210,6 @@ def _pixels(points: np.ndarray, frame: FrameObservation) -> tuple[np.ndarray, np
     uv[ahead] = np.round(project(camera[ahead], frame.K)).astype(int)
     h, w = frame.instances.shape
     return uv, ahead & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-
-
-def _ids_at(points: np.ndarray, frame: FrameObservation) -> np.ndarray:
-    """The frame's instance id where each world point falls (-1 outside the image, or no image)."""
-    ids = np.full(len(points), -1, np.int64)
-    if frame.instances is None or frame.K is None or not len(points):
-        return ids
-    uv, ok = _pixels(points, frame)
-    ids[ok] = frame.instances[uv[ok, 1], uv[ok, 0]]
-    return ids
 
 
 def _move_points(frame: FrameObservation, source: str, target: str, which: np.ndarray) -> None:
