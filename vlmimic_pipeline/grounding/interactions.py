@@ -68,6 +68,17 @@ def _reference_frame(observation: VideoObservation, label: str, start: int, end:
     return earlier[-1]
 
 
+def _first_seen_held(observation: VideoObservation, label: str, start: int, end: int) -> int | None:
+    """The first frame in (start, end] that shows an object never seen up to ``start`` (a small toy hidden
+    by the fingers until lifted), if the hand's pose is known from ``start`` to it; None otherwise."""
+    if any(observation.frames[i].pixels.get(label, 0) > 0 for i in range(start + 1)):
+        return None
+    seen = next((i for i in range(start + 1, end + 1) if observation.frames[i].pixels.get(label, 0) > 0), None)
+    if seen is None or any(observation.hand_poses[i] is None for i in range(start, seen + 1)):
+        return None
+    return seen
+
+
 def _still_since(subtasks: pd.DataFrame, label: str, frame: int) -> int:
     """The first frame after ``label`` was last carried (as a slave) before ``frame``; 0 if never."""
     carried = subtasks[(subtasks["phase"] == "manipulation") & (subtasks["slave"] == label)
@@ -111,11 +122,21 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
             # a re-read video (each Dagster stage observes it anew) lacks the support subtask
             # recognition placed under a lone object: place it the same way
             add_support(observation, manip.slave, int(grasp.start_frame), start)
-        reference = _reference_frame(observation, manip.slave, int(grasp.start_frame), start)
-        # both objects stand still from when they were last carried until the grasp closes
-        slave_still = (_still_since(subtasks, manip.slave, start), start)
+        held_from = _first_seen_held(observation, manip.slave, start, end)
+        if held_from is None:
+            reference = _reference_frame(observation, manip.slave, int(grasp.start_frame), start)
+            # both objects stand still from when they were last carried until the grasp closes
+            slave_still = (_still_since(subtasks, manip.slave, start), start)
+        else:
+            reference, slave_still = held_from, (held_from, held_from)
         slave_props, slave_poses, fitness, slave_model = _track(observation, manip.slave, reference, end,
                                                                 slave_still, config)
+        if reference > start:
+            # first seen in the hand: before that it moved with the hand, as a rigid grasp does
+            lead = [pose_to_matrix(hand) @ invert(pose_to_matrix(observation.hand_poses[reference])) @ slave_poses[0]
+                    for hand in observation.hand_poses[start:reference]]
+            slave_poses, fitness = lead + list(slave_poses), np.concatenate([np.zeros(len(lead)), fitness])
+            slave_props.T_world_object, reference = slave_poses[0], start
         master_ref = _reference_frame(observation, manip.master, int(grasp.start_frame), start)
         master_still = (_still_since(subtasks, manip.master, start), start)
         master_props, master_poses, _, master_model = _track(observation, manip.master, master_ref, end,
