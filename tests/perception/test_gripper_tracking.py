@@ -149,3 +149,13 @@ def test_a_still_gripper_is_followed_from_its_last_pose_alone(monkeypatch):
         assert tracker.step(frame) is not None
     assert fits_per_frame[0] == 6         # no bar yet: the last pose and four shifts, then the refinement
     assert fits_per_frame[1:] == [2, 2, 2]
+
+
+def test_the_opening_is_observed_only_with_the_fingers_in_view(tracked):
+    _, _, estimates = tracked
+    assert all(e.details["opening_observed"] for e in estimates)       # fingers tilted into view
+    # seen from behind, the palm (6 x 20 cm) hides the fingers at any opening: the estimate is the last one
+    behind = make_matrix(Rotation.from_euler("z", 30, degrees=True).as_matrix(), [0.0, 0.0, 0.75])
+    frames = [render(behind, 0.07, 0), render(behind, 0.03, 1)]
+    estimates = GripperICPTracker(initial_pose7=matrix_to_pose(behind)).track(frames)
+    assert all(e is not None and not e.details["opening_observed"] for e in estimates)

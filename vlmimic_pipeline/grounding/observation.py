@@ -43,6 +43,9 @@ class VideoObservation:
     privileged: bool
     hand_model: bool = True          # the tracker's hand is a posed gripper model (else: its mask's points)
     hand_kind: str = "gripper"       # whose hand the tracker follows: "gripper" or "human"
+    # per frame, whether the opening was measured (else `apertures` holds the tracker's last measured
+    # one: fingers hidden behind the palm); None: every known opening was measured (a recorded channel)
+    aperture_observed: list[bool] | None = None
 
     @property
     def perception(self) -> str:
@@ -96,7 +99,7 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
     else:
         frames_in = list(video.frames(indices))
         estimates = tracker.track(frames_in)
-    frames, hands, apertures = [], [], []
+    frames, hands, apertures, aperture_observed = [], [], [], []
     seen_labels: list[str] = []
     for k, frame in enumerate(frames_in):
         estimate = tracker.step(frame) if stepping else estimates[k]
@@ -119,6 +122,7 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
         else:
             hands.append(np.asarray(estimate.pose7, float))
             apertures.append(float(estimate.aperture_m) if np.isfinite(estimate.aperture_m) else None)
+        aperture_observed.append(estimate is not None and bool(estimate.details.get("opening_observed", True)))
     stamps = video.stamps_ns()
     if indices is not None:
         stamps = stamps[list(indices)]
@@ -127,6 +131,9 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
             seen_labels.append(hand_label)
         labels = {i: label for i, label in enumerate(seen_labels, start=1)}
     hand_model = getattr(tracker, "kind", "gripper") == "gripper" or bool(getattr(tracker, "has_model", False))
+    # (interpolating the unmeasured openings between measured ones was tried: a one-frame outlier then
+    # spread over the frames before it and ended a pour's hold 46 frames early)
+    observed = None if all(o for o, a in zip(aperture_observed, apertures) if a is not None) else aperture_observed
     return VideoObservation(frames, hands, apertures, stamps, labels,
                             privileged=bool(segmenter.privileged or tracker.privileged), hand_model=hand_model,
-                            hand_kind=getattr(tracker, "kind", "gripper"))
+                            hand_kind=getattr(tracker, "kind", "gripper"), aperture_observed=observed)

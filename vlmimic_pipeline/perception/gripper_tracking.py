@@ -10,7 +10,8 @@ and the vertical, keeping the fit the depth image does not see through), against
 neutral-coloured points near it, so a coloured object held between the fingers does not pull the
 fit. Pixels no nearer the camera than the scene was where the gripper was first seen are static
 scene (a plate's grey centre) and are never fitted. The opening is the finger position that best
-explains the points around the fingers. A frame whose fit is poor gives None and the next frame
+explains the points around the fingers, reported as observed only when enough of them are in view
+(``details["opening_observed"]``; seen from behind, the palm hides them). A frame whose fit is poor gives None and the next frame
 searches again.
 
 The model is symmetric under a half turn about the approach axis (the fingers are alike), so the
@@ -122,6 +123,9 @@ FOLLOW_KEEP = 0.02         # a first fit scoring at most this much below the las
 BACKGROUND_MARGIN_M = 0.01
 _TREES: dict[int, dict[int, cKDTree]] = {}
 OPENING_STEP_M = 0.002
+# finger points in view below which the opening is not measured this frame: on the suite's demos the
+# estimate's median error was 7-15 mm with fewer, 1-2 mm with more (seen from behind, the palm hides them)
+OPENING_MIN_POINTS = 6
 
 
 @lru_cache(maxsize=4)
@@ -290,6 +294,7 @@ class _Fit:
     opening_m: float
     fitness: float
     rmse: float
+    opening_observed: bool = False      # enough finger pixels in view to measure the opening this frame
 
 
 @register_hand_tracker("gripper_icp")
@@ -374,7 +379,8 @@ class GripperICPTracker:
             self._background = np.where(depth > 0, depth, np.inf)
             self._background[cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)] = np.inf
         return HandEstimate(matrix_to_pose(fit.T_world_tcp), fit.opening_m, mask,
-                            {"fitness": fit.fitness, "rmse_m": fit.rmse, "tracker": "gripper_icp"})
+                            {"fitness": fit.fitness, "rmse_m": fit.rmse, "tracker": "gripper_icp",
+                             "opening_observed": fit.opening_observed})
 
     def _predict(self) -> np.ndarray:
         if len(self._history) < 2:
@@ -486,25 +492,28 @@ class GripperICPTracker:
             return None
         if len(observed) > self.max_points:
             observed = observed[:: len(observed) // self.max_points + 1]
-        opening = self._opening
+        opening, opening_observed = self._opening, False
         T = invert(T_world_tcp)
         T, fitness, rmse = icp(observed, self.model.tree(opening), T, distances)
         if refine_opening:
-            opening = self._best_opening(transform_points(T, observed if opening_points is None else opening_points))
+            opening, opening_observed = self._best_opening(
+                transform_points(T, observed if opening_points is None else opening_points))
             T, fitness, rmse = icp(observed, self.model.tree(opening), T, distances=(0.005,))
         # clutter near the gripper (what it holds, what it stands over) lowers the fitness without
         # spoiling the fit, so a fit also passes on a small residual over a fair share of inliers
         if fitness < self.min_fitness and not (fitness >= 0.4 and rmse <= self.max_rmse_m):
             return None
-        return _Fit(invert(T), opening, fitness, rmse)
+        return _Fit(invert(T), opening, fitness, rmse, opening_observed)
 
-    def _best_opening(self, local: np.ndarray) -> float:
-        """The opening whose fingers lie closest to the observed points around the fingers (TCP frame);
-        with (almost) none in view, the last one: seen from behind, the palm hides the fingers at any
-        opening (the depth image then cannot tell one from another)."""
+    def _best_opening(self, local: np.ndarray) -> tuple[float, bool]:
+        """(opening, observed): the opening whose fingers lie closest to the observed points around the
+        fingers (TCP frame), observed when at least `OPENING_MIN_POINTS` of them are in view; with
+        (almost) none, the last one: seen from behind, the palm hides the fingers at any opening (the
+        depth image then cannot tell one from another)."""
         region = local[(local[:, 2] > -0.044) & (local[:, 2] < 0.012) & (np.abs(local[:, 0]) < 0.02)]
+        observed = len(region) >= OPENING_MIN_POINTS
         if len(region) < 4:         # seen from above, a closed hand shows only a few finger pixels
-            return self._opening
+            return self._opening, False
         region = region[:: len(region) // 200 + 1]
 
         def score(opening: float) -> float:
@@ -514,7 +523,7 @@ class GripperICPTracker:
         coarse = np.arange(0.0, MAX_OPENING_M + 1e-9, 2 * OPENING_STEP_M)
         best = float(coarse[int(np.argmin([score(o) for o in coarse]))])
         fine = [o for o in (best - OPENING_STEP_M, best, best + OPENING_STEP_M) if 0 <= o <= MAX_OPENING_M]
-        return float(fine[int(np.argmin([score(o) for o in fine]))])
+        return float(fine[int(np.argmin([score(o) for o in fine]))]), observed
 
     def _mask(self, world: np.ndarray, candidates: np.ndarray, fit: _Fit) -> np.ndarray:
         rows, cols = np.nonzero(candidates)
