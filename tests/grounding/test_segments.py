@@ -317,3 +317,88 @@ def test_hidden_points_need_a_camera():
     assert len(hidden_points(KNOB, frame)) == 1
     frame.K = None
     assert len(hidden_points(KNOB, frame)) == 0
+
+
+# ---- the object's motion: a grasp the openings do not show ---------------------------------------
+def cube(centre, size: float = 0.04, n: int = 5) -> np.ndarray:
+    axis = np.linspace(-size / 2, size / 2, n)
+    return np.stack(np.meshgrid(axis, axis, axis), -1).reshape(-1, 3) + np.asarray(centre, float)
+
+
+def carry_hand(i: int) -> np.ndarray:
+    """The hand's TCP: approaches (0-4), stands still while the fingers close (5-9), lifts, moves and sets
+    the block down (10-24), stands still while they open (25-29), moves away up (30-35)."""
+    if i <= 4:
+        return np.array([0.2 - 0.04 * i, 0.0, 0.0])
+    if i <= 9:
+        return np.zeros(3)
+    if i <= 14:
+        return np.array([0.0, 0.0, 0.02 * (i - 9)])
+    if i <= 19:
+        return np.array([0.02 * (i - 14), 0.0, 0.1])
+    if i <= 24:
+        return np.array([0.1, 0.0, 0.1 - 0.02 * (i - 19)])
+    if i <= 29:
+        return np.array([0.1, 0.0, 0.0])
+    return np.array([0.1, 0.0, 0.02 * (i - 29)])
+
+
+def carry_observation(observed: bool) -> VideoObservation:
+    """A 4 cm block carried by a hand whose opening stays at its open value: seen from behind, the
+    fingers are hidden (``observed`` False) — the finger pads stay 17.5 mm from the block's sides."""
+    frames, poses = [], []
+    for i in range(36):
+        hand = carry_hand(i)
+        block = hand if 10 <= i <= 24 else (np.zeros(3) if i < 10 else np.array([0.1, 0.0, 0.0]))
+        frames.append(FrameObservation(i, {"hand": hand[None] + [0.0, 0.0, 0.1], "block": cube(block)},
+                                       {"hand": 40, "block": 125}))
+        poses.append(np.array([*hand, 0.0, 0.0, 0.0, 1.0]))
+    return VideoObservation(frames=frames, hand_poses=poses, apertures=[OPEN] * 36,
+                            stamps_ns=np.arange(36, dtype=np.int64) * 66_666_667, labels={1: "hand", 2: "block"},
+                            privileged=False, aperture_observed=None if observed else [False] * 36)
+
+
+def test_a_carry_is_found_from_the_objects_motion():
+    from vlmimic_pipeline.grounding.segments import carried_spans
+
+    # grasped when the hand last stood still before lifting it, held until the set-down ended,
+    # released when the hand last stood still before moving away
+    assert carried_spans(carry_observation(False), "block", np.ones(36, bool)) == [(9, 24, 29)]
+
+
+def test_a_grasp_behind_the_palm_is_a_segment_from_the_objects_motion():
+    kept = parse_segments(carry_observation(False), SegmentConfig()).kept
+    assert kept[["object", "grasp_frame", "release_frame"]].values.tolist() == [["block", 9, 29]]
+
+
+@pytest.mark.parametrize("grasp, release, observed, closed, expected", [
+    (6, 21, None, True, (6, 21)),                 # measured openings closed before the lift: they stand
+    (6, 21, [False] * 30, True, (9, 22)),         # the last value seen, not a measurement: the motion decides
+    (12, 25, None, True, (9, 22)),                # "closed" after the object had moved with the hand: late
+    (6, 12, None, True, (6, 22)),                 # "open" while the object still moved with the hand: early
+    (6, 21, None, False, (9, 21)),                # no closing seen at all
+])
+def test_the_openings_are_checked_against_the_carry(grasp, release, observed, closed, expected):
+    from vlmimic_pipeline.grounding.segments import with_carry
+
+    assert with_carry(grasp, release, (9, 15, 22), observed, closed) == expected
+    assert with_carry(grasp, release, None, observed, closed) == (grasp, release)
+
+
+def test_a_closing_within_the_estimates_noise_is_no_grasp():
+    from vlmimic_pipeline.grounding.segments import closing_in
+
+    assert closing_in([0.078, 0.078, 0.076, 0.074, 0.074, 0.076], 0, 5) is None       # 4 mm: gripper_icp's noise
+    assert closing_in(EXACT, 0, 25) is not None
+
+
+@pytest.mark.parametrize("contacts, grasps, expected", [
+    ([(16, 19), (23, 66)], {(23, 66)}, [(16, 66)]),               # the open fingers grazed it first
+    ([(2, 5), (23, 66)], {(23, 66)}, [(2, 5), (23, 66)]),         # too long before
+    ([(16, 19), (23, 66)], {(16, 19), (23, 66)}, [(16, 19), (23, 66)]),   # two grasps
+    ([(16, 19), (23, 30)], set(), [(16, 19), (23, 30)]),           # two touches
+])
+def test_a_touch_just_before_a_grasp_is_its_approach(contacts, grasps, expected):
+    from vlmimic_pipeline.grounding.segments import absorb_touches
+
+    assert absorb_touches(contacts, lambda start, end: (start, end) in grasps, 15) == expected

@@ -18,7 +18,7 @@ import pandas as pd
 from pydantic import BaseModel
 from scipy.spatial import cKDTree
 
-from vlmimic_pipeline.geometry import invert, transform_points
+from vlmimic_pipeline.geometry import invert, pose_to_matrix, transform_points
 from vlmimic_pipeline.grounding.observation import VideoObservation
 from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
@@ -101,6 +101,7 @@ CLOSED_SHARE = 0.1               # ... of the closing stroke: a cup's stroke is 
 NOISE_TOLERANCE = 3.0            # an estimated opening's tolerance: this many standard deviations of the hold
 OPEN_WINDOW_S = 1.0              # the opening the fingers reach within this long after the hold is "open"
 HOLD_GAP_FRAMES = 2              # a hold goes on through this many frames of a noisy opening above tolerance
+MIN_STROKE_M = 0.005             # fingers closing by less are not a grasp: gripper_icp's estimate moves in 2 mm steps
 
 
 def _known(apertures: list, start: int, end: int) -> np.ndarray | None:
@@ -149,7 +150,7 @@ def closing_in(apertures: list, start: int, end: int) -> tuple[int, float] | Non
         return None
     closed, tolerance = closed_opening(span)
     grasped = span <= closed + tolerance
-    if span[0] <= closed + tolerance or not grasped.any():
+    if span[0] <= closed + tolerance or not grasped.any() or span.max() - closed < MIN_STROKE_M:
         return None
     return start + int(np.argmax(grasped)), closed + tolerance
 
@@ -169,6 +170,146 @@ def held_contacts(markers: list[tuple[int, int]], apertures: list,
             end = max(end, hold_end(apertures, *grasp))
         if out and start <= out[-1][1] + 1:
             out[-1] = (out[-1][0], max(out[-1][1], end))
+        else:
+            out.append((start, end))
+    return out
+
+
+# -- the object's motion: carried with the hand, or left where it is ------------------------------
+CARRY_SEPARATION_M = 0.01        # two views tell carried from left once the hand has moved the object's points this far
+CARRY_RESIDUAL_M = 0.004         # ... and the better of the two explains the later view this closely (median)
+STILL_STEP_M = 0.0015            # a hand moving less than this per frame is still (gripper_icp's noise: ~0.5 mm)
+CARRY_MIN_POINTS = 15            # fewer points of the object in view tell nothing
+CARRY_NEAR_M = 0.1               # only views with the hand this near the object are compared
+CARRY_LOOKBACK_S = 1.0
+CARRY_SAMPLE = 200
+
+
+def frames_in(stamps_ns, seconds: float) -> int:
+    """How many frames of a video (its mean frame rate) last ``seconds``."""
+    stamps = np.asarray(stamps_ns)
+    if len(stamps) < 2 or stamps[-1] <= stamps[0]:
+        return 1
+    return max(int(round(seconds * (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9))), 1)
+
+
+def _sample(points: np.ndarray) -> np.ndarray:
+    return points[:: len(points) // CARRY_SAMPLE + 1]
+
+
+def motion_labels(observation: VideoObservation, label: str, near: np.ndarray) -> list[tuple[str, int] | None]:
+    """Per frame, ("carried" | "left", reference frame) or None: whether the object's points in view
+    moved rigidly with the hand since the latest earlier view from which the hand has moved them at
+    least `CARRY_SEPARATION_M`, or stayed where they were. The reference is no earlier than the frame
+    the hand last stood still in, so that one motion is judged (else the start of moving away after
+    a release counts as carried, with the motion that set the object down). ``near``: frames with the
+    hand near the object.
+
+    What the fingers do can be out of view (seen from behind, the palm hides them), but an object
+    moves with the hand only once held and stays behind once let go."""
+    stamps = np.asarray(observation.stamps_ns)
+    views = {}
+    for i, frame in enumerate(observation.frames):
+        points = frame.points.get(label, np.zeros((0, 3)))
+        if near[i] and observation.hand_poses[i] is not None and len(points) >= CARRY_MIN_POINTS:
+            views[i] = (_sample(points), pose_to_matrix(observation.hand_poses[i]))
+    hands = hand_positions(observation)
+    out: list[tuple[str, int] | None] = [None] * len(observation.frames)
+    order = sorted(views)
+    for k, t in enumerate(order):
+        points_t, T_t = views[t]
+        still = _last_still(hands, t, 0)
+        for s in reversed(order[:k]):
+            if stamps[t] - stamps[s] > CARRY_LOOKBACK_S * 1e9 or s < still:
+                break
+            points_s, T_s = views[s]
+            carried = transform_points(T_t @ invert(T_s), points_s)
+            if np.median(np.linalg.norm(carried - points_s, axis=1)) < CARRY_SEPARATION_M:
+                continue
+            left = float(np.median(cKDTree(points_s).query(points_t, k=1)[0]))
+            moved = float(np.median(cKDTree(carried).query(points_t, k=1)[0]))
+            if min(left, moved) < CARRY_RESIDUAL_M and max(left, moved) > 2 * min(left, moved):
+                out[t] = ("carried" if moved < left else "left", s)
+            break
+    return out
+
+
+def _step(hands: list, frame: int) -> float:
+    """How far the hand moved into ``frame`` (0 when unknown)."""
+    a, b = (hands[frame - 1], hands[frame]) if frame > 0 else (None, None)
+    return 0.0 if a is None or b is None else float(np.linalg.norm(b - a))
+
+
+def _last_still(hands: list, frame: int, first: int) -> int:
+    """Walking back from ``frame`` to no earlier than ``first``: the first frame into which the hand did
+    not move (more than `STILL_STEP_M`), where a motion that ended at ``frame`` began."""
+    while frame > first and _step(hands, frame) > STILL_STEP_M:
+        frame -= 1
+    return frame
+
+
+def carried_spans(observation: VideoObservation, label: str, near: np.ndarray) -> list[tuple[int, int, int | None]]:
+    """(grasp, last frame seen carried, release) of each time the hand carried the object, from its
+    motion alone: the fingers had closed when the hand stood still last before it moved the object
+    (the grasp), and had opened when it stood still last before it moved away from it (the release;
+    None if the object is not seen left behind). A view of it left behind that a carried one follows within
+    `CARRY_LOOKBACK_S` does not end the carry (setting an object down, the hand moves on a little)."""
+    labels = motion_labels(observation, label, near)
+    hands = hand_positions(observation)
+    lookback = frames_in(observation.stamps_ns, CARRY_LOOKBACK_S)
+    spans, grasp, last_carried, left = [], None, None, None
+    for t, mark in enumerate(labels):
+        if left is not None and t - left > lookback:
+            spans.append((grasp, last_carried, _last_still(hands, left - 1, last_carried)))
+            grasp, left = None, None
+        if mark is None:
+            continue
+        if mark[0] == "carried":
+            if grasp is None:
+                grasp = _last_still(hands, t - 1, max(t - lookback, 0))
+            # it was held while the hand moved it: until the motion since the reference view ended
+            moving = [k for k in range(mark[1] + 1, t + 1) if _step(hands, k) > STILL_STEP_M]
+            last_carried, left = max(moving[-1] if moving else t, last_carried or 0), None
+        elif grasp is not None and left is None:
+            left = t
+    if grasp is not None:
+        spans.append((grasp, last_carried, None if left is None else _last_still(hands, left - 1, last_carried)))
+    return spans
+
+
+def _observed_share(observed: list[bool] | None, start: int, end: int) -> float:
+    return 1.0 if observed is None else float(np.mean(observed[start:end + 1])) if end >= start else 0.0
+
+
+def with_carry(grasp: int, release: int, carry: tuple[int, int, int | None] | None, observed: list[bool] | None,
+               closed: bool) -> tuple[int, int]:
+    """The grasp and release frames from the openings (``closed``: they show the fingers closing in the
+    contact), checked against a carry of the object (`carried_spans`) in it: the fingers close before
+    the object moves with the hand and open after it last does, before the hand moves away. The
+    openings' grasp stands if it comes no later than the carry's and the opening was measured in at
+    least half the frames between (else they may be the last value seen before the fingers went behind
+    the palm); their release if it is measured and falls between the last carried frame and the
+    carry's release."""
+    if carry is None:
+        return grasp, release
+    carry_grasp, last_carried, carry_release = carry
+    if not (closed and grasp <= carry_grasp and _observed_share(observed, grasp, carry_grasp) >= 0.5):
+        grasp = carry_grasp
+    if carry_release is not None and not (last_carried <= release <= carry_release
+                                          and (observed is None or observed[release])):
+        release = carry_release
+    return grasp, release
+
+
+def absorb_touches(contacts: list[tuple[int, int]], grasped: Callable[[int, int], bool],
+                   max_gap: int) -> list[tuple[int, int]]:
+    """Contacts with one object (sorted) with each touch that is not a grasp joined to a grasp that
+    follows it within ``max_gap`` frames: the open fingers reaching round an object graze it first
+    (stack_blocks seed 1: a 3-frame touch 4 frames before the grasp became a segment of its own)."""
+    out: list[tuple[int, int]] = []
+    for start, end in contacts:
+        if out and start - out[-1][1] <= max_gap and not grasped(*out[-1]) and grasped(start, end):
+            out[-1] = (out[-1][0], end)
         else:
             out.append((start, end))
     return out
@@ -298,6 +439,7 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
     nearest = (distances.assign(d=distances[["distance_m", "with_hidden_m"]].min(axis=1))
                .pivot_table(index="frame", columns="object", values="d").fillna(np.inf).idxmin(axis=1))
     hands = hand_positions(observation)
+    lookback = frames_in(observation.stamps_ns, CARRY_LOOKBACK_S)
     segments = []
     for label in objects:
 
@@ -317,14 +459,27 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
                 grasps.append((start, end))
                 d[start:end + 1] = hidden[start:end + 1]
         distances.loc[rows_of, "distance_m"] = d
-        for start, end in held_contacts(sorted(markers + grasps), observation.apertures, nearest_at):
+        # the object's motion tells a grasp the openings may not show (fingers behind the palm)
+        carries = [c for c in carried_spans(observation, label, ~(d >= CARRY_NEAR_M)) if nearest_at(c[0])]
+        carried = [(g, r if r is not None else last) for g, last, r in carries]
+
+        def carry_in(start: int, end: int, carries=carries):
+            return next((c for c in carries if start <= c[0] <= end), None)
+
+        def grasped(start: int, end: int, carry_in=carry_in) -> bool:
+            return closing_in(observation.apertures, start, end) is not None or carry_in(start, end) is not None
+
+        contacts = held_contacts(sorted(markers + grasps + carried), observation.apertures, nearest_at)
+        for start, end in absorb_touches(contacts, grasped, lookback):
             hand_path = path_length(hands[start:end + 1])
             kept = hand_path >= config.min_hand_path_m
-            grasp = grasp_frame(observation.apertures, start, end)
+            grasp, release = with_carry(
+                grasp_frame(observation.apertures, start, end),
+                release_frame(observation.apertures, observation.stamps_ns, start, end),
+                carry_in(start, end), observation.aperture_observed,
+                closing_in(observation.apertures, start, end) is not None)
             segments.append({"object": label, "start_frame": start, "end_frame": end, "grasp_frame": grasp,
-                             "release_frame": release_frame(observation.apertures, observation.stamps_ns,
-                                                            start, end),
-                             "hand_path_m": hand_path, "kept": kept,
+                             "release_frame": release, "hand_path_m": hand_path, "kept": kept,
                              "reason": "" if kept else f"hand path {hand_path:.3f} m < γ"})
     distances = distances.drop(columns="with_hidden_m")
     table = pd.DataFrame(segments, columns=["object", "start_frame", "end_frame", "grasp_frame", "release_frame",
