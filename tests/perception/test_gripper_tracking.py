@@ -159,3 +159,26 @@ def test_the_opening_is_observed_only_with_the_fingers_in_view(tracked):
     frames = [render(behind, 0.07, 0), render(behind, 0.03, 1)]
     estimates = GripperICPTracker(initial_pose7=matrix_to_pose(behind)).track(frames)
     assert all(e is not None and not e.details["opening_observed"] for e in estimates)
+
+
+@pytest.mark.parametrize("second_index, searched", [(20, True), (1, False)])
+def test_a_poor_fit_frames_apart_is_checked_by_a_search(monkeypatch, second_index, searched):
+    # keyframes: over skipped frames the last pose can be far off, and a fit of one face passed on
+    # the suite's demos (scores 0.0-0.36); such a fit is searched again, the next frame's is not
+    follow, search, calls = GripperICPTracker._follow, GripperICPTracker._search, []
+
+    def poor_follow(self, *args, **kwargs):
+        fit = follow(self, *args, **kwargs)
+        self._last_score = 0.1
+        return fit
+
+    def counting_search(self, *args, **kwargs):
+        calls.append(kwargs.get("rotations") is not None)
+        return search(self, *args, **kwargs)
+
+    monkeypatch.setattr(GripperICPTracker, "_follow", poor_follow)
+    monkeypatch.setattr(GripperICPTracker, "_search", counting_search)
+    frames = [render(pose_at(0), 0.07, 0), render(pose_at(1), 0.07, second_index)]
+    estimates = GripperICPTracker(initial_pose7=matrix_to_pose(pose_at(0))).track(frames)
+    assert calls[:1] == ([True] if searched else [])        # the last orientation first: one fit per cluster
+    assert np.linalg.norm(pose_to_matrix(estimates[1].pose7)[:3, 3] - pose_at(1)[:3, 3]) < 0.008

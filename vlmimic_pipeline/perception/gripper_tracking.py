@@ -119,12 +119,15 @@ FOLLOW_SHIFT_M = 0.02
 FOLLOW_GOOD = 0.9          # fitness x depth agreement above which a fit is kept as is
 FOLLOW_MARGIN = 0.03
 FOLLOW_KEEP = 0.02         # a first fit scoring at most this much below the last frame's is kept
+# frames apart (a video's keyframes), a followed fit scoring below this is checked by a search: the last
+# pose can be centimetres off, and a fit of one face from it passed (scores 0.0-0.36 against ~0.9)
+GAP_MIN_SCORE = 0.5
 # a pixel this much nearer the camera than the static scene's depth has something new in front
 BACKGROUND_MARGIN_M = 0.01
 _TREES: dict[int, dict[int, cKDTree]] = {}
 OPENING_STEP_M = 0.002
-# finger points in view below which the opening is not measured this frame: on the suite's demos the
-# estimate's median error was 7-15 mm with fewer, 1-2 mm with more (seen from behind, the palm hides them)
+# finger points in view below which the opening is not measured this frame: on six of the suite's demos
+# the estimate's mean error was 6-15 mm with fewer, 1.7-3 mm with more (seen from behind, the palm hides them)
 OPENING_MIN_POINTS = 6
 
 
@@ -336,6 +339,7 @@ class GripperICPTracker:
         self._last_score = None      # the last followed frame's fit score (fitness x depth agreement)
         self._cooldown = 0
         self._background = None      # depth of the scene behind the gripper, from its first sighting
+        self._last_index = None      # the last frame's index: frames apart break the motion prior
 
     def track(self, frames) -> list[HandEstimate | None]:
         self.reset()
@@ -359,9 +363,21 @@ class GripperICPTracker:
         world = transform_points(T_world_camera, points.reshape(-1, 3)).reshape(points.shape)
         # ... but the opening needs them: the fingers are a few pixels wide, nearly all at a depth step
         self._opening_points = world[moving]
+        index = getattr(frame, "index", None)
+        gap = self._last_index is not None and index is not None and index - self._last_index > 1
+        self._last_index = index
+        if gap:
+            self._history = self._history[-1:]     # no velocity over skipped frames
         fit = None
         if self._history:
             fit = self._follow(world, candidates, frame)
+            if fit is not None and gap and self._last_score < GAP_MIN_SCORE:
+                # the last orientation on each cluster first (it changes less than the position between
+                # keyframes, and costs one fit per cluster), then all the search's
+                searched = (self._search(world, candidates, frame, rotations=[fit.T_world_tcp[:3, :3]])
+                            or self._search(world, candidates, frame))
+                if searched is not None:
+                    fit, self._history, self._last_score = searched, [], None
         if fit is None:
             self._history, self._last_score = [], None
             # searching is costly: after a failed search, wait a few frames before the next
@@ -445,7 +461,7 @@ class GripperICPTracker:
         through = (observed <= 0) | (observed > z[inside] + margin_m)
         return float(1.0 - np.mean(through)) * float(np.mean(inside))
 
-    def _search(self, world: np.ndarray, candidates: np.ndarray, frame) -> _Fit | None:
+    def _search(self, world: np.ndarray, candidates: np.ndarray, frame, rotations=None) -> _Fit | None:
         count, labels = cv2.connectedComponents(candidates.astype(np.uint8), connectivity=8)
         best, best_score, clusters = None, -np.inf, []
         for k in range(1, count):
@@ -462,7 +478,7 @@ class GripperICPTracker:
             sample = observed[:: max(len(observed) // 120, 1)]
             centre = sample.mean(axis=0)
             model = self.model.points(self._opening)
-            for R in _search_rotations(sample):
+            for R in _search_rotations(sample) if rotations is None else rotations:
                 guess = make_matrix(R, centre - R @ model.mean(axis=0))
                 # the camera sees one side of the gripper: put that side, not the model's centre, on
                 # the observed points, else ICP starts centimetres deep and slides off
