@@ -402,3 +402,13 @@ def test_a_touch_just_before_a_grasp_is_its_approach(contacts, grasps, expected)
     from vlmimic_pipeline.grounding.segments import absorb_touches
 
     assert absorb_touches(contacts, lambda start, end: (start, end) in grasps, 15) == expected
+
+
+def test_a_track_seen_in_one_frame_is_no_object():
+    observation = hand_made_observation()
+    # a flicker of the segmentation 5 mm from the hand in frame 4 alone
+    observation.frames[4].points["flicker"] = observation.frames[4].points["hand"].copy()
+    observation.frames[4].pixels["flicker"] = 30
+    result = parse_segments(observation, SegmentConfig())
+    assert "flicker" not in set(result.segments["object"]) | set(result.distances["object"])
+    assert result.kept["object"].tolist() == ["block"]

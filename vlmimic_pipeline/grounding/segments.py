@@ -30,6 +30,7 @@ class SegmentConfig(BaseModel):
     min_contact_frames: int = 2             # shorter dips below ε are noise
     max_gap_frames: int = 2                 # brief losses of contact (occlusion) are bridged
     min_visible_fraction: float = 0.3       # below this share of its best view, an object's distance is unknown
+    min_seen_frames: int = 2                # a track seen in fewer frames is a flicker of the segmentation
 
 
 def cloud_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -399,7 +400,10 @@ def drop_nested_contacts(table: pd.DataFrame) -> None:
 
 
 def parse_segments(observation: VideoObservation, config: SegmentConfig) -> SegmentsResult:
-    objects = observation.object_labels()
+    # a track seen in one frame would keep that frame's distance for the whole video, before and after
+    # it (open_drawer seed 3 with gripper_icp: a 92-pixel track in frame 27 alone was in contact 0-84)
+    objects = [label for label in observation.object_labels()
+               if sum(f.pixels.get(label, 0) > 0 for f in observation.frames) >= config.min_seen_frames]
     best_view = {label: max(f.pixels.get(label, 0) for f in observation.frames) for label in objects}
     rows = []
     last_points = {label: np.zeros((0, 3)) for label in objects}
