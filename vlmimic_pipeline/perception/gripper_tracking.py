@@ -10,7 +10,8 @@ and the vertical, keeping the fit the depth image does not see through), against
 neutral-coloured points near it, so a coloured object held between the fingers does not pull the
 fit. Pixels no nearer the camera than the scene was where the gripper was first seen are static
 scene (a plate's grey centre) and are never fitted. The opening is the finger position that best
-explains the points around the fingers. A frame whose fit is poor gives None and the next frame
+explains the points around the fingers, reported as observed only when enough of them are in view
+(``details["opening_observed"]``; seen from behind, the palm hides them). A frame whose fit is poor gives None and the next frame
 searches again.
 
 The model is symmetric under a half turn about the approach axis (the fingers are alike), so the
@@ -118,10 +119,16 @@ FOLLOW_SHIFT_M = 0.02
 FOLLOW_GOOD = 0.9          # fitness x depth agreement above which a fit is kept as is
 FOLLOW_MARGIN = 0.03
 FOLLOW_KEEP = 0.02         # a first fit scoring at most this much below the last frame's is kept
+# frames apart (a video's keyframes), a followed fit scoring below this is checked by a search: the last
+# pose can be centimetres off, and a fit of one face from it passed (scores 0.0-0.36 against ~0.9)
+GAP_MIN_SCORE = 0.5
 # a pixel this much nearer the camera than the static scene's depth has something new in front
 BACKGROUND_MARGIN_M = 0.01
 _TREES: dict[int, dict[int, cKDTree]] = {}
 OPENING_STEP_M = 0.002
+# finger points in view below which the opening is not measured this frame: on six of the suite's demos
+# the estimate's mean error was 6-15 mm with fewer, 1.7-3 mm with more (seen from behind, the palm hides them)
+OPENING_MIN_POINTS = 6
 
 
 @lru_cache(maxsize=4)
@@ -290,6 +297,7 @@ class _Fit:
     opening_m: float
     fitness: float
     rmse: float
+    opening_observed: bool = False      # enough finger pixels in view to measure the opening this frame
 
 
 @register_hand_tracker("gripper_icp")
@@ -331,6 +339,7 @@ class GripperICPTracker:
         self._last_score = None      # the last followed frame's fit score (fitness x depth agreement)
         self._cooldown = 0
         self._background = None      # depth of the scene behind the gripper, from its first sighting
+        self._last_index = None      # the last frame's index: frames apart break the motion prior
 
     def track(self, frames) -> list[HandEstimate | None]:
         self.reset()
@@ -354,9 +363,21 @@ class GripperICPTracker:
         world = transform_points(T_world_camera, points.reshape(-1, 3)).reshape(points.shape)
         # ... but the opening needs them: the fingers are a few pixels wide, nearly all at a depth step
         self._opening_points = world[moving]
+        index = getattr(frame, "index", None)
+        gap = self._last_index is not None and index is not None and index - self._last_index > 1
+        self._last_index = index
+        if gap:
+            self._history = self._history[-1:]     # no velocity over skipped frames
         fit = None
         if self._history:
             fit = self._follow(world, candidates, frame)
+            if fit is not None and gap and self._last_score < GAP_MIN_SCORE:
+                # the last orientation on each cluster first (it changes less than the position between
+                # keyframes, and costs one fit per cluster), then all the search's
+                searched = (self._search(world, candidates, frame, rotations=[fit.T_world_tcp[:3, :3]])
+                            or self._search(world, candidates, frame))
+                if searched is not None:
+                    fit, self._history, self._last_score = searched, [], None
         if fit is None:
             self._history, self._last_score = [], None
             # searching is costly: after a failed search, wait a few frames before the next
@@ -374,7 +395,8 @@ class GripperICPTracker:
             self._background = np.where(depth > 0, depth, np.inf)
             self._background[cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)] = np.inf
         return HandEstimate(matrix_to_pose(fit.T_world_tcp), fit.opening_m, mask,
-                            {"fitness": fit.fitness, "rmse_m": fit.rmse, "tracker": "gripper_icp"})
+                            {"fitness": fit.fitness, "rmse_m": fit.rmse, "tracker": "gripper_icp",
+                             "opening_observed": fit.opening_observed})
 
     def _predict(self) -> np.ndarray:
         if len(self._history) < 2:
@@ -439,7 +461,7 @@ class GripperICPTracker:
         through = (observed <= 0) | (observed > z[inside] + margin_m)
         return float(1.0 - np.mean(through)) * float(np.mean(inside))
 
-    def _search(self, world: np.ndarray, candidates: np.ndarray, frame) -> _Fit | None:
+    def _search(self, world: np.ndarray, candidates: np.ndarray, frame, rotations=None) -> _Fit | None:
         count, labels = cv2.connectedComponents(candidates.astype(np.uint8), connectivity=8)
         best, best_score, clusters = None, -np.inf, []
         for k in range(1, count):
@@ -456,7 +478,7 @@ class GripperICPTracker:
             sample = observed[:: max(len(observed) // 120, 1)]
             centre = sample.mean(axis=0)
             model = self.model.points(self._opening)
-            for R in _search_rotations(sample):
+            for R in _search_rotations(sample) if rotations is None else rotations:
                 guess = make_matrix(R, centre - R @ model.mean(axis=0))
                 # the camera sees one side of the gripper: put that side, not the model's centre, on
                 # the observed points, else ICP starts centimetres deep and slides off
@@ -486,25 +508,28 @@ class GripperICPTracker:
             return None
         if len(observed) > self.max_points:
             observed = observed[:: len(observed) // self.max_points + 1]
-        opening = self._opening
+        opening, opening_observed = self._opening, False
         T = invert(T_world_tcp)
         T, fitness, rmse = icp(observed, self.model.tree(opening), T, distances)
         if refine_opening:
-            opening = self._best_opening(transform_points(T, observed if opening_points is None else opening_points))
+            opening, opening_observed = self._best_opening(
+                transform_points(T, observed if opening_points is None else opening_points))
             T, fitness, rmse = icp(observed, self.model.tree(opening), T, distances=(0.005,))
         # clutter near the gripper (what it holds, what it stands over) lowers the fitness without
         # spoiling the fit, so a fit also passes on a small residual over a fair share of inliers
         if fitness < self.min_fitness and not (fitness >= 0.4 and rmse <= self.max_rmse_m):
             return None
-        return _Fit(invert(T), opening, fitness, rmse)
+        return _Fit(invert(T), opening, fitness, rmse, opening_observed)
 
-    def _best_opening(self, local: np.ndarray) -> float:
-        """The opening whose fingers lie closest to the observed points around the fingers (TCP frame);
-        with (almost) none in view, the last one: seen from behind, the palm hides the fingers at any
-        opening (the depth image then cannot tell one from another)."""
+    def _best_opening(self, local: np.ndarray) -> tuple[float, bool]:
+        """(opening, observed): the opening whose fingers lie closest to the observed points around the
+        fingers (TCP frame), observed when at least `OPENING_MIN_POINTS` of them are in view; with
+        (almost) none, the last one: seen from behind, the palm hides the fingers at any opening (the
+        depth image then cannot tell one from another)."""
         region = local[(local[:, 2] > -0.044) & (local[:, 2] < 0.012) & (np.abs(local[:, 0]) < 0.02)]
+        observed = len(region) >= OPENING_MIN_POINTS
         if len(region) < 4:         # seen from above, a closed hand shows only a few finger pixels
-            return self._opening
+            return self._opening, False
         region = region[:: len(region) // 200 + 1]
 
         def score(opening: float) -> float:
@@ -514,7 +539,7 @@ class GripperICPTracker:
         coarse = np.arange(0.0, MAX_OPENING_M + 1e-9, 2 * OPENING_STEP_M)
         best = float(coarse[int(np.argmin([score(o) for o in coarse]))])
         fine = [o for o in (best - OPENING_STEP_M, best, best + OPENING_STEP_M) if 0 <= o <= MAX_OPENING_M]
-        return float(fine[int(np.argmin([score(o) for o in fine]))])
+        return float(fine[int(np.argmin([score(o) for o in fine]))]), observed
 
     def _mask(self, world: np.ndarray, candidates: np.ndarray, fit: _Fit) -> np.ndarray:
         rows, cols = np.nonzero(candidates)
