@@ -128,3 +128,21 @@ def test_cartesian_line_through_the_wall_is_partly_feasible(scene):
         scene.q_left, [_pose(0.5, 0.2, 0.2), _pose(0.5, 0.0, 0.1), _pose(0.5, -0.2, 0.1)])
     assert path is None
     assert fraction == pytest.approx(1 / 3)
+
+
+def test_a_cartesian_step_whose_joints_move_fast_is_subdivided_not_refused(scene):
+    # a 5 mm step of this line turns some joint by ~0.01 rad: with a 0.006 rad limit per step the old
+    # check refused the first step; halving it shows the motion is continuous, so the line is feasible
+    q_above = scene.panda.ik(_pose(0.5, 0.2, 0.2), HOME)
+    path, fraction = scene.planner.cartesian_path(q_above, [_pose(0.5, 0.2, 0.1)], max_joint_step=0.006)
+    assert fraction == 1.0 and path is not None
+    steps = np.abs(np.diff(np.asarray(path), axis=0)).max(axis=1)
+    assert steps.max() <= 0.006 + 1e-9
+    assert scene.panda.tcp_pose_at(path[-1])[2] == pytest.approx(0.1, abs=0.005)
+
+
+def test_an_ik_branch_flip_stays_refused_however_small_the_step(scene):
+    # no subdivision makes a joint jump continuous when the limit is far below any real motion
+    q_above = scene.panda.ik(_pose(0.5, 0.2, 0.2), HOME)
+    path, fraction = scene.planner.cartesian_path(q_above, [_pose(0.5, 0.2, 0.1)], max_joint_step=1e-4)
+    assert path is None and fraction == 0.0

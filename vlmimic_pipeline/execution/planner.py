@@ -26,6 +26,8 @@ ou.setLogLevel(ou.LOG_ERROR)
 _SEEDED = False  # OMPL's global seed can only be set before its first random number is drawn
 
 Attached = tuple[int, np.ndarray] | None
+# halvings of a Cartesian step whose IK jumps (or fails) before the step counts as infeasible
+SUBDIVISIONS = 3
 
 
 @dataclass
@@ -344,12 +346,31 @@ class JointSpacePlanner:
         angle = rotation_angle(pose_to_matrix(pose_from), pose_to_matrix(pose_to))
         count = max(1, int(np.ceil(max(distance / step_m, angle / step_rad))))
         out = []
-        for step_pose in interpolate_poses(np.stack([pose_from, pose_to]), count + 1)[1:]:
-            q_next = self.panda.ik(step_pose, q, restarts=0)
-            if q_next is None or np.max(np.abs(q_next - q)) > max_joint_step:
+        poses = interpolate_poses(np.stack([pose_from, pose_to]), count + 1)
+        for previous, step_pose in zip(poses[:-1], poses[1:]):
+            steps = self._continuous_step(q, previous, step_pose, max_joint_step)
+            if steps is None:
                 return None
-            if not self.is_valid(q_next, attached, ignore=ignore):
-                return None
-            out.append(q_next)
-            q = q_next
+            for q_next in steps:
+                if not self.is_valid(q_next, attached, ignore=ignore):
+                    return None
+            out += steps
+            q = steps[-1]
         return out
+
+    def _continuous_step(self, q, pose_from, pose_to, max_joint_step, depth: int = 0):
+        """Joints from ``q`` (at ``pose_from``) to ``pose_to`` in IK-seeded steps no joint moves more than
+        ``max_joint_step`` in, or None. A jump is bisected (up to SUBDIVISIONS times): near a
+        stretched or wrist-turning posture the joints move fast per millimetre yet continuously, and
+        such a jump halves with the step; an IK branch flip does not, so it stays refused."""
+        q_next = self.panda.ik(pose_to, q, restarts=0)
+        if q_next is not None and np.max(np.abs(q_next - q)) <= max_joint_step:
+            return [q_next]
+        if depth >= SUBDIVISIONS:
+            return None
+        middle = interpolate_poses(np.stack([pose_from, pose_to]), 3)[1]
+        first = self._continuous_step(q, pose_from, middle, max_joint_step, depth + 1)
+        if first is None:
+            return None
+        second = self._continuous_step(first[-1], middle, pose_to, max_joint_step, depth + 1)
+        return None if second is None else first + second
