@@ -207,9 +207,57 @@ def test_fit_revolute_finds_the_hinge_axis_point_and_angle():
 def test_fit_revolute_under_noise_keeps_the_hinge_within_millimetres():
     params = f.fit_family("revolute", [demo(noisy(DEMOS["revolute"]["keypoints"], seed), DOOR, CABINET)
                                        for seed in range(3)])
-    hinge = np.asarray(params["hinge_normalised"]) * np.asarray(CABINET) / 2
+    # the hinge may be kept in either frame: find it where the generated code swings the door about
+    hinge = generated_hinge(params, DEMOS["revolute"]["keypoints"][0], DOOR, CABINET)
     assert np.linalg.norm((hinge - door_hinge(CABINET, DOOR))[:2]) < 0.005
     assert params["angle_deg"] == pytest.approx(80.0, abs=1.5)
+
+
+def generated_hinge(params, start, slave, master) -> np.ndarray:
+    """The hinge (master frame) the revolute code swings about, fitted to the trajectory it generates."""
+    from vlmimic_pipeline.skills.sandbox import run_trajectory_code
+
+    trajectory = run_trajectory_code(f.trajectory_code("revolute", params), f.props_for(start, slave, master))
+    return f.fit_hinge(trajectory)[0]
+
+
+def wobbling_lid_demo(seed: int, master_yaw_deg: float) -> dict:
+    """A box lid lifted 95 deg about its back edge, its tracked centre wobbling 1.5 cm out of the arc's
+    plane (a thin part seen edge-on), in a master frame turned by ``master_yaw_deg`` (a box mostly hidden
+    under its lid gets another frame in every video)."""
+    rng = np.random.default_rng(seed)
+    lid, box = [0.24, 0.27, 0.01], [0.24, 0.27, 0.09]
+    hinge, closed = np.array([-0.12, 0.0, 0.05]), np.array([0.0, 0.0, 0.05])
+    frame = Rotation.from_euler("z", master_yaw_deg, degrees=True).inv()
+    keypoints = []
+    for angle in np.radians(np.linspace(0.0, 95.0, 10)):
+        turn = Rotation.from_rotvec([0.0, -angle, 0.0])
+        wobble = np.array([0.0, 0.015, 0.0]) * np.sin(3 * angle) + rng.normal(0.0, 0.002, 3)
+        position = frame.apply(hinge + turn.apply(closed - hinge) + wobble)
+        keypoints.append(list(position) + list((frame * turn).as_quat()))
+    return demo(keypoints, lid, box)
+
+
+def test_a_wobbling_tracked_centre_is_still_a_revolute_motion():
+    # the circle through the positions alone misses by more than a tenth of the radius; the rigid turn
+    # the whole poses make about one axis does not
+    features = f.motion_features(wobbling_lid_demo(0, 0.0)["keypoints"])
+    assert features.arc_residual_m > f.ARC_RESIDUAL_MAX * features.arc_radius_m
+    assert features.hinge_residual_m < f.ARC_RESIDUAL_MAX * features.hinge_radius_m
+    assert f.classify_motion(features) == "revolute"
+
+
+def test_revolute_keeps_the_hinge_on_the_part_when_the_master_frame_turns_between_videos():
+    demos = [wobbling_lid_demo(seed, yaw) for seed, yaw in enumerate((0.0, 90.0, -35.0))]
+    params = f.fit_family("revolute", demos)
+    assert params["frame"] == "slave"
+    np.testing.assert_allclose(params["axis"], [0.0, -1.0, 0.0], atol=0.05)
+    assert params["hinge_normalised"][0] == pytest.approx(-1.0, abs=0.1)          # the lid's back edge
+    # in a scene whose box frame is turned yet another way, the lid still swings about its back edge
+    start = wobbling_lid_demo(9, 60.0)["keypoints"][0]
+    truth = Rotation.from_euler("z", 60.0, degrees=True).inv().apply([-0.12, 0.0, 0.05])
+    hinge = generated_hinge(params, start, [0.24, 0.27, 0.01], [0.24, 0.27, 0.09])
+    assert np.linalg.norm((hinge - truth)[:2]) < 0.01
 
 
 def test_fit_screw_axis_angle_and_pitch():

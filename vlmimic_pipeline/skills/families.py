@@ -53,6 +53,8 @@ class MotionFeatures:
     arc_residual_m: float = 0.0       # off the fitted circle (in plane and out of it)
     arc_sweep_deg: float = 0.0        # about the circle normal oriented along the rotation axis
     arc_axis_alignment: float = 0.0   # |cos| between the circle normal and the rotation axis
+    hinge_radius_m: float = 0.0       # start position's distance from the hinge fitted to the whole poses
+    hinge_residual_m: float = 0.0     # rms of the positions off that rigid rotation
 
     def as_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else round(float(v), 5)) for k, v in self.__dict__.items()}
@@ -107,6 +109,29 @@ def _fit_arc(positions: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, flo
     return centre, radius, residual, float(angles[-1] - angles[0])
 
 
+def fit_hinge(keypoints) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """The fixed axis a rigid motion turns about, from whole poses: (point on the axis nearest the start
+    position, unit axis, turned angle in rad, start radius, rms position residual), all in the keypoints'
+    frame. Each pose k satisfies p_k = c + R_k (p_0 - c) for a hinge through c (R_k: the turn since the
+    start), so c is a least-squares solve; unlike a circle through the positions alone, it holds when the
+    tracked centre wobbles out of the arc's plane (a thin part seen edge-on as it turns)."""
+    k = np.asarray(keypoints, dtype=float)
+    step_rotations, _ = _rotation_profile(k)
+    axis = _unit(step_rotations.sum(axis=0)) if len(step_rotations) else np.zeros(3)
+    if len(k) < 3 or np.linalg.norm(axis) < 1e-9:
+        return k[0, :3].copy(), axis, 0.0, 0.0, float("inf")
+    angle = float((step_rotations @ axis).sum())
+    rotations = Rotation.from_quat(k[:, 3:7])
+    turns = (rotations * rotations[0].inv()).as_matrix()
+    system = np.concatenate([np.eye(3) - turn for turn in turns])
+    target = np.concatenate([position - turn @ k[0, :3] for turn, position in zip(turns, k[:, :3])])
+    centre = np.linalg.lstsq(system, target, rcond=None)[0]
+    centre = centre - float((centre - k[0, :3]) @ axis) * axis       # the axis point level with the start
+    predicted = centre + (turns @ (k[0, :3] - centre)[:, None])[:, :, 0]
+    residual = float(np.sqrt(np.mean(np.sum((predicted - k[:, :3]) ** 2, axis=1))))
+    return centre, axis, angle, float(np.linalg.norm(k[0, :3] - centre)), residual
+
+
 def motion_features(keypoints) -> MotionFeatures:
     """Shape of a slave-in-master keypoint sequence (N x 7)."""
     k = np.asarray(keypoints, dtype=float)
@@ -135,6 +160,7 @@ def motion_features(keypoints) -> MotionFeatures:
     line_deviation = float(np.linalg.norm(relative - (relative @ out_line)[:, None] * out_line, axis=1).max())
     normal = _plane_normal(positions, axis)
     _, radius, residual, sweep = _fit_arc(positions, normal)
+    _, _, _, hinge_radius, hinge_residual = fit_hinge(k)
     return MotionFeatures(path, chord, chord / path if path > 1e-9 else 1.0, lift, rotation,
                           tuple(float(x) for x in chord_vec),
                           turned, tuple(float(x) for x in axis.round(5)),
@@ -142,7 +168,8 @@ def motion_features(keypoints) -> MotionFeatures:
                           float(np.degrees(tilt[peak])), tuple(float(x) for x in _unit(from_start[peak]).round(5)),
                           tilted_travel, off_axis, excursion, line_deviation,
                           radius, residual if np.isfinite(residual) else 1e3, float(np.degrees(sweep)),
-                          abs(float(normal @ axis)))
+                          abs(float(normal @ axis)), hinge_radius,
+                          hinge_residual if np.isfinite(hinge_residual) else 1e3)
 
 
 def _is_tilt_pour(f: MotionFeatures) -> bool:
@@ -158,10 +185,14 @@ def _is_screw(f: MotionFeatures) -> bool:
 
 
 def _is_revolute(f: MotionFeatures) -> bool:
-    return (f.turned_deg >= REVOLUTE_MIN_DEG and f.arc_radius_m >= ARC_MIN_RADIUS_M
-            and f.arc_residual_m <= ARC_RESIDUAL_MAX * f.arc_radius_m
-            and f.arc_axis_alignment >= ARC_AXIS_ALIGNMENT_MIN
-            and abs(f.arc_sweep_deg - f.turned_deg) <= 0.25 * f.turned_deg + 5.0)
+    if f.turned_deg < REVOLUTE_MIN_DEG:
+        return False
+    arc = (f.arc_radius_m >= ARC_MIN_RADIUS_M and f.arc_residual_m <= ARC_RESIDUAL_MAX * f.arc_radius_m
+           and f.arc_axis_alignment >= ARC_AXIS_ALIGNMENT_MIN
+           and abs(f.arc_sweep_deg - f.turned_deg) <= 0.25 * f.turned_deg + 5.0)
+    # or the whole poses fit one rigid turn about a fixed axis (the positions wobble, the turn is clean)
+    hinge = f.hinge_radius_m >= ARC_MIN_RADIUS_M and f.hinge_residual_m <= ARC_RESIDUAL_MAX * f.hinge_radius_m
+    return arc or hinge
 
 
 def _is_out_and_back(f: MotionFeatures) -> bool:
@@ -256,8 +287,17 @@ def _ray_box_entry(origin, direction, half) -> float | None:
     return max(float(low), 0.0)
 
 
+def _spread(points: list) -> float:
+    points = np.asarray(points, dtype=float)
+    return float(np.linalg.norm(points - points.mean(axis=0), axis=1).mean())
+
+
 def _fit_revolute(demos: list[dict]) -> dict:
-    axes, hinges, angles = [], [], []
+    """The hinge in the master's frame (normalised by its half extents) or, when the demonstrations
+    agree better there, in the slave's own frame at the start (normalised by the slave's): a part's
+    hinge is fixed on the part too, and a master seen mostly hidden behind its open part (a box under
+    its lid) gets a frame that turns from one video to the next, while the part's own stays put."""
+    fits = {"master": ([], [], [], []), "slave": ([], [], [], [])}      # axes, hinges (m), normalised, angles
     for demo in demos:
         k = np.asarray(demo["keypoints"], float)
         step_rotations, _ = _rotation_profile(k)
@@ -265,11 +305,21 @@ def _fit_revolute(demos: list[dict]) -> dict:
         centre, _, _, sweep = _fit_arc(k[:, :3], normal)
         if sweep < 0:                              # express as a positive angle about the axis
             normal, sweep = -normal, -sweep
-        axes.append(normal)
-        hinges.append(centre / (np.asarray(demo["master_extents"], float) / 2))
-        angles.append(np.degrees(sweep))
+        for store, value in zip(fits["master"], (normal, centre, centre / (np.asarray(demo["master_extents"], float) / 2),
+                                                 np.degrees(sweep))):
+            store.append(value)
+        point, axis, angle, _, _ = fit_hinge(k)
+        if angle < 0:
+            axis, angle = -axis, -angle
+        start = Rotation.from_quat(k[0, 3:7]).inv()
+        hinge = start.apply(point - k[0, :3])
+        for store, value in zip(fits["slave"], (start.apply(axis), hinge,
+                                                hinge / (np.asarray(demo["slave_extents"], float) / 2), np.degrees(angle))):
+            store.append(value)
+    frame = "slave" if _spread(fits["slave"][1]) < _spread(fits["master"][1]) else "master"
+    axes, _, hinges, angles = fits[frame]
     return {"axis": _rounded(_unit(np.mean(axes, axis=0))), "hinge_normalised": _rounded(np.mean(hinges, axis=0)),
-            "angle_deg": round(float(np.mean(angles)), 3)}
+            "angle_deg": round(float(np.mean(angles)), 3), "frame": frame}
 
 
 def _fit_screw(demos: list[dict]) -> dict:
@@ -489,11 +539,21 @@ HINGE_NORMALISED = {hinge_normalised!r}
 ANGLE_DEG = {angle_deg!r}
 
 
+FRAME = {frame!r}
+
+
 def estimate_parameters(props):
-    master = props["master"]["extents"]
-    hinge = [h * e / 2 for h, e in zip(HINGE_NORMALISED, master)]
-    return {{"start": list(props["slave"]["pose_in_master"]), "hinge": hinge, "axis": list(AXIS),
-            "angle": math.radians(ANGLE_DEG)}}
+    start = list(props["slave"]["pose_in_master"])
+    if FRAME == "slave":
+        # hinge and axis are fixed on the slave: carry them into the master frame by its start pose
+        turn = quat_matrix(start[3:7])
+        offset = [h * e / 2 for h, e in zip(HINGE_NORMALISED, props["slave"]["extents"])]
+        hinge = (np.array(start[:3], dtype=float) + turn @ np.array(offset, dtype=float)).tolist()
+        axis = (turn @ np.array(AXIS, dtype=float)).tolist()
+    else:
+        hinge = [h * e / 2 for h, e in zip(HINGE_NORMALISED, props["master"]["extents"])]
+        axis = list(AXIS)
+    return {{"start": start, "hinge": hinge, "axis": axis, "angle": math.radians(ANGLE_DEG)}}
 
 
 def generate_trajectory(params, props):
@@ -646,6 +706,8 @@ FAMILIES: tuple[str, ...] = tuple(sorted(_CODE))
 def trajectory_code(family: str, parameters: dict, poses: int = TRAJECTORY_POSES) -> str:
     """Python source of the family's trajectory code with the fitted parameters as constants."""
     spatial = "" if family in _ORIGINAL_FAMILIES else _SPATIAL
+    if family == "revolute":
+        parameters = {"frame": "master", **parameters}      # fitted before the slave frame existed
     return _COMMON + spatial + _CODE[family].format(poses=poses, **parameters)
 
 
@@ -659,9 +721,10 @@ def describe(family: str, parameters: dict, slave: str, master: str) -> str:
                 f"{[round(x, 2) for x in parameters['direction']]} by {parameters['distance_ratio']:.0%} of the "
                 f"{master}'s extent in that direction, without rotating it")
     if family == "revolute":
+        frame = slave if parameters.get("frame", "master") == "slave" else master
         return (f"swing the {slave} by {parameters['angle_deg']:.0f} deg about the hinge axis "
                 f"{[round(x, 2) for x in parameters['axis']]} through the point "
-                f"{[round(x, 2) for x in parameters['hinge_normalised']]} of the {master}'s half extents, "
+                f"{[round(x, 2) for x in parameters['hinge_normalised']]} of the {frame}'s half extents, "
                 f"turning it with the arc")
     if family == "screw":
         return (f"turn the {slave} {parameters['angle_deg'] / 360:.2f} turns about the axis "
