@@ -228,3 +228,21 @@ def test_a_change_tried_twice_already_gives_up(reasoner):
     numbers["history"] = ["shrink_grasp_region", "replan", "shrink_grasp_region"]
     answer = reasoner.answer(q.FailureReasoning(numbers=numbers))
     assert answer.change == "give_up" and "already tried 2 times" in answer.diagnosis
+
+
+def test_a_put_down_beside_the_master_is_compared_at_the_support_level(reasoner):
+    # demonstrated: the lid taken off a pan and put on the table beside it; the adapted one ends on the
+    # table too, 2 cm higher: the clearance (above the support, not the pan's top) comes down by 2 cm
+    pan, lid = [0.2, 0.2, 0.08], [0.19, 0.19, 0.04]
+    table = -pan[2] / 2 + lid[2] / 2
+    demonstrated = carry_keypoints([0.0, 0.0, 0.06], [0.0, 0.22, table], 0.18)
+    parameters = fit_family("lift_carry_place", [{"keypoints": demonstrated, "slave_extents": lid, "master_extents": pan}])
+    adapted = carry_keypoints([0.0, 0.0, 0.06], [0.0, 0.22, table + 0.02], 0.18)
+    query = q.ManipulationAdaptation(numbers={
+        "family": "lift_carry_place", "parameters": {**parameters, "place_clearance_m": 0.02},
+        "demonstrated": demonstrated, "adapted": adapted, "master_extents": pan, "slave_extents": lid,
+        "demo_master_extents": pan, "demo_slave_extents": lid}, master="saucepan", slave="lid")
+    answer = reasoner.answer(query)
+    assert answer.discrepancy_m == pytest.approx(0.02, abs=1e-4)
+    assert answer.parameters["place_on"] == "support"
+    assert answer.parameters["place_clearance_m"] == pytest.approx(0.0, abs=1e-4)

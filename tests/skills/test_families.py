@@ -207,3 +207,41 @@ def test_describe(family, parameters, words):
     text = f.describe(family, parameters, "block", "plate")
     for word in words:
         assert word in text
+
+
+# ---- putting a slave down beside its master, on the surface the master stands on ------------------
+PAN = [0.20, 0.20, 0.08]
+LID = [0.19, 0.19, 0.04]
+LID_ON_TABLE_Z = -PAN[2] / 2 + LID[2] / 2
+
+
+def lid_off_demo(side_deg: float) -> dict:
+    """A lid lifted off the pan's top and put down on the table 22 cm from the pan's axis."""
+    goal = 0.22 * np.array([np.cos(np.radians(side_deg)), np.sin(np.radians(side_deg))])
+    return {"keypoints": lift_carry_place([0.0, 0.0, PAN[2] / 2 + LID[2] / 2], [*goal, LID_ON_TABLE_Z], 0.18),
+            "slave_extents": LID, "master_extents": PAN}
+
+
+def test_a_slave_put_down_beside_the_master_is_placed_on_its_support_not_on_its_top():
+    parameters = f.fit_family("lift_carry_place", [lid_off_demo(90.0), lid_off_demo(60.0)])
+    assert parameters["place_on"] == "support"
+    assert parameters["place_clearance_m"] == pytest.approx(0.0, abs=1e-9)
+    props = f.props_for([0.0, 0.0, PAN[2] / 2 + LID[2] / 2, *IDENTITY_Q], LID, PAN)
+    end = run_trajectory_code(f.trajectory_code("lift_carry_place", parameters), props)[-1]
+    assert end[2] == pytest.approx(LID_ON_TABLE_Z, abs=1e-9)          # on the table, not on the pan at z 0.06
+    assert np.linalg.norm(end[:2]) > (PAN[0] + LID[0]) / 2 - 0.01    # clear of the pan
+
+
+def test_a_slave_put_on_or_into_the_master_keeps_the_top_level():
+    assert f.fit_family("lift_carry_place", [CARRY_DEMO])["place_on"] == "top"
+    # ended within the master's footprint, low in it (a toy on a drawer's floor): still reached from the top
+    into = {"keypoints": lift_carry_place([0.3, 0.0, -0.05], [0.0, 0.0, -0.05], 0.2), "slave_extents": BLOCK,
+            "master_extents": [0.3, 0.3, 0.15]}
+    assert f.fit_family("lift_carry_place", [into])["place_on"] == "top"
+
+
+def test_carry_parameters_fitted_before_place_levels_still_generate_code():
+    code = f.trajectory_code("lift_carry_place", {"goal_xy_normalised": [0.0, 0.0], "place_clearance_m": 0.0,
+                                                  "lift_m": 0.1})
+    end = run_trajectory_code(code, f.props_for([0.1, 0.0, BLOCK_ON_TABLE_Z, *IDENTITY_Q], BLOCK, PLATE))[-1]
+    assert end[2] == pytest.approx(BLOCK_ON_PLATE_Z, abs=1e-9)

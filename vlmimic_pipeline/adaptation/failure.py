@@ -87,8 +87,8 @@ def apply_correction(step: SkillStep, config: ExecutionConfig,
         parameters["lift_m"] = round(parameters["lift_m"] + float(p.get("delta_m", 0.03)), 4)
         return _with_parameters(step, parameters), config, f"lift {parameters['lift_m'] * 100:.1f} cm"
     if change == "lower_place_height" and "place_clearance_m" in parameters:
-        parameters["place_clearance_m"] = round(max(-0.01, parameters["place_clearance_m"]
-                                                    - float(p.get("delta_m", 0.01))), 4)
+        parameters["place_clearance_m"] = families.clip_place_clearance(
+            parameters["place_clearance_m"] - float(p.get("delta_m", 0.01)), parameters.get("place_on", "top"))
         return _with_parameters(step, parameters), config, f"place clearance {parameters['place_clearance_m']:.3f} m"
     if change == "extend_motion" and "distance_ratio" in parameters:
         parameters["distance_ratio"] = round(parameters["distance_ratio"] * float(p.get("factor", 1.2)), 4)

@@ -475,19 +475,23 @@ def _keep_depth(low, high, approach, old_half, new_half) -> tuple[np.ndarray, np
 
 
 # ---- manipulation adaptation helpers ------------------------------------------------------------
-def _lift_carry_place_measure(k: np.ndarray, master: np.ndarray, slave: np.ndarray) -> np.ndarray:
-    """[goal x, goal y] normalised by the master's half extents, place clearance (m), lift (m)."""
-    return np.array([*(k[-1, :2] / (master[:2] / 2)), k[-1, 2] - (master[2] / 2 + slave[2] / 2),
+def _lift_carry_place_measure(k: np.ndarray, master: np.ndarray, slave: np.ndarray, place_on: str = "top"
+                              ) -> np.ndarray:
+    """[goal x, goal y] normalised by the master's half extents, place clearance (m) above the place level
+    (the master's top, or the support it stands on), lift (m)."""
+    return np.array([*(k[-1, :2] / (master[:2] / 2)), families.place_clearance(k[-1], slave, master, place_on),
                      k[:, 2].max() - max(k[0, 2], k[-1, 2])])
 
 
 def _adapt_lift_carry_place(parameters, demonstrated, adapted, demo_sizes, sizes) -> tuple[float, dict]:
-    delta = _lift_carry_place_measure(adapted, *sizes) - _lift_carry_place_measure(demonstrated, *demo_sizes)
+    place_on = parameters.get("place_on", "top")
+    delta = (_lift_carry_place_measure(adapted, *sizes, place_on)
+             - _lift_carry_place_measure(demonstrated, *demo_sizes, place_on))
     end_m = np.linalg.norm([*(delta[:2] * sizes[0][:2] / 2), delta[2]])
     goal = np.asarray(parameters["goal_xy_normalised"], float) - delta[:2]
     return float(max(end_m, abs(delta[3]))), {
-        "goal_xy_normalised": goal.round(4).tolist(),
-        "place_clearance_m": round(float(np.clip(parameters["place_clearance_m"] - delta[2], -0.01, 0.03)), 4),
+        **parameters, "goal_xy_normalised": goal.round(4).tolist(),
+        "place_clearance_m": families.clip_place_clearance(parameters["place_clearance_m"] - delta[2], place_on),
         "lift_m": round(float(max(0.0, parameters["lift_m"] - delta[3])), 4)}
 
 

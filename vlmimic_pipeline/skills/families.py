@@ -224,6 +224,37 @@ def _extent_along(direction: np.ndarray, extents) -> float:
     return float(np.abs(direction) @ np.asarray(extents, dtype=float))
 
 
+PLACE_LEVELS = ("top", "support")     # where a carried slave is put down: the master's top, or what it stands on
+
+
+def place_level(master_extents, place_on: str) -> float:
+    """Height (master frame) of the surface a slave is put down on: the master's top, or its bottom,
+    where the surface it stands on is (a lid taken off a pan goes down on the table beside it)."""
+    half = float(np.asarray(master_extents, dtype=float)[2]) / 2
+    return half if place_on == "top" else -half
+
+
+def nearer_place_level(end_pose, slave_extents, master_extents) -> str:
+    """"support" for a slave let go beside the master's footprint, nearer its bottom than its top; else
+    "top" (on the master, or into it: a drawer's floor is reached from its top as before)."""
+    half = np.asarray(master_extents, dtype=float) / 2
+    if np.all(np.abs(np.asarray(end_pose[:2], dtype=float)) <= half[:2]):
+        return "top"
+    bottom = float(end_pose[2]) - float(slave_extents[2]) / 2
+    return min(PLACE_LEVELS, key=lambda level: abs(bottom - place_level(master_extents, level)))
+
+
+def place_clearance(end_pose, slave_extents, master_extents, place_on: str) -> float:
+    """How far above the place level the slave's bottom was let go (m)."""
+    return float(end_pose[2]) - float(slave_extents[2]) / 2 - place_level(master_extents, place_on)
+
+
+def clip_place_clearance(clearance: float, place_on: str) -> float:
+    # a slave may be pressed a little into a master's soft or uneven top, never into the support: the
+    # planner would refuse the held object in the table (and a master's seen bottom is a few mm up)
+    return round(float(np.clip(clearance, -0.01 if place_on == "top" else 0.0, 0.03)), 4)
+
+
 def fit_family(family: str, demos: list[dict]) -> dict:
     """Fit a family's parameters to demonstrations.
 
@@ -231,16 +262,19 @@ def fit_family(family: str, demos: list[dict]) -> dict:
     ``master_extents``. Parameters are normalised by object properties where the family allows.
     """
     if family == "lift_carry_place":
-        goal_xy, clearance, lift = [], [], []
+        goal_xy, lift, levels = [], [], []
         for demo in demos:
             k = np.asarray(demo["keypoints"], float)
             m, s = np.asarray(demo["master_extents"]), np.asarray(demo["slave_extents"])
             goal_xy.append(k[-1, :2] / (m[:2] / 2))
-            clearance.append(k[-1, 2] - (m[2] / 2 + s[2] / 2))
             lift.append(k[:, 2].max() - max(k[0, 2], k[-1, 2]))
+            levels.append(nearer_place_level(k[-1], s, m))
+        place_on = max(PLACE_LEVELS, key=levels.count)        # on the master, or beside it on its support
+        clearance = [place_clearance(np.asarray(d["keypoints"], float)[-1], d["slave_extents"], d["master_extents"],
+                                     place_on) for d in demos]
         return {"goal_xy_normalised": np.mean(goal_xy, axis=0).round(4).tolist(),
-                "place_clearance_m": round(float(np.clip(np.mean(clearance), -0.01, 0.03)), 4),
-                "lift_m": round(float(np.mean(lift)), 4)}
+                "place_clearance_m": clip_place_clearance(float(np.mean(clearance)), place_on),
+                "lift_m": round(float(np.mean(lift)), 4), "place_on": place_on}
     if family == "prismatic":
         directions, ratios = [], []
         for demo in demos:
@@ -422,14 +456,16 @@ _CODE = {
 GOAL_XY_NORMALISED = {goal_xy_normalised!r}
 PLACE_CLEARANCE_M = {place_clearance_m!r}
 LIFT_M = {lift_m!r}
+PLACE_ON = {place_on!r}
 
 
 def estimate_parameters(props):
     master = props["master"]["extents"]
     slave = props["slave"]["extents"]
     start = props["slave"]["pose_in_master"]
+    level = master[2] / 2 if PLACE_ON == "top" else -master[2] / 2
     goal = [GOAL_XY_NORMALISED[0] * master[0] / 2, GOAL_XY_NORMALISED[1] * master[1] / 2,
-            master[2] / 2 + slave[2] / 2 + PLACE_CLEARANCE_M]
+            level + slave[2] / 2 + PLACE_CLEARANCE_M]
     carry_z = max(start[2], goal[2]) + LIFT_M
     return {{"start": list(start[:3]), "orientation": list(start[3:7]), "goal": goal, "carry_z": carry_z}}
 
@@ -708,11 +744,16 @@ def trajectory_code(family: str, parameters: dict, poses: int = TRAJECTORY_POSES
     spatial = "" if family in _ORIGINAL_FAMILIES else _SPATIAL
     if family == "revolute":
         parameters = {"frame": "master", **parameters}      # fitted before the slave frame existed
+    if family == "lift_carry_place":
+        parameters = {"place_on": "top", **parameters}      # fitted before support placing existed
     return _COMMON + spatial + _CODE[family].format(poses=poses, **parameters)
 
 
 def describe(family: str, parameters: dict, slave: str, master: str) -> str:
     """The semantic constraint Φ_s in words."""
+    if family == "lift_carry_place" and parameters.get("place_on") == "support":
+        return (f"lift the {slave} about {parameters['lift_m'] * 100:.0f} cm clear, carry it beside the "
+                f"{master} and lower it until it rests on the surface the {master} stands on, keeping its orientation")
     if family == "lift_carry_place":
         return (f"lift the {slave} about {parameters['lift_m'] * 100:.0f} cm clear, carry it over the "
                 f"{master} and lower it until it rests on the {master}'s top, keeping its orientation")
