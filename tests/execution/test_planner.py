@@ -146,3 +146,15 @@ def test_an_ik_branch_flip_stays_refused_however_small_the_step(scene):
     q_above = scene.panda.ik(_pose(0.5, 0.2, 0.2), HOME)
     path, fraction = scene.planner.cartesian_path(q_above, [_pose(0.5, 0.2, 0.1)], max_joint_step=1e-4)
     assert path is None and fraction == 0.0
+
+
+def test_a_start_resting_just_beyond_a_joint_limit_is_planned_from(scene):
+    # PyBullet's joint limits are soft: an arm pushed against one rests a little past it
+    q_start = np.array(HOME, float)
+    q_start[3] = scene.panda.upper[3] + 0.02
+    result = scene.planner.plan(q_start, scene.q_left)
+    assert result.ok, result.reason
+    assert np.all(result.path[0] <= scene.panda.upper + 1e-9)
+    far = np.array(HOME, float)
+    far[3] = scene.panda.upper[3] + 0.3                 # well beyond: still refused, with the reason
+    assert scene.planner.plan(far, scene.q_left).reason == "start invalid: joint limits"

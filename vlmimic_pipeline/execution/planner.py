@@ -28,6 +28,8 @@ _SEEDED = False  # OMPL's global seed can only be set before its first random nu
 Attached = tuple[int, np.ndarray] | None
 # halvings of a Cartesian step whose IK jumps (or fails) before the step counts as infeasible
 SUBDIVISIONS = 3
+# rad a start configuration may lie beyond a joint limit and still be planned from (clamped onto it)
+START_LIMIT_SLACK = 0.05
 
 
 @dataclass
@@ -225,6 +227,11 @@ class JointSpacePlanner:
         """RRTConnect from ``q_start`` to ``q_goal``, simplified, interpolated to ``resolution``."""
         started = time.perf_counter()
         q_start, q_goal = np.asarray(q_start, dtype=float), np.asarray(q_goal, dtype=float)
+        # the simulated joints' limits are soft: an arm pushed against one (a blocked carry, a retreat)
+        # rests a little beyond it, and the motion back from there is what is asked for
+        beyond = np.maximum(self.panda.lower - q_start, q_start - self.panda.upper)
+        if np.all(beyond <= START_LIMIT_SLACK):
+            q_start = np.clip(q_start, self.panda.lower, self.panda.upper)
         for name, q in (("start", q_start), ("goal", q_goal)):
             reason = self.why_invalid(q, attached)
             if reason:
