@@ -159,6 +159,9 @@ def subtask_numbers(keypoints, end_distances: dict, moved_away: bool = True) -> 
      {"plate": 0.4, "cabinet": 0.0}, True, "cabinet", "pull the drawer out of the cabinet"),
     ("drawer", straight_keypoints([-0.15, 0.0, 0.0], [0.0, 0.0, 0.0]),
      {"cabinet": 0.002}, False, "cabinet", "push the drawer into the cabinet"),
+    # a lid carried off its pan and left on the table 4 cm beside it is taken off, not put on it
+    ("lid", lift_carry_place_keypoints([0.0, 0.0, 0.06], [0.0, 0.23, -0.02], 0.18),
+     {"saucepan": 0.04, "cabinet": 0.5}, True, "saucepan", "take the lid off the saucepan and put it down beside it"),
 ])
 def test_subtask_recognition_picks_the_nearest_object_as_master(reasoner, slave, keypoints, end_distances,
                                                                 moved_away, master, description):

@@ -257,6 +257,10 @@ class GeometricReasoner:
                  "approach_retreat": f"bring the {slave} to the {master} and back"}
         if master == SUPPORT_LABEL and family == "prismatic" and n["moved_away_from_master"]:
             verbs["prismatic"] = f"lift the {slave} off the {master}"
+        if (master != SUPPORT_LABEL and n["moved_away_from_master"]
+                and n["end_distances"][master] > ON_TOLERANCE_M / 2):
+            # carried away from the master and left apart from it: taken off it, not put on it
+            verbs["lift_carry_place"] = f"take the {slave} off the {master} and put it down beside it"
         verb = verbs.get(family, f"move the {slave} relative to the {master}")
         return {"subtasks": [
             {"description": f"grasp the {slave}", "phase": "grasp", "master": slave, "slave": n["hand"]},
