@@ -37,3 +37,32 @@ def test_an_instruction_of_one_task_is_kept_as_it_is():
     videos = [_door_video("a", "frame"), VideoKnowledge("b", "put the block on the plate", STEPS, [], [])]
     bank = build_knowledge_bank(videos, make_reasoner("geometric"))
     assert sorted(entry["task"] for entry in bank.high_level) == ["open the door", "put the block on the plate"]
+
+
+def _lid_video(key: str, master: str, approach_z: float) -> VideoKnowledge:
+    """A lid grasped ("grasp the lid"), then moved relative to ``master``; the TCP approaches along z
+    ``approach_z`` (-1: from above, a saucepan's knob; 0: from the front, a box lid's tab)."""
+    from vlmimic_pipeline.skills.constraints import GraspDemo
+
+    T = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.02], [0.0, 0.0, 0.0, 1.0]]
+    if approach_z == 0.0:
+        T = [[0.0, 0.0, 1.0, -0.1], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+    steps = [{"description": "grasp the lid", "phase": "grasp", "master": "lid", "slave": "gripper"},
+             {"description": f"move the lid by the {master}", "phase": "manipulation", "master": master,
+              "slave": "lid"}]
+    grasps = [("lid", "grasp the lid", GraspDemo(T_object_tcp=T, extents=[0.2, 0.2, 0.02], width_m=0.02, source=key))]
+    return VideoKnowledge(key, f"open the {master}", steps, grasps, [])
+
+
+def test_one_grasp_description_before_manipulations_of_different_masters_learns_apart():
+    videos = [_lid_video("a", "saucepan", -1.0), _lid_video("b", "saucepan", -1.0), _lid_video("c", "box", 0.0)]
+    bank = build_knowledge_bank(videos, make_reasoner("geometric"))
+    assert sorted(bank.grasp) == ["grasp the lid of the box", "grasp the lid of the saucepan"]
+    assert [len(bank.grasp[k].demos) for k in sorted(bank.grasp)] == [1, 2]
+    keys = {entry["task"]: entry["steps"][0]["knowledge_key"] for entry in bank.high_level}
+    assert keys == {"open the box": "grasp the lid of the box", "open the saucepan": "grasp the lid of the saucepan"}
+
+
+def test_a_grasp_description_before_one_master_keeps_its_words():
+    videos = [_lid_video("a", "saucepan", -1.0), _lid_video("b", "saucepan", -1.0)]
+    assert sorted(build_knowledge_bank(videos, make_reasoner("geometric")).grasp) == ["grasp the lid"]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -96,9 +96,41 @@ class KnowledgeBank:
                    index=index, object_descriptors=doc.get("object_descriptors", {}))
 
 
+def _grasp_contexts(video: VideoKnowledge) -> dict[str, str]:
+    """{grasp step description: master of the manipulation that follows it} in one video."""
+    out = {}
+    for grasp, after in zip(video.steps, video.steps[1:]):
+        if grasp["phase"] == "grasp" and after["phase"] == "manipulation":
+            out.setdefault(grasp["description"], after["master"])
+    return out
+
+
+def distinct_grasps(videos: list[VideoKnowledge]) -> list[VideoKnowledge]:
+    """The videos with each grasp description that comes before manipulations of different masters
+    ("grasp the lid" of a saucepan's knob and of a box's hinged lid) named after its master ("grasp the
+    lid of the saucepan"), in the steps and the grasp demos alike: one constraint per grasp description
+    would otherwise pool grasps of different objects (a knob from above, a tab from the front)."""
+    masters: dict[str, set[str]] = defaultdict(set)
+    for video in videos:
+        for description, master in _grasp_contexts(video).items():
+            masters[description].add(master)
+    shared = {description for description, found in masters.items() if len(found) > 1}
+    if not shared:
+        return list(videos)
+    out = []
+    for video in videos:
+        rename = {d: f"{d} of the {m}" for d, m in _grasp_contexts(video).items() if d in shared}
+        steps = [{**step, "description": rename.get(step["description"], step["description"])}
+                 if step["phase"] == "grasp" else step for step in video.steps]
+        grasps = [(obj, rename.get(description, description), demo) for obj, description, demo in video.grasps]
+        out.append(replace(video, steps=steps, grasps=grasps))
+    return out
+
+
 def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: LearningConfig = LearningConfig(),
                          encoder: str = DEFAULT_ENCODER) -> KnowledgeBank:
     bank = KnowledgeBank()
+    videos = distinct_grasps(videos)
     for instruction, group in task_groups(videos):
         sequences = Counter(tuple((s["description"], s["phase"], s["master"], s["slave"]) for s in v.steps)
                             for v in group)
