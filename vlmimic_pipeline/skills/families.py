@@ -55,6 +55,8 @@ class MotionFeatures:
     arc_residual_m: float = 0.0       # off the fitted circle (in plane and out of it)
     arc_sweep_deg: float = 0.0        # about the circle normal oriented along the rotation axis
     arc_axis_alignment: float = 0.0   # |cos| between the circle normal and the rotation axis
+    hinge_radius_m: float = 0.0       # start position's distance from the hinge fitted to the whole poses
+    hinge_residual_m: float = 0.0     # rms of the positions off that rigid rotation
 
     def as_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else round(float(v), 5)) for k, v in self.__dict__.items()}
@@ -109,6 +111,29 @@ def _fit_arc(positions: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, flo
     return centre, radius, residual, float(angles[-1] - angles[0])
 
 
+def fit_hinge(keypoints) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+    """The fixed axis a rigid motion turns about, from whole poses: (point on the axis nearest the start
+    position, unit axis, turned angle in rad, start radius, rms position residual), all in the keypoints'
+    frame. Each pose k satisfies p_k = c + R_k (p_0 - c) for a hinge through c (R_k: the turn since the
+    start), so c is a least-squares solve; unlike a circle through the positions alone, it holds when the
+    tracked centre wobbles out of the arc's plane (a thin part seen edge-on as it turns)."""
+    k = np.asarray(keypoints, dtype=float)
+    step_rotations, _ = _rotation_profile(k)
+    axis = _unit(step_rotations.sum(axis=0)) if len(step_rotations) else np.zeros(3)
+    if len(k) < 3 or np.linalg.norm(axis) < 1e-9:
+        return k[0, :3].copy(), axis, 0.0, 0.0, float("inf")
+    angle = float((step_rotations @ axis).sum())
+    rotations = Rotation.from_quat(k[:, 3:7])
+    turns = (rotations * rotations[0].inv()).as_matrix()
+    system = np.concatenate([np.eye(3) - turn for turn in turns])
+    target = np.concatenate([position - turn @ k[0, :3] for turn, position in zip(turns, k[:, :3])])
+    centre = np.linalg.lstsq(system, target, rcond=None)[0]
+    centre = centre - float((centre - k[0, :3]) @ axis) * axis       # the axis point level with the start
+    predicted = centre + (turns @ (k[0, :3] - centre)[:, None])[:, :, 0]
+    residual = float(np.sqrt(np.mean(np.sum((predicted - k[:, :3]) ** 2, axis=1))))
+    return centre, axis, angle, float(np.linalg.norm(k[0, :3] - centre)), residual
+
+
 def motion_features(keypoints) -> MotionFeatures:
     """Shape of a slave-in-master keypoint sequence (N x 7)."""
     k = np.asarray(keypoints, dtype=float)
@@ -137,6 +162,7 @@ def motion_features(keypoints) -> MotionFeatures:
     line_deviation = float(np.linalg.norm(relative - (relative @ out_line)[:, None] * out_line, axis=1).max())
     normal = _plane_normal(positions, axis)
     _, radius, residual, sweep = _fit_arc(positions, normal)
+    _, _, _, hinge_radius, hinge_residual = fit_hinge(k)
     return MotionFeatures(path, chord, chord / path if path > 1e-9 else 1.0, lift, rotation,
                           tuple(float(x) for x in chord_vec),
                           turned, tuple(float(x) for x in axis.round(5)),
@@ -144,7 +170,8 @@ def motion_features(keypoints) -> MotionFeatures:
                           float(np.degrees(tilt[peak])), tuple(float(x) for x in _unit(from_start[peak]).round(5)),
                           tilted_travel, off_axis, excursion, line_deviation,
                           radius, residual if np.isfinite(residual) else 1e3, float(np.degrees(sweep)),
-                          abs(float(normal @ axis)))
+                          abs(float(normal @ axis)), hinge_radius,
+                          hinge_residual if np.isfinite(hinge_residual) else 1e3)
 
 
 def _is_tilt_pour(f: MotionFeatures) -> bool:
@@ -160,10 +187,14 @@ def _is_screw(f: MotionFeatures) -> bool:
 
 
 def _is_revolute(f: MotionFeatures) -> bool:
-    return (f.turned_deg >= REVOLUTE_MIN_DEG and f.arc_radius_m >= ARC_MIN_RADIUS_M
-            and f.arc_residual_m <= ARC_RESIDUAL_MAX * f.arc_radius_m
-            and f.arc_axis_alignment >= ARC_AXIS_ALIGNMENT_MIN
-            and abs(f.arc_sweep_deg - f.turned_deg) <= 0.25 * f.turned_deg + 5.0)
+    if f.turned_deg < REVOLUTE_MIN_DEG:
+        return False
+    arc = (f.arc_radius_m >= ARC_MIN_RADIUS_M and f.arc_residual_m <= ARC_RESIDUAL_MAX * f.arc_radius_m
+           and f.arc_axis_alignment >= ARC_AXIS_ALIGNMENT_MIN
+           and abs(f.arc_sweep_deg - f.turned_deg) <= 0.25 * f.turned_deg + 5.0)
+    # or the whole poses fit one rigid turn about a fixed axis (the positions wobble, the turn is clean)
+    hinge = f.hinge_radius_m >= ARC_MIN_RADIUS_M and f.hinge_residual_m <= ARC_RESIDUAL_MAX * f.hinge_radius_m
+    return arc or hinge
 
 
 def _is_out_and_back(f: MotionFeatures) -> bool:
@@ -195,6 +226,37 @@ def _extent_along(direction: np.ndarray, extents) -> float:
     return float(np.abs(direction) @ np.asarray(extents, dtype=float))
 
 
+PLACE_LEVELS = ("top", "support")     # where a carried slave is put down: the master's top, or what it stands on
+
+
+def place_level(master_extents, place_on: str) -> float:
+    """Height (master frame) of the surface a slave is put down on: the master's top, or its bottom,
+    where the surface it stands on is (a lid taken off a pan goes down on the table beside it)."""
+    half = float(np.asarray(master_extents, dtype=float)[2]) / 2
+    return half if place_on == "top" else -half
+
+
+def nearer_place_level(end_pose, slave_extents, master_extents) -> str:
+    """"support" for a slave let go beside the master's footprint, nearer its bottom than its top; else
+    "top" (on the master, or into it: a drawer's floor is reached from its top as before)."""
+    half = np.asarray(master_extents, dtype=float) / 2
+    if np.all(np.abs(np.asarray(end_pose[:2], dtype=float)) <= half[:2]):
+        return "top"
+    bottom = float(end_pose[2]) - float(slave_extents[2]) / 2
+    return min(PLACE_LEVELS, key=lambda level: abs(bottom - place_level(master_extents, level)))
+
+
+def place_clearance(end_pose, slave_extents, master_extents, place_on: str) -> float:
+    """How far above the place level the slave's bottom was let go (m)."""
+    return float(end_pose[2]) - float(slave_extents[2]) / 2 - place_level(master_extents, place_on)
+
+
+def clip_place_clearance(clearance: float, place_on: str) -> float:
+    # a slave may be pressed a little into a master's soft or uneven top, never into the support: the
+    # planner would refuse the held object in the table (and a master's seen bottom is a few mm up)
+    return round(float(np.clip(clearance, -0.01 if place_on == "top" else 0.0, 0.03)), 4)
+
+
 def fit_family(family: str, demos: list[dict]) -> dict:
     """Fit a family's parameters to demonstrations.
 
@@ -202,17 +264,21 @@ def fit_family(family: str, demos: list[dict]) -> dict:
     ``master_extents``. Parameters are normalised by object properties where the family allows.
     """
     if family == "lift_carry_place":
-        goal_xy, clearance, lift, end_yaw = [], [], [], []
+        goal_xy, lift, levels, end_yaw = [], [], [], []
         for demo in demos:
             k = np.asarray(demo["keypoints"], float)
             m, s = np.asarray(demo["master_extents"]), np.asarray(demo["slave_extents"])
             goal_xy.append(k[-1, :2] / (m[:2] / 2))
-            clearance.append(k[-1, 2] - (m[2] / 2 + s[2] / 2))
             lift.append(k[:, 2].max() - max(k[0, 2], k[-1, 2]))
+            levels.append(nearer_place_level(k[-1], s, m))
             end_yaw.append(_yaw_of(k[-1, 3:7]))
+        place_on = max(PLACE_LEVELS, key=levels.count)        # on the master, or beside it on its support
+        clearance = [place_clearance(np.asarray(d["keypoints"], float)[-1], d["slave_extents"], d["master_extents"],
+                                     place_on) for d in demos]
         return {"goal_xy_normalised": np.mean(goal_xy, axis=0).round(4).tolist(),
-                "place_clearance_m": round(float(np.clip(np.mean(clearance), -0.01, 0.03)), 4),
-                "lift_m": round(float(np.mean(lift)), 4), "place_yaw": _consistent_axis(end_yaw)}
+                "place_clearance_m": clip_place_clearance(float(np.mean(clearance)), place_on),
+                "lift_m": round(float(np.mean(lift)), 4), "place_on": place_on,
+                "place_yaw": _consistent_axis(end_yaw)}
     if family == "prismatic":
         directions, ratios = [], []
         for demo in demos:
@@ -278,8 +344,17 @@ def _ray_box_entry(origin, direction, half) -> float | None:
     return max(float(low), 0.0)
 
 
+def _spread(points: list) -> float:
+    points = np.asarray(points, dtype=float)
+    return float(np.linalg.norm(points - points.mean(axis=0), axis=1).mean())
+
+
 def _fit_revolute(demos: list[dict]) -> dict:
-    axes, hinges, angles = [], [], []
+    """The hinge in the master's frame (normalised by its half extents) or, when the demonstrations
+    agree better there, in the slave's own frame at the start (normalised by the slave's): a part's
+    hinge is fixed on the part too, and a master seen mostly hidden behind its open part (a box under
+    its lid) gets a frame that turns from one video to the next, while the part's own stays put."""
+    fits = {"master": ([], [], [], []), "slave": ([], [], [], [])}      # axes, hinges (m), normalised, angles
     for demo in demos:
         k = np.asarray(demo["keypoints"], float)
         step_rotations, _ = _rotation_profile(k)
@@ -287,11 +362,21 @@ def _fit_revolute(demos: list[dict]) -> dict:
         centre, _, _, sweep = _fit_arc(k[:, :3], normal)
         if sweep < 0:                              # express as a positive angle about the axis
             normal, sweep = -normal, -sweep
-        axes.append(normal)
-        hinges.append(centre / (np.asarray(demo["master_extents"], float) / 2))
-        angles.append(np.degrees(sweep))
+        for store, value in zip(fits["master"], (normal, centre, centre / (np.asarray(demo["master_extents"], float) / 2),
+                                                 np.degrees(sweep))):
+            store.append(value)
+        point, axis, angle, _, _ = fit_hinge(k)
+        if angle < 0:
+            axis, angle = -axis, -angle
+        start = Rotation.from_quat(k[0, 3:7]).inv()
+        hinge = start.apply(point - k[0, :3])
+        for store, value in zip(fits["slave"], (start.apply(axis), hinge,
+                                                hinge / (np.asarray(demo["slave_extents"], float) / 2), np.degrees(angle))):
+            store.append(value)
+    frame = "slave" if _spread(fits["slave"][1]) < _spread(fits["master"][1]) else "master"
+    axes, _, hinges, angles = fits[frame]
     return {"axis": _rounded(_unit(np.mean(axes, axis=0))), "hinge_normalised": _rounded(np.mean(hinges, axis=0)),
-            "angle_deg": round(float(np.mean(angles)), 3)}
+            "angle_deg": round(float(np.mean(angles)), 3), "frame": frame}
 
 
 def _fit_screw(demos: list[dict]) -> dict:
@@ -394,6 +479,7 @@ _CODE = {
 GOAL_XY_NORMALISED = {goal_xy_normalised!r}
 PLACE_CLEARANCE_M = {place_clearance_m!r}
 LIFT_M = {lift_m!r}
+PLACE_ON = {place_on!r}
 PLACE_YAW = {place_yaw!r}
 
 
@@ -401,8 +487,9 @@ def estimate_parameters(props):
     master = props["master"]["extents"]
     slave = props["slave"]["extents"]
     start = props["slave"]["pose_in_master"]
+    level = master[2] / 2 if PLACE_ON == "top" else -master[2] / 2
     goal = [GOAL_XY_NORMALISED[0] * master[0] / 2, GOAL_XY_NORMALISED[1] * master[1] / 2,
-            master[2] / 2 + slave[2] / 2 + PLACE_CLEARANCE_M]
+            level + slave[2] / 2 + PLACE_CLEARANCE_M]
     carry_z = max(start[2], goal[2]) + LIFT_M
     turn = 0.0
     if PLACE_YAW is not None:
@@ -528,11 +615,21 @@ HINGE_NORMALISED = {hinge_normalised!r}
 ANGLE_DEG = {angle_deg!r}
 
 
+FRAME = {frame!r}
+
+
 def estimate_parameters(props):
-    master = props["master"]["extents"]
-    hinge = [h * e / 2 for h, e in zip(HINGE_NORMALISED, master)]
-    return {{"start": list(props["slave"]["pose_in_master"]), "hinge": hinge, "axis": list(AXIS),
-            "angle": math.radians(ANGLE_DEG)}}
+    start = list(props["slave"]["pose_in_master"])
+    if FRAME == "slave":
+        # hinge and axis are fixed on the slave: carry them into the master frame by its start pose
+        turn = quat_matrix(start[3:7])
+        offset = [h * e / 2 for h, e in zip(HINGE_NORMALISED, props["slave"]["extents"])]
+        hinge = (np.array(start[:3], dtype=float) + turn @ np.array(offset, dtype=float)).tolist()
+        axis = (turn @ np.array(AXIS, dtype=float)).tolist()
+    else:
+        hinge = [h * e / 2 for h, e in zip(HINGE_NORMALISED, props["master"]["extents"])]
+        axis = list(AXIS)
+    return {{"start": start, "hinge": hinge, "axis": axis, "angle": math.radians(ANGLE_DEG)}}
 
 
 def generate_trajectory(params, props):
@@ -685,13 +782,19 @@ FAMILIES: tuple[str, ...] = tuple(sorted(_CODE))
 def trajectory_code(family: str, parameters: dict, poses: int = TRAJECTORY_POSES) -> str:
     """Python source of the family's trajectory code with the fitted parameters as constants."""
     spatial = "" if family in _ORIGINAL_FAMILIES else _SPATIAL
+    if family == "revolute":
+        parameters = {"frame": "master", **parameters}      # fitted before the slave frame existed
     if family == "lift_carry_place":
-        parameters = {"place_yaw": None, **parameters}      # knowledge learned before place_yaw existed
+        # fitted before support placing or placement yaws existed
+        parameters = {"place_on": "top", "place_yaw": None, **parameters}
     return _COMMON + spatial + _CODE[family].format(poses=poses, **parameters)
 
 
 def describe(family: str, parameters: dict, slave: str, master: str) -> str:
     """The semantic constraint Φ_s in words."""
+    if family == "lift_carry_place" and parameters.get("place_on") == "support":
+        return (f"lift the {slave} about {parameters['lift_m'] * 100:.0f} cm clear, carry it beside the "
+                f"{master} and lower it until it rests on the surface the {master} stands on, keeping its orientation")
     if family == "lift_carry_place":
         return (f"lift the {slave} about {parameters['lift_m'] * 100:.0f} cm clear, carry it over the "
                 f"{master} and lower it until it rests on the {master}'s top, "
@@ -702,9 +805,10 @@ def describe(family: str, parameters: dict, slave: str, master: str) -> str:
                 f"{[round(x, 2) for x in parameters['direction']]} by {parameters['distance_ratio']:.0%} of the "
                 f"{master}'s extent in that direction, without rotating it")
     if family == "revolute":
+        frame = slave if parameters.get("frame", "master") == "slave" else master
         return (f"swing the {slave} by {parameters['angle_deg']:.0f} deg about the hinge axis "
                 f"{[round(x, 2) for x in parameters['axis']]} through the point "
-                f"{[round(x, 2) for x in parameters['hinge_normalised']]} of the {master}'s half extents, "
+                f"{[round(x, 2) for x in parameters['hinge_normalised']]} of the {frame}'s half extents, "
                 f"turning it with the arc")
     if family == "screw":
         return (f"turn the {slave} {parameters['angle_deg'] / 360:.2f} turns about the axis "
