@@ -187,6 +187,76 @@ def _recover(controller, panda, retreat_m: float) -> None:
     controller.move_tcp_linear(matrix_to_pose(T))
 
 
+MOVES_WITH_TOLERANCE_M = 0.02      # an object whose centre is this close inside a slave's box lies in/on it
+
+
+def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, seen: dict[str, ObjectProperties],
+                 instance_of: dict[str, str], exclude) -> set[tuple[int, int | None]]:
+    """(body, link) pairs of the collision model that move with the slave while it is carried: its own
+    link and the links hanging from it when it is a part of a fixed body (a drawer and its handle), and
+    the bodies perception sees lying in or on it (a block in the drawer). Link None: the whole body."""
+    import pybullet as p
+
+    moving: set[tuple[int, int | None]] = set()
+    if slave_instance in scene.parts:
+        body, link = scene.parts[slave_instance]
+        root = world.link_index(body, link)
+        parent = {j: p.getJointInfo(body, j, physicsClientId=world.client)[16]
+                  for j in range(p.getNumJoints(body, physicsClientId=world.client))}
+        for j in parent:
+            k = j
+            while k not in (-1, root):
+                k = parent[k]
+            if k == root:
+                moving.add((body, j))
+    half = slave.extents / 2 + MOVES_WITH_TOLERANCE_M
+    T_slave_world = np.linalg.inv(slave.T_world_object)
+    for name, props in seen.items():
+        label = instance_of.get(name, "")
+        if name in exclude or label not in scene.objects or label == slave_instance:
+            continue
+        centre = (T_slave_world @ np.append(props.T_world_object[:3, 3], 1.0))[:3]
+        if np.all(np.abs(centre) <= half):
+            moving.add((scene.objects[label], None))
+    return moving
+
+
+def _to_view_pose(planner, controller, panda, q_view) -> bool:
+    """Move the empty arm back to the pose the scene was first observed from, so the next look sees
+    what the last step's end pose hides (the arm between the camera and the table). The robot's own
+    pixels are no object, so an occluded object would otherwise be missing or cut down to the part in
+    view. False (the arm stays) when no collision-free path is found."""
+    if np.max(np.abs(panda.q() - q_view)) < 1e-3:
+        return True
+    if planner.why_invalid(panda.q()):
+        _free_start(planner, controller, panda)
+    plan = planner.plan(panda.q(), q_view)
+    return bool(plan.ok and controller.follow(plan.path))
+
+
+# (back along the approach, up): short moves that free a refused start, tried in order
+FREEING_MOVES_M = ((0.04, 0.0), (0.08, 0.0), (0.0, 0.06), (0.0, 0.12), (0.04, 0.06))
+
+
+def _free_start(planner, controller, panda) -> bool:
+    """A short straight TCP move to a valid configuration, for a start the planner refuses (fingers
+    still within its margin of what they let go, a retreat that folded the arm onto itself): back
+    along the approach (TCP -z) and/or up (world +z). False when none of them is valid."""
+    from vlmimic_pipeline.geometry import matrix_to_pose, pose_to_matrix
+
+    T = pose_to_matrix(panda.tcp_pose())
+    for back, up in FREEING_MOVES_M:
+        target = T.copy()
+        target[:3, 3] += -T[:3, 2] * back + np.array([0.0, 0.0, up])
+        q = panda.ik(matrix_to_pose(target), panda.q(), restarts=0)
+        if q is None or np.max(np.abs(q - panda.q())) > 1.0 or not planner.is_valid(q):
+            continue
+        controller.move_tcp_linear(matrix_to_pose(target))
+        if not planner.why_invalid(panda.q()):
+            return True
+    return False
+
+
 def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: EpisodeConfig,
                 object_pool=None, reasoner=None) -> EpisodeResult:
     """One randomised episode: per step, observe, adapt by iterative comparison, execute; after a
@@ -220,19 +290,27 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         labels = world.instance_labels()
 
         under: dict[str, str] = {}          # step object -> simulator instance label (collision model only)
+        instance_of: dict[str, str] = {}    # every seen object -> the same (collision model only)
+        q_view = panda.q()                  # the scene is planned from what this pose shows
 
         def look(step=None) -> dict[str, ObjectProperties]:
-            objects, instance_of = observed_objects(observe_scene(world, camera), labels, config.segmenter)
+            objects, instances = observed_objects(observe_scene(world, camera), labels, config.segmenter)
             # the plan's objects are found again by name and size: perception may name them otherwise here
             binding = role_binding(skill, objects)
             under.clear()
-            under.update({role: instance_of.get(name, "") for role, name in binding.items()})
+            under.update({role: instances.get(name, "") for role, name in binding.items()})
             seen = bind_objects(skill, objects, binding)
+            instance_of.clear()
+            instance_of.update({label: instances.get(props.label.removesuffix(" (unbound)"), "")
+                                for label, props in seen.items()})
+            instance_of.update(under)
             return with_support(seen, step.slave) if step is not None and step.master == SUPPORT_LABEL else seen
 
         planning, reason, attempts = 0.0, "", 0
         adaptation, diagnoses, outcomes = [], [], []
-        for step in skill.steps:
+        for index, step in enumerate(skill.steps):
+            if index:       # the last step left the gripper empty (steps end released): clear the view
+                _to_view_pose(planner, controller, panda, q_view)
             seen = look(step)
             missing = [name for name in (step.slave, step.master) if name not in seen]
             if missing:
@@ -253,8 +331,10 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 attempts += 1
                 executor.config, planner.timeout_s = execution, execution.planning_timeout_s
                 controller.trace = []
+                moving = _moving_with(world, scene, under.get(step.slave, ""), seen[step.slave], seen, instance_of,
+                                      exclude=(step.slave, step.master))
                 report = executor.run_pair(step.description, current.grasp.region, current.manipulation.code,
-                                           seen[step.slave], seen[step.master], ignore)
+                                           seen[step.slave], seen[step.master], ignore, moving)
                 planning += report.planning_time_s
                 failure = report.reason
                 if report.ok and config.outcome_tolerance_m is None:
@@ -281,6 +361,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                     break
                 current, execution, _ = corrected
                 _recover(controller, panda, execution.retreat_m)
+                _to_view_pose(planner, controller, panda, q_view)
                 seen = look(step)
                 missing = [name for name in (step.slave, step.master) if name not in seen]
                 if missing:

@@ -3,7 +3,10 @@
 Validity of a configuration = joint limits + no robot link below the table plane (z = 0, +``margin``)
 + no robot/obstacle contact within ``margin`` + no self-collision between non-adjacent links (+ the
 held object, if any, against the obstacles and the arm). Bodies passed as ``ignore`` may be touched
-by the gripper (hand and fingers) only. Every query restores the simulation state it found.
+by the gripper (hand and fingers) only; ``moving`` (body, link) pairs (link None: the whole body) are
+no obstacle at all: they move with the manipulated part (the drawer being pushed, a block lying in it),
+so the static model's copy of them is not where they will be. Every query restores the simulation
+state it found.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ ou.setLogLevel(ou.LOG_ERROR)
 _SEEDED = False  # OMPL's global seed can only be set before its first random number is drawn
 
 Attached = tuple[int, np.ndarray] | None
+START_LIMIT_SLACK = 0.02    # rad a plan's start may lie beyond a joint limit (clamped to it)
 
 
 @dataclass
@@ -130,24 +134,27 @@ class JointSpacePlanner:
         self._floor_reach = [float(np.max(np.linalg.norm(v, axis=1))) for v in self._floor_vertices]
 
     # ---- validity ---------------------------------------------------------------------------
-    def is_valid(self, q, attached: Attached = None, *, ignore: Iterable[int] = ()) -> bool:
+    def is_valid(self, q, attached: Attached = None, *, ignore: Iterable[int] = (),
+                 moving: Iterable[tuple[int, int | None]] = ()) -> bool:
         """True if ``q`` is inside the limits and collision-free (sim state left as found)."""
-        return not self.why_invalid(q, attached, ignore=ignore)
+        return not self.why_invalid(q, attached, ignore=ignore, moving=moving)
 
-    def why_invalid(self, q, attached: Attached = None, *, ignore: Iterable[int] = ()) -> str:
+    def why_invalid(self, q, attached: Attached = None, *, ignore: Iterable[int] = (),
+                    moving: Iterable[tuple[int, int | None]] = ()) -> str:
         """"" for a valid configuration, else a short reason naming the offending bodies/links."""
         saved_joints = self.panda.save_joints()
         saved_object = None
         if attached is not None:
             saved_object = p.getBasePositionAndOrientation(attached[0], physicsClientId=self.client)
         try:
-            return self._check(np.asarray(q, dtype=float), attached, set(ignore))
+            return self._check(np.asarray(q, dtype=float), attached, set(ignore), set(moving))
         finally:
             self.panda.restore_joints(saved_joints)
             if saved_object is not None:
                 p.resetBasePositionAndOrientation(attached[0], *saved_object, physicsClientId=self.client)
 
-    def _check(self, q: np.ndarray, attached: Attached, ignore: set[int]) -> str:
+    def _check(self, q: np.ndarray, attached: Attached, ignore: set[int],
+               moving: set[tuple[int, int | None]] = frozenset()) -> str:
         """Validity without restoring state (the planner restores once per query)."""
         if np.any(q < self.panda.lower - 1e-9) or np.any(q > self.panda.upper + 1e-9):
             return "joint limits"
@@ -157,10 +164,12 @@ class JointSpacePlanner:
         if below is not None:
             return f"robot link {below} below the table plane"
         held = attached[0] if attached is not None else None
-        for obstacle in (o for o in self.obstacles if o != held):
+        for obstacle in (o for o in self.obstacles if o != held and (o, None) not in moving):
             touchable = obstacle in ignore
             for contact in p.getClosestPoints(body, obstacle, self.margin, physicsClientId=client):
                 if contact[3] == -1:  # the fixed base resting on the table is not a collision
+                    continue
+                if (obstacle, contact[4]) in moving:
                     continue
                 if touchable and contact[3] in self.gripper_links:
                     continue
@@ -223,6 +232,11 @@ class JointSpacePlanner:
         """RRTConnect from ``q_start`` to ``q_goal``, simplified, interpolated to ``resolution``."""
         started = time.perf_counter()
         q_start, q_goal = np.asarray(q_start, dtype=float), np.asarray(q_goal, dtype=float)
+        # a measured start a hair past a limit (the controller's tracking overshoot) is taken as at the
+        # limit: the path's first step brings the arm back inside
+        low, high = self.panda.lower, self.panda.upper
+        if np.all(q_start >= low - START_LIMIT_SLACK) and np.all(q_start <= high + START_LIMIT_SLACK):
+            q_start = np.clip(q_start, low, high)
         for name, q in (("start", q_start), ("goal", q_goal)):
             reason = self.why_invalid(q, attached)
             if reason:
@@ -313,7 +327,8 @@ class JointSpacePlanner:
 
     def cartesian_path(self, q_start, tcp_poses: list, attached: Attached = None,
                        max_joint_step: float = 0.05, *, ignore: Iterable[int] = (),
-                       step_m: float = 0.005, step_rad: float = 0.05) -> tuple[list | None, float]:
+                       step_m: float = 0.005, step_rad: float = 0.05,
+                       moving: Iterable[tuple[int, int | None]] = ()) -> tuple[list | None, float]:
         """Straight TCP lines from ``q_start``'s TCP through ``tcp_poses``.
 
         Each segment is cut into steps of at most ``step_m`` / ``step_rad``; each step's IK is seeded
@@ -325,13 +340,13 @@ class JointSpacePlanner:
         """
         if not tcp_poses:
             return [np.asarray(q_start, dtype=float)], 1.0
-        ignore = set(ignore)
+        ignore, moving = set(ignore), set(moving)
         q = np.asarray(q_start, dtype=float)
         pose = self.panda.tcp_pose_at(q)
         path, feasible = [q], 0
         for target in (np.asarray(t, dtype=float) for t in tcp_poses):
             segment = self._segment_joints(q, pose, target, attached, max_joint_step, ignore,
-                                           step_m, step_rad)
+                                           step_m, step_rad, moving)
             if segment is None:
                 break
             path += segment
@@ -339,7 +354,8 @@ class JointSpacePlanner:
         fraction = feasible / len(tcp_poses)
         return (path if feasible == len(tcp_poses) else None), fraction
 
-    def _segment_joints(self, q, pose_from, pose_to, attached, max_joint_step, ignore, step_m, step_rad):
+    def _segment_joints(self, q, pose_from, pose_to, attached, max_joint_step, ignore, step_m, step_rad,
+                        moving=frozenset()):
         distance = float(np.linalg.norm(pose_to[:3] - pose_from[:3]))
         angle = rotation_angle(pose_to_matrix(pose_from), pose_to_matrix(pose_to))
         count = max(1, int(np.ceil(max(distance / step_m, angle / step_rad))))
@@ -348,7 +364,7 @@ class JointSpacePlanner:
             q_next = self.panda.ik(step_pose, q, restarts=0)
             if q_next is None or np.max(np.abs(q_next - q)) > max_joint_step:
                 return None
-            if not self.is_valid(q_next, attached, ignore=ignore):
+            if not self.is_valid(q_next, attached, ignore=ignore, moving=moving):
                 return None
             out.append(q_next)
             q = q_next

@@ -77,22 +77,31 @@ def slave_trajectory(code: str, slave: ObjectProperties, master: ObjectPropertie
 FLOOR_CLEARANCE_M = 0.003   # beyond the planner's margin: the fingers' clearance over the table at the grasp
 MIN_DOWNWARD_APPROACH = 0.3  # |z| of an approach that comes down on the object (cos of 72 deg off vertical)
 REST_TOLERANCE_M = 0.03     # a slave let go this close above a surface settles on it (a short drop)
+SHORTER_APPROACHES = (0.6, 0.35)   # shares of pregrasp_offset_m tried when the pre-grasp has no IK
+RETREAT_STEPS = 8           # the retreat is checked in this many pieces; the valid prefix is taken
 
 
-def rests_at_end(slave_in_master: np.ndarray, slave_extents, master_extents) -> bool:
+def rests_at_end(slave_in_master: np.ndarray, slave_extents, master_extents,
+                 start_in_master: np.ndarray | None = None) -> bool:
     """Would the slave stay put if let go at the trajectory's end (4x4 pose in the master frame)?
 
     Yes when its bottom is at the master's top (placed on it) or at the master's bottom (set down on
     the surface the master stands on), or its centre is within the master's box (put in it, or a part
-    of it, as a drawer or a door). No when it is held up in free space, as a lifted cup: letting go
-    there drops it, so the gripper keeps holding.
+    of it, as a drawer or a door). A slave that started within the master's box (``start_in_master``)
+    is a part of it, held by its joint wherever the motion leaves it: a drawer pulled out of its
+    cabinet ends outside the cabinet's box and still stays. No when it is held up in free space, as a
+    lifted cup: letting go there drops it, so the gripper keeps holding.
     """
     half_slave, half_master = np.asarray(slave_extents, float) / 2, np.asarray(master_extents, float) / 2
+
+    def within(pose) -> bool:
+        return bool(np.all(np.abs(np.asarray(pose, float)[:3, 3]) <= half_master + REST_TOLERANCE_M))
+
     centre = np.asarray(slave_in_master, float)[:3, 3]
     bottom = centre[2] - half_slave[2]
     on_surface = min(abs(bottom - half_master[2]), abs(bottom + half_master[2])) <= REST_TOLERANCE_M
-    inside = bool(np.all(np.abs(centre) <= half_master + REST_TOLERANCE_M))
-    return bool(on_surface or inside)
+    part = start_in_master is not None and within(start_in_master)
+    return bool(on_surface or within(slave_in_master) or part)
 
 
 def _tcp_poses(slave_in_master: list[np.ndarray], master: ObjectProperties,
@@ -124,7 +133,7 @@ class SkillExecutor:
         out = []
         # the object-centric trajectory does not depend on the grasp: one sandbox run per step
         slave_in_master = slave_trajectory(code, slave, master)
-        self.release_at_end = rests_at_end(slave_in_master[-1], slave.extents, master.extents)
+        self.release_at_end = rests_at_end(slave_in_master[-1], slave.extents, master.extents, slave_in_master[0])
         for T_object_tcp in region.sample(slave.extents, self.rng, self.config.grasp_samples):
             T_object_tcp = self._clear_of_floor(slave, T_object_tcp)
             for T in (T_object_tcp, _flip_about_approach(T_object_tcp)):
@@ -154,7 +163,7 @@ class SkillExecutor:
         backed[:3, 3] -= backed[:3, 2] * (lacking / down)
         return backed
 
-    def score(self, candidate: Candidate, ignore: set[int]) -> None:
+    def score(self, candidate: Candidate, ignore: set[int], moving=frozenset()) -> None:
         """Feasible fraction of pre-grasp, approach and trajectory (IK, limits, collisions).
 
         A pose has many IK branches and the trajectory's feasibility depends on the one the arm starts
@@ -164,12 +173,26 @@ class SkillExecutor:
         candidate.fraction = 0.0
         solutions = self.planner.ik_solutions(candidate.pregrasp, self.panda.q(),
                                               attempts=self.config.pregrasp_ik_attempts)
-        for q_pregrasp in itertools.islice(solutions, self.config.pregrasp_solutions):
+        first = next(solutions, None)
+        if first is None:
+            # out of reach or folding the arm onto itself (a handle pulled out close to the base):
+            # a shorter approach along the same line keeps the grasp
+            for share in SHORTER_APPROACHES:
+                pregrasp = _offset(candidate.grasp, self.config.pregrasp_offset_m * share)
+                solutions = self.planner.ik_solutions(pregrasp, self.panda.q(),
+                                                      attempts=self.config.pregrasp_ik_attempts)
+                first = next(solutions, None)
+                if first is not None:
+                    candidate.pregrasp = pregrasp
+                    break
+        if first is None:
+            return
+        for q_pregrasp in itertools.islice(itertools.chain([first], solutions), self.config.pregrasp_solutions):
             approach, _ = self.planner.cartesian_path(q_pregrasp, [candidate.grasp], ignore=ignore)
             carry, fraction = None, 0.1          # the pre-grasp alone is reachable
             if approach is not None:
                 carry, trajectory_fraction = self.planner.cartesian_path(approach[-1], candidate.trajectory,
-                                                                         ignore=ignore)
+                                                                         ignore=ignore, moving=moving)
                 fraction = 0.2 + 0.8 * trajectory_fraction
             if fraction > candidate.fraction:
                 candidate.fraction, candidate.q_pregrasp = fraction, q_pregrasp
@@ -177,7 +200,7 @@ class SkillExecutor:
             if fraction >= 1.0:
                 return
 
-    def _select(self, candidates: list[Candidate], ignore: set[int]):
+    def _select(self, candidates: list[Candidate], ignore: set[int], moving=frozenset()):
         """Score candidates in order; the first fully feasible one whose pre-grasp the planner connects
         to wins (else the best-scored one, if ``min_feasible_fraction`` admits it).
 
@@ -185,7 +208,7 @@ class SkillExecutor:
         """
         plans_tried, plan_reasons = 0, []
         for candidate in candidates:
-            self.score(candidate, ignore)
+            self.score(candidate, ignore, moving)
             if candidate.fraction < 1.0:
                 continue
             # plan to the scored branch itself: another IK solution of the same pose may not admit
@@ -208,13 +231,16 @@ class SkillExecutor:
         return best, plan, ""
 
     def run_pair(self, description: str, region, code: str, slave: ObjectProperties, master: ObjectProperties,
-                 ignore: set[int]) -> StepReport:
+                 ignore: set[int], moving=frozenset()) -> StepReport:
+        """Grasp ``slave`` inside ``region`` and move it along ``code``'s trajectory relative to
+        ``master``. ``ignore``: bodies the gripper may touch; ``moving``: (body, link) pairs that move
+        with the slave during the carry (its own links, what lies in it), no obstacle then."""
         started = time.perf_counter()
         try:
             candidates = self.candidates(region, code, slave, master)
         except SandboxError as error:
             return StepReport(description, False, f"trajectory code refused: {error.reason}")
-        best, plan, reason = self._select(candidates, ignore)
+        best, plan, reason = self._select(candidates, ignore, moving)
         report = StepReport(description, False, candidates=len(candidates),
                             best_fraction=max(c.fraction for c in candidates),
                             planning_time_s=time.perf_counter() - started)
@@ -234,20 +260,30 @@ class SkillExecutor:
             return report
         # re-plan from the actual grasp (contact may have shifted the hand); the scored path from the
         # planned grasp, a few mm away, is the fallback
-        carry, fraction = self.planner.cartesian_path(self.panda.q(), best.trajectory, ignore=ignore)
+        carry, fraction = self.planner.cartesian_path(self.panda.q(), best.trajectory, ignore=ignore, moving=moving)
         if carry is None and best.carry is not None:
             carry = best.carry
         if carry is None:
             # execute the feasible prefix
             reachable = best.trajectory[:int(fraction * len(best.trajectory))]
-            carry, _ = self.planner.cartesian_path(self.panda.q(), reachable, ignore=ignore)
+            carry, _ = self.planner.cartesian_path(self.panda.q(), reachable, ignore=ignore, moving=moving)
             report.reason = f"trajectory only {fraction:.0%} feasible from the actual grasp"
         if carry is None or not self.controller.follow(carry, speed=0.5):
             report.reason = report.reason or "lost track of the trajectory"
             return report
         if self.release_at_end:
             self.controller.open()
-            retreat = _offset(self.panda.tcp_pose(), self.config.retreat_m)
-            self.controller.move_tcp_linear(retreat)
+            self._retreat(ignore)
         report.ok = not report.reason
         return report
+
+    def _retreat(self, ignore: set[int]) -> None:
+        """Back off along the approach by up to ``retreat_m``, as far as the planner finds the line
+        valid: near the robot's base a straight retreat can fold the arm onto itself or into its joint
+        limits, a start no later motion can be planned from."""
+        start = self.panda.tcp_pose()
+        line = [_offset(start, d) for d in np.linspace(0.0, self.config.retreat_m, RETREAT_STEPS + 1)[1:]]
+        _, fraction = self.planner.cartesian_path(self.panda.q(), line, ignore=ignore)
+        reachable = line[:int(round(fraction * len(line)))]
+        if reachable:
+            self.controller.move_tcp_linear(reachable[-1])
