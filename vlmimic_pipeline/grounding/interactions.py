@@ -120,15 +120,19 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
         master_still = (_still_since(subtasks, manip.master, start), start)
         master_props, master_poses, _, master_model = _track(observation, manip.master, master_ref, end,
                                                              master_still, config)
-        offset_s, offset_m = start - reference, start - master_ref
+        offset_s = start - reference
         slave_track = list(slave_poses[offset_s:])
-        master_track = master_poses[offset_m:]
+        # nobody holds the master: it stands as measured on its least occluded view of the approach
+        # (gravity aligned), while an ICP track drifts or turns over (a cube is symmetric) as the hand
+        # and the slave come to cover it (a block with another set on top of it)
+        master_track = [master_props.T_world_object] * (end - start + 1)
         hand = observation.hand_poses
         # untouched objects do not move: the grasp is relative to the object as last seen unoccluded
         T_slave_tcp = invert(slave_props.T_world_object) @ pose_to_matrix(hand[start])
-        # while held and hidden behind the hand, the object moves with the hand
+        # while held, the object moves with the hand, the best observed thing in view (its own track
+        # drifts as the part in view changes: a drawer's inside slides under the cabinet's top)
         for i in range(len(slave_track)):
-            if fitness[offset_s + i] == 0.0 and hand[start + i] is not None:
+            if hand[start + i] is not None:
                 slave_track[i] = pose_to_matrix(hand[start + i]) @ invert(T_slave_tcp)
         in_slave = [(invert(slave_track[i - start]) @ pose_to_matrix(hand[i]))[:3, 3]
                     for i in range(start, end + 1) if hand[i] is not None]

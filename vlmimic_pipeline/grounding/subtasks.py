@@ -35,9 +35,11 @@ def segment_numbers(observation: VideoObservation, start: int, end: int, slave: 
     keypoints = interpolate_poses(np.asarray(keypoints, float), KEYPOINTS)
     centres = [c for c in (_centre(observation.frames[i].points.get(slave, np.zeros((0, 3)))) for i in (start, end))
                if c is not None]
-    # where the slave was left: the first frame from the release on in which it is in view again
+    # where the slave was left: the first frame from the release on in which it is in view again, or,
+    # when it stays hidden (put into a drawer that walls it in), the last view of it before the release
     last = next((f for f in observation.frames[end:] if len(f.points.get(slave, ())) >= 12),
-                observation.frames[end])
+                next((f for f in reversed(observation.frames[start:end + 1]) if len(f.points.get(slave, ())) >= 12),
+                     observation.frames[end]))
     slave_points = last.points.get(slave, np.zeros((0, 3)))
     others = [label for label in last.object_labels() if label != slave]
     end_distances = {label: cloud_distance(slave_points, last.points[label]) for label in others}
