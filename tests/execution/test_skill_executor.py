@@ -118,3 +118,47 @@ def test_rests_at_end_lets_go_only_where_the_slave_stays(slave_in_master, slave,
     from vlmimic_pipeline.execution.skill_executor import rests_at_end
 
     assert rests_at_end(make_matrix(np.eye(3), slave_in_master), slave, master) is rests
+
+
+DRAWER, CABINET, SUPPORT = (0.067, 0.32, 0.128), (0.30, 0.36, 0.32), (0.3, 0.3, 0.001)
+
+
+@pytest.mark.parametrize("start, end, slave, master, rests", [
+    ((-0.174, 0.0, 0.066), (-0.33, 0.0, 0.066), DRAWER, CABINET, True),   # a drawer pulled out: its joint holds it
+    ((0.0, 0.0, 0.0225), (0.0, 0.0, 0.12), BLOCK, SUPPORT, False),        # a block lifted off the table
+    ((0.0, 0.0, 0.036), (0.0, 0.0, 0.14), BLOCK, PLATE, False),           # one lifted off a plate it stood on
+])
+def test_rests_at_end_lets_go_of_a_part_of_the_master_wherever_it_ends(start, end, slave, master, rests):
+    from vlmimic_pipeline.execution.skill_executor import rests_at_end
+
+    assert rests_at_end(make_matrix(np.eye(3), end), slave, master, make_matrix(np.eye(3), start)) is rests
+
+
+def test_a_part_pushed_along_with_the_hand_is_no_obstacle_while_it_moves(client):
+    cabinet, _ = _cabinet(client, 0.75, 0.0)
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [cabinet])
+    # the fingers on the drawer's front (x = 0.5925), the hand on its handle: both move along with them
+    q_in_front = panda.ik(np.concatenate([[0.59, 0.0, 0.22], FACING]), restarts=5)
+    assert q_in_front is not None
+    assert not planner.is_valid(q_in_front)
+    drawer_links = {(cabinet, link) for link in range(p.getNumJoints(cabinet, physicsClientId=client))}
+    assert planner.why_invalid(q_in_front, moving=drawer_links) == ""
+    # the forearm through the cabinet's top is no part of the drawer: still a collision
+    q_through_top = panda.ik(np.concatenate([[0.75, 0.0, 0.24], FACING]), restarts=5)
+    assert not planner.is_valid(q_through_top, ignore={cabinet}, moving=drawer_links)
+
+
+def test_run_pair_lets_go_of_a_pulled_drawer_and_backs_off(client):
+    cabinet, _ = _cabinet(client, 0.72, 0.0)
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [cabinet], seed=1)
+    executor = SkillExecutor(panda, planner, Controller(client, panda), ExecutionConfig(), np.random.default_rng(3))
+    drawer, master = _observed(0.72, 0.0)
+    report = executor.run_pair("pull the drawer", HANDLE_REGION, PULL_CODE, drawer, master, ignore={cabinet})
+    assert report.ok, report.reason
+    # the drawer stays where its joint holds it: the fingers open and back off, so the next motion
+    # can be planned from here
+    assert executor.release_at_end
+    assert panda.gripper_width() > 0.05
+    assert planner.is_valid(panda.q())

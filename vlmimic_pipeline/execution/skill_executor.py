@@ -87,21 +87,22 @@ def rests_at_end(slave_in_master: np.ndarray, slave_extents, master_extents,
 
     Yes when its bottom is at the master's top (placed on it) or at the master's bottom (set down on
     the surface the master stands on), or its centre is within the master's box (put in it, or a part
-    of it, as a drawer or a door). A slave that started within the master's box (``start_in_master``)
-    is a part of it, held by its joint wherever the motion leaves it: a drawer pulled out of its
-    cabinet ends outside the cabinet's box and still stays. No when it is held up in free space, as a
-    lifted cup: letting go there drops it, so the gripper keeps holding.
+    of it, as a drawer or a door). A slave that started within the master's box and its height range
+    (``start_in_master``; not on top of it, as anything set on a surface is) is a part of it, held by
+    its joint wherever the motion leaves it: a drawer pulled out of its cabinet ends outside the
+    cabinet's box and still stays. No when it is held up in free space, as a lifted cup: letting go
+    there drops it, so the gripper keeps holding.
     """
     half_slave, half_master = np.asarray(slave_extents, float) / 2, np.asarray(master_extents, float) / 2
-
-    def within(pose) -> bool:
-        return bool(np.all(np.abs(np.asarray(pose, float)[:3, 3]) <= half_master + REST_TOLERANCE_M))
-
     centre = np.asarray(slave_in_master, float)[:3, 3]
     bottom = centre[2] - half_slave[2]
     on_surface = min(abs(bottom - half_master[2]), abs(bottom + half_master[2])) <= REST_TOLERANCE_M
-    part = start_in_master is not None and within(start_in_master)
-    return bool(on_surface or within(slave_in_master) or part)
+    inside = bool(np.all(np.abs(centre) <= half_master + REST_TOLERANCE_M))
+    part = False
+    if start_in_master is not None:
+        first = np.asarray(start_in_master, float)[:3, 3]
+        part = bool(np.all(np.abs(first[:2]) <= half_master[:2] + REST_TOLERANCE_M) and abs(first[2]) < half_master[2])
+    return bool(on_surface or inside or part)
 
 
 def _tcp_poses(slave_in_master: list[np.ndarray], master: ObjectProperties,
