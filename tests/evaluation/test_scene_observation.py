@@ -19,3 +19,49 @@ def test_the_robots_own_body_is_no_object_of_the_scene(segmenter):
     # the simulator's names under each perceived object (read here by the test, and by the episode
     # runner only for the planner's collision model)
     assert sorted(under.values()) == ["block", "plate"]
+
+
+def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it():
+    import numpy as np
+
+    from vlmimic_pipeline.evaluation.episodes import _moving_with
+    from vlmimic_pipeline.geometry import pose_to_matrix
+
+    world, scene, _, camera = build_episode_world("tidy_blocks_into_drawer", "seen", 7)
+    with world:
+        cabinet, _ = scene.parts["drawer"]
+        world.set_joint_position(*scene.joints["drawer"], 0.15)
+        first, second = scene.params["blocks"]
+        T_drawer = pose_to_matrix(world.link_pose(cabinet, "drawer"))
+        inside = T_drawer[:3, :3] @ np.array([-0.07, 0.0, 0.2]) + T_drawer[:3, 3]
+        world.set_body_pose(scene.objects[first], [*inside, 0, 0, 0, 1])
+        world.step(60)
+        objects, under = observed_objects(observe_scene(world, camera), world.instance_labels(), "instances")
+        moving = _moving_with(world, scene, "drawer", objects["drawer"], objects, under, exclude=("drawer", "cabinet"))
+        links = {world.link_index(cabinet, "drawer"), world.link_index(cabinet, "drawer_handle")}
+    assert moving == {(cabinet, link) for link in links} | {(scene.objects[first], None)}
+    assert (scene.objects[second], None) not in moving
+
+
+def test_the_arm_returns_to_the_view_pose_from_a_start_the_planner_refuses():
+    import numpy as np
+
+    from vlmimic_pipeline.evaluation.episodes import _to_view_pose
+    from vlmimic_pipeline.execution.controller import Controller
+    from vlmimic_pipeline.execution.planner import JointSpacePlanner
+    from vlmimic_pipeline.geometry import pose_to_matrix
+    from vlmimic_pipeline.sim.tasks.base import frame_from_axes
+
+    world, scene, panda, _ = build_episode_world("open_drawer", "seen", 3)
+    with world:
+        planner = JointSpacePlanner(world.client, panda, sorted({world.table, *scene.objects.values()}))
+        q_view = panda.q()
+        body, link = scene.parts["handle"]
+        T_handle = pose_to_matrix(world.link_pose(body, link))
+        into = pose_to_matrix(world.body_pose(body))[:3, 0]
+        # the hand against the handle, as a released pull can leave it: within the planner's margin
+        panda.set_q(panda.ik(frame_from_axes(into, [0, 0, -1], T_handle[:3, 3] + 0.035 * into), restarts=5))
+        controller = Controller(world.client, panda)
+        assert planner.why_invalid(panda.q())
+        assert _to_view_pose(planner, controller, panda, q_view)
+        assert np.max(np.abs(panda.q() - q_view)) < 0.05
