@@ -260,7 +260,9 @@ def _free_start(planner, controller, panda) -> bool:
 def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: EpisodeConfig,
                 object_pool=None, reasoner=None) -> EpisodeResult:
     """One randomised episode: per step, observe, adapt by iterative comparison, execute; after a
-    failed attempt, reason about it from a fresh observation and retry with the correction.
+    failed attempt, reason about it from a fresh observation and retry with the correction. Before each
+    later step and retry the empty arm goes back to the pose the scene was first seen from, so each
+    step's objects are found (and bound to its roles) in a view the arm does not block.
 
     ``reasoner`` answers the adaptation and failure queries (default: the geometric one). The skill sees
     the objects only through observe_scene + perception; simulator object state is read for the final
@@ -309,7 +311,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         planning, reason, attempts = 0.0, "", 0
         adaptation, diagnoses, outcomes = [], [], []
         for index, step in enumerate(skill.steps):
-            if index:       # the last step left the gripper empty (steps end released): clear the view
+            if index and executor.release_at_end:     # the last step let go: clear the view
                 _to_view_pose(planner, controller, panda, q_view)
             seen = look(step)
             missing = [name for name in (step.slave, step.master) if name not in seen]
