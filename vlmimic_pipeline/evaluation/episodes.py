@@ -177,14 +177,11 @@ def _tracing_controller(client, panda):
     return TracingController(client, panda)
 
 
-def _recover(controller, panda, retreat_m: float) -> None:
-    """Let go and back off along the approach, so the next attempt starts from a free gripper."""
-    from vlmimic_pipeline.geometry import matrix_to_pose, pose_to_matrix
-
+def _recover(controller, executor, ignore: set[int]) -> None:
+    """Let go and back off along the approach (as far as the planner finds valid), so the next attempt
+    starts from a free gripper."""
     controller.open()
-    T = pose_to_matrix(panda.tcp_pose())
-    T[:3, 3] -= T[:3, 2] * retreat_m          # back along the TCP's approach axis (+z)
-    controller.move_tcp_linear(matrix_to_pose(T))
+    executor.retreat(ignore)
 
 
 MOVES_WITH_TOLERANCE_M = 0.02      # an object whose centre is this close inside a slave's box lies in/on it
@@ -235,13 +232,14 @@ def _to_view_pose(planner, controller, panda, q_view) -> bool:
 
 
 # (back along the approach, up): short moves that free a refused start, tried in order
-FREEING_MOVES_M = ((0.04, 0.0), (0.08, 0.0), (0.0, 0.06), (0.0, 0.12), (0.04, 0.06))
+FREEING_MOVES_M = ((0.04, 0.0), (0.08, 0.0), (0.0, 0.06), (0.0, 0.12), (0.04, 0.06), (-0.06, 0.06))
 
 
 def _free_start(planner, controller, panda) -> bool:
     """A short straight TCP move to a valid configuration, for a start the planner refuses (fingers
     still within its margin of what they let go, a retreat that folded the arm onto itself): back
-    along the approach (TCP -z) and/or up (world +z). False when none of them is valid."""
+    along the approach (TCP -z) and/or up (world +z), or forward and up, away from the robot's base.
+    False when none of them is valid."""
     from vlmimic_pipeline.geometry import matrix_to_pose, pose_to_matrix
 
     T = pose_to_matrix(panda.tcp_pose())
@@ -362,7 +360,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 if corrected is None:          # the reasoner gives up: no change would help
                     break
                 current, execution, _ = corrected
-                _recover(controller, panda, execution.retreat_m)
+                executor.config = execution
+                _recover(controller, executor, ignore)
                 _to_view_pose(planner, controller, panda, q_view)
                 seen = look(step)
                 missing = [name for name in (step.slave, step.master) if name not in seen]

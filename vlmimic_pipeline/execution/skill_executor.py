@@ -274,11 +274,11 @@ class SkillExecutor:
             return report
         if self.release_at_end:
             self.controller.open()
-            self._retreat(ignore)
+            self.retreat(ignore)
         report.ok = not report.reason
         return report
 
-    def _retreat(self, ignore: set[int]) -> None:
+    def retreat(self, ignore: set[int]) -> None:
         """Back off along the approach by up to ``retreat_m``, as far as the planner finds the line
         valid: near the robot's base a straight retreat can fold the arm onto itself or into its joint
         limits, a start no later motion can be planned from."""
