@@ -118,3 +118,32 @@ def test_rests_at_end_lets_go_only_where_the_slave_stays(slave_in_master, slave,
     from vlmimic_pipeline.execution.skill_executor import rests_at_end
 
     assert rests_at_end(make_matrix(np.eye(3), slave_in_master), slave, master) is rests
+
+
+# a 4 cm cube on the floor, touched from above with closed fingers (a press's touch, nothing held)
+CUBE_HALF_M = 0.02
+TOP_TOUCH = GraspRegion(position_low=[-0.05, -0.05, 1.35], position_high=[0.05, 0.05, 1.4],
+                        approach=[0.0, 0.0, -1.0], cone_deg=4.0, closing_axis=[0.0, 1.0, 0.0],
+                        width_low=0.0, width_high=0.0, support=3)
+STAY_CODE = trajectory_code("keypoint_replay", {"offsets": [[0.0, 0.0, 0.0]] * 10})
+
+
+@pytest.mark.parametrize("touch", [True, False])
+def test_a_touch_keeps_the_fingers_at_the_demonstrated_opening_and_stays(client, touch):
+    shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[CUBE_HALF_M] * 3, physicsClientId=client)
+    cube = p.createMultiBody(0, shape, basePosition=[0.5, 0.0, CUBE_HALF_M], physicsClientId=client)
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [cube], seed=1)
+    controller = Controller(client, panda)
+    executor = SkillExecutor(panda, planner, controller, ExecutionConfig(), np.random.default_rng(0))
+    slave = ObjectProperties("cube", yaw_matrix(0.0, [0.5, 0.0, CUBE_HALF_M]), np.full(3, 2 * CUBE_HALF_M), 300)
+    support = ObjectProperties("table", yaw_matrix(0.0, [0.5, 0.0, 0.0]), np.array([0.3, 0.3, 0.001]), 256)
+    report = executor.run_pair("touch the cube", TOP_TOUCH, STAY_CODE, slave, support, ignore={cube}, touch=touch)
+    if not touch:           # a grasp closes on the cube's top from above: nothing between the fingers
+        assert report.reason == "grasp closed on nothing"
+        return
+    assert report.ok, report.reason
+    assert panda.gripper_width() < 0.003                # closed all along, never opened to let go
+    tcp = panda.tcp_pose()[:3]
+    assert abs(tcp[0] - 0.5) < 0.01 and abs(tcp[1]) < 0.01
+    assert tcp[2] < 2 * CUBE_HALF_M + 0.02              # still at the cube's top: no retreat after a touch

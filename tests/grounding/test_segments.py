@@ -127,7 +127,10 @@ def test_parse_segments_distance_table_has_a_row_per_frame_and_object(use_record
 
 @pytest.mark.parametrize("gamma, kept", [(0.05, [True, False]), (0.2, [False, False]), (0.0, [True, True])])
 def test_gamma_decides_which_segments_are_kept(gamma, kept):
-    result = parse_segments(hand_made_observation(), SegmentConfig(min_hand_path_m=gamma))
+    observation = hand_made_observation()
+    # the fingers close on the block (a grasp, which γ judges); a touch that moved it would be kept anyway
+    observation.apertures = [APERTURE_M] * 3 + [0.008] * 4 + [APERTURE_M] * (FRAMES - 7)
+    result = parse_segments(observation, SegmentConfig(min_hand_path_m=gamma))
     assert result.segments["kept"].tolist() == kept
 
 
@@ -317,3 +320,50 @@ def test_hidden_points_need_a_camera():
     assert len(hidden_points(KNOB, frame)) == 1
     frame.K = None
     assert len(hidden_points(KNOB, frame)) == 0
+
+
+# ---- touches: the fingers never close on the object --------------------------------------------
+def touch_observation(button_drop_m: float, frames: int = 8, contact=(2, 4)) -> VideoObservation:
+    """Closed fingers (aperture 0) come down onto a button point in ``contact`` frames without moving
+    sideways (hand path 0, under γ); the button sinks ``button_drop_m`` from the contact's second frame
+    and stays there. A base point stands 30 cm away."""
+    observation_frames, hand_poses = [], []
+    for i in range(frames):
+        touching = contact[0] <= i <= contact[1]
+        button_z = -button_drop_m if i > contact[0] else 0.0
+        hand = np.array([[0.0, 0.005, 0.0 if touching else 0.05]])
+        points = {"hand": hand, "button": np.array([[0.0, 0.0, button_z]]), "base": np.array([[0.3, 0.0, 0.0]])}
+        observation_frames.append(FrameObservation(i, points, {"hand": 40, "button": 100, "base": 100}))
+        hand_poses.append(np.array([0.0, 0.0, CONTACT_TCP_Z if touching else FREE_TCP_Z, 0, 0, 0, 1.0]))
+    return VideoObservation(frames=observation_frames, hand_poses=hand_poses, apertures=[0.0] * frames,
+                            stamps_ns=np.arange(frames, dtype=np.int64) * 100_000_000,
+                            labels={1: "hand", 2: "button", 3: "base"}, privileged=True)
+
+
+@pytest.mark.parametrize("drop_m, contact, kept", [
+    (0.008, (2, 4), True),       # the touch pushed the button down: a press, kept though shorter than γ
+    (0.0, (2, 4), False),        # it moved nothing and the hand went on: incidental, dropped by γ
+    (0.0, (2, 7), True),         # the video ends in it: where the hand went (a reach), kept
+])
+def test_a_touch_is_kept_when_it_moved_the_object_or_the_video_ends_in_it(drop_m, contact, kept):
+    result = parse_segments(touch_observation(drop_m, contact=contact), SegmentConfig())
+    button = result.segments[result.segments["object"] == "button"].iloc[0]
+    assert bool(button["touch"]) is True
+    assert bool(button["kept"]) is kept
+    assert button["hand_path_m"] < SegmentConfig().min_hand_path_m
+    # the touch arrives where the hand is closest, not where it first came within ε
+    assert button["grasp_frame"] == contact[0]
+
+
+def test_a_carry_in_which_the_fingers_close_is_no_touch():
+    observation = hand_made_observation()
+    observation.apertures = [APERTURE_M] * 3 + [0.008] * (FRAMES - 3)     # closing on the block at frame 3
+    table = parse_segments(observation, SegmentConfig()).segments
+    assert table.set_index("object")["touch"].to_dict() == {"block": False, "plate": True}
+
+
+def test_touch_frame_is_the_first_within_the_settling_margin_of_the_closest():
+    from vlmimic_pipeline.grounding.segments import touch_frame
+
+    distances = np.array([0.05, 0.011, 0.006, 0.0025, 0.0012, 0.0015, 0.004, 0.011])
+    assert touch_frame(distances, 1, 7) == 3

@@ -139,3 +139,27 @@ def test_learn_grasp_constraints_groups_demos_by_object_and_description(reasoner
         [("cube", "grasp the cube", GRASP_DEMOS[1])]
     constraints = [constraint for constraint, _ in learn_grasp_constraints(items, reasoner)]
     assert [(c.object, c.region.support, len(c.demos)) for c in constraints] == [("block", 3, 4), ("cube", 1, 1)]
+
+
+@pytest.mark.parametrize("touches, expected", [([True, True, False], True), ([False, True, False], False)])
+def test_a_grasp_constraint_is_a_touch_when_most_of_its_group_touched(reasoner, touches, expected):
+    from dataclasses import replace
+
+    demos = [replace(grasp(FROM_ABOVE, [0.0, 0.0, 0.03 + 0.001 * i], [0.05] * 3, 0.0, f"v{i}"), touch=t)
+             for i, t in enumerate(touches)]
+    constraint, _ = learn_grasp_constraint("button", "touch the button", demos, reasoner)
+    assert constraint.touch is expected
+    assert GraspConstraint.from_dict(constraint.as_dict()).touch is expected
+
+
+def test_grasp_demos_carry_the_touch_column_and_default_to_a_grasp():
+    import pandas as pd
+
+    from vlmimic_pipeline.skills.constraints import grasp_demos
+
+    row = {"subtask": 1, "grasp_subtask": 0, "slave": "button", "grasp_xyz": [0.0, 0.0, 0.03],
+           "grasp_quat_xyzw": [1.0, 0.0, 0.0, 0.0], "grasp_width_m": 0.0, "slave_extents": [0.03, 0.03, 0.02]}
+    subtasks = pd.DataFrame({"subtask": [0], "description": ["touch the button"]})
+    touched = grasp_demos(pd.DataFrame([{**row, "touch": True}]), subtasks, "v")
+    older = grasp_demos(pd.DataFrame([row]), subtasks, "v")        # tables written before the column
+    assert touched[0][2].touch is True and older[0][2].touch is False

@@ -254,7 +254,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 executor.config, planner.timeout_s = execution, execution.planning_timeout_s
                 controller.trace = []
                 report = executor.run_pair(step.description, current.grasp.region, current.manipulation.code,
-                                           seen[step.slave], seen[step.master], ignore)
+                                           seen[step.slave], seen[step.master], ignore, touch=current.grasp.touch)
                 planning += report.planning_time_s
                 failure = report.reason
                 if report.ok and config.outcome_tolerance_m is None:

@@ -17,6 +17,7 @@ from pydantic import BaseModel
 
 from vlmimic_pipeline.geometry import invert, matrix_to_pose, pose_to_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.sim.panda import MAX_GRIPPER_WIDTH
 from vlmimic_pipeline.skills.families import props_for
 from vlmimic_pipeline.skills.sandbox import SandboxError, run_trajectory_code
 
@@ -208,7 +209,10 @@ class SkillExecutor:
         return best, plan, ""
 
     def run_pair(self, description: str, region, code: str, slave: ObjectProperties, master: ObjectProperties,
-                 ignore: set[int]) -> StepReport:
+                 ignore: set[int], touch: bool = False) -> StepReport:
+        """Grasp the slave in ``region`` and move it along the trajectory code. With ``touch`` nothing is
+        held (a press, a reach): the fingers take the region's opening before the approach instead of
+        closing at the object, and stay where the trajectory ends, as the demonstrated hand did."""
         started = time.perf_counter()
         try:
             candidates = self.candidates(region, code, slave, master)
@@ -221,15 +225,14 @@ class SkillExecutor:
         if best is None:
             report.reason = reason
             return report
-        self.controller.open()
+        self.controller.open(region.width_high if touch else MAX_GRIPPER_WIDTH)
         if not self.controller.follow(plan.path):
             report.reason = "did not reach the pre-grasp"
             return report
         if not self.controller.follow(best.approach, speed=0.5):
             report.reason = "approach to the grasp failed"
             return report
-        width = self.controller.grasp()
-        if width < 0.002:
+        if not touch and self.controller.grasp() < 0.002:
             report.reason = "grasp closed on nothing"
             return report
         # re-plan from the actual grasp (contact may have shifted the hand); the scored path from the
@@ -245,7 +248,7 @@ class SkillExecutor:
         if carry is None or not self.controller.follow(carry, speed=0.5):
             report.reason = report.reason or "lost track of the trajectory"
             return report
-        if self.release_at_end:
+        if self.release_at_end and not touch:
             self.controller.open()
             retreat = _offset(self.panda.tcp_pose(), self.config.retreat_m)
             self.controller.move_tcp_linear(retreat)

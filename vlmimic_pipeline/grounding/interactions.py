@@ -43,6 +43,7 @@ class Interaction:
     keypoints: np.ndarray         # (K, 7) slave poses in the master frame
     track_fitness: float = 0.0
     grasp_rigidity_m: float = 0.0  # spread of the hand position in the slave frame during contact
+    touch: bool = False           # the fingers touched the slave without closing on it (a press, a reach)
 
 
 @dataclass
@@ -124,11 +125,13 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
         slave_track = list(slave_poses[offset_s:])
         master_track = master_poses[offset_m:]
         hand = observation.hand_poses
+        touch = bool(getattr(manip, "touch", False))
         # untouched objects do not move: the grasp is relative to the object as last seen unoccluded
         T_slave_tcp = invert(slave_props.T_world_object) @ pose_to_matrix(hand[start])
-        # while held and hidden behind the hand, the object moves with the hand
+        # while held and hidden behind the hand, the object moves with the hand; a touched one is not
+        # held: hidden, it stays where it was last tracked (the tracker keeps that pose)
         for i in range(len(slave_track)):
-            if fitness[offset_s + i] == 0.0 and hand[start + i] is not None:
+            if not touch and fitness[offset_s + i] == 0.0 and hand[start + i] is not None:
                 slave_track[i] = pose_to_matrix(hand[start + i]) @ invert(T_slave_tcp)
         in_slave = [(invert(slave_track[i - start]) @ pose_to_matrix(hand[i]))[:3, 3]
                     for i in range(start, end + 1) if hand[i] is not None]
@@ -142,7 +145,7 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
             slave_props=slave_props, master_props=master_props,
             keypoints=interpolate_poses(relative, config.keypoints),
             track_fitness=float(np.mean(fitness[offset_s:][fitness[offset_s:] > 0])) if np.any(fitness > 0) else 0.0,
-            grasp_rigidity_m=float(np.linalg.norm(np.std(in_slave, axis=0))) if in_slave else 0.0))
+            grasp_rigidity_m=float(np.linalg.norm(np.std(in_slave, axis=0))) if in_slave else 0.0, touch=touch))
         for label, poses, first in ((manip.slave, slave_poses, reference), (manip.master, master_poses, master_ref)):
             for i, T in enumerate(poses):
                 pose = matrix_to_pose(T)

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.grounding.task import box_of
 from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 
@@ -27,6 +28,9 @@ from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 class SegmentConfig(BaseModel):
     contact_threshold_m: float = 0.012      # ε
     min_hand_path_m: float = 0.05           # γ
+    # a touch (the fingers do not close on the object) shorter than γ is still an interaction when it
+    # moved the object this far (a press, a push) or when the video ends in it (a reach to a target)
+    touch_moved_m: float = 0.005
     min_contact_frames: int = 2             # shorter dips below ε are noise
     max_gap_frames: int = 2                 # brief losses of contact (occlusion) are bridged
     min_visible_fraction: float = 0.3       # below this share of its best view, an object's distance is unknown
@@ -206,6 +210,35 @@ def hidden_points(remembered: np.ndarray, frame) -> np.ndarray:
     return remembered[inside & np.isin(ids, hand)]
 
 
+TOUCH_SETTLE_M = 0.0015         # a touch has arrived once the distance is this close to its smallest
+
+
+def touch_frame(distances: np.ndarray, start: int, end: int) -> int:
+    """The frame at which a touch arrives: the first of the contact [start, end] at which the hand is
+    within `TOUCH_SETTLE_M` of its closest to the object. It plays the grasp frame's part: the hand's
+    pose there, in the object's frame, is where the fingers have to go; before it they approach."""
+    span = pd.Series(np.asarray(distances[start:end + 1], float)).ffill().bfill().to_numpy()
+    if not np.isfinite(span).any():
+        return start
+    return start + int(np.argmax(span <= np.nanmin(span) + TOUCH_SETTLE_M))
+
+
+def object_shift(observation: VideoObservation, label: str, start: int, end: int, min_pixels: float) -> float:
+    """How far the object's box centre moved from the last frame before the contact [start, end] in
+    which it shows at least ``min_pixels`` to the first such after it (nan when there is none on a side):
+    a mostly hidden object's box would move with what hides it."""
+    def centre(frames) -> np.ndarray | None:
+        for i in frames:
+            frame = observation.frames[i]
+            if frame.pixels.get(label, 0) >= min_pixels and len(frame.points.get(label, ())):
+                return np.mean(box_of(frame.points[label]), axis=0)
+        return None
+
+    before = centre(range(start - 1, -1, -1))
+    after = centre(range(end + 1, len(observation.frames)))
+    return float("nan") if before is None or after is None else float(np.linalg.norm(after - before))
+
+
 def grasp_frame(apertures: list, start: int, end: int) -> int:
     """First frame of a contact at which the gripper has closed (opening near its holding value).
 
@@ -307,13 +340,14 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
         rows_of = distances["object"] == label
         d = distances.loc[rows_of, "distance_m"].to_numpy(copy=True)
         markers = find_markers(d, eps, config.min_contact_frames, config.max_gap_frames)
-        # the covered parts count only for a contact in which the fingers closed: a grasp of a part
-        # hidden behind them, not the hand passing in front of an object
+        # the covered parts count only for a contact in which the fingers closed (a grasp of a part
+        # hidden behind them) or which the video ends in (the hand came to rest there: a target it
+        # reached, hidden behind the fingers), not the hand passing in front of an object
         hidden = distances.loc[rows_of, "with_hidden_m"].fillna(distances.loc[rows_of, "distance_m"]).to_numpy()
         grasps = []
         for start, end in find_markers(hidden, eps, config.min_contact_frames, config.max_gap_frames):
             closing = closing_in(observation.apertures, start, end)
-            if closing is not None and nearest_at(closing[0]):
+            if (closing is not None and nearest_at(closing[0])) or end == len(observation.frames) - 1:
                 grasps.append((start, end))
                 d[start:end + 1] = hidden[start:end + 1]
         distances.loc[rows_of, "distance_m"] = d
@@ -321,14 +355,26 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
             hand_path = path_length(hands[start:end + 1])
             kept = hand_path >= config.min_hand_path_m
             grasp = grasp_frame(observation.apertures, start, end)
+            reason = "" if kept else f"hand path {hand_path:.3f} m < γ"
+            # the fingers never closed on the object: it was touched (pressed, pushed, reached), not held
+            touch = (_known(observation.apertures, start, end) is not None
+                     and closing_in(observation.apertures, start, end) is None)
+            if touch and not kept:
+                # γ drops incidental touches; one that moved the object or that the video ends in is
+                # what the demonstration did
+                shift = object_shift(observation, label, start, end,
+                                     max(1.0, config.min_visible_fraction * best_view[label]))
+                kept = bool(shift >= config.touch_moved_m or end == len(observation.frames) - 1)
+                reason = "" if kept else reason
+            if touch:
+                grasp = touch_frame(d, start, end)     # there is no closing to wait for
             segments.append({"object": label, "start_frame": start, "end_frame": end, "grasp_frame": grasp,
                              "release_frame": release_frame(observation.apertures, observation.stamps_ns,
                                                             start, end),
-                             "hand_path_m": hand_path, "kept": kept,
-                             "reason": "" if kept else f"hand path {hand_path:.3f} m < γ"})
+                             "hand_path_m": hand_path, "kept": kept, "touch": touch, "reason": reason})
     distances = distances.drop(columns="with_hidden_m")
     table = pd.DataFrame(segments, columns=["object", "start_frame", "end_frame", "grasp_frame", "release_frame",
-                                            "hand_path_m", "kept", "reason"])
+                                            "hand_path_m", "kept", "touch", "reason"])
     table = table.sort_values("start_frame").reset_index(drop=True)
     drop_nested_contacts(table)
     table.insert(0, "segment", np.arange(len(table)))

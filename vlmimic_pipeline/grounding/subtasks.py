@@ -16,7 +16,8 @@ from vlmimic_pipeline.reasoning.queries import SubtaskRecognition
 from vlmimic_pipeline.skills.families import motion_features
 
 KEYPOINTS = 10
-SUBTASK_COLUMNS = ["subtask", "segment", "description", "phase", "master", "slave", "start_frame", "end_frame"]
+SUBTASK_COLUMNS = ["subtask", "segment", "description", "phase", "master", "slave", "start_frame", "end_frame",
+                   "touch"]
 
 
 def _centre(points: np.ndarray) -> np.ndarray | None:
@@ -75,11 +76,13 @@ def recognize_subtasks(observation: VideoObservation, segments: pd.DataFrame, re
     rows = []
     previous_end = -1
     for seg in segments.itertuples():
+        touch = bool(getattr(seg, "touch", False))
         numbers = segment_numbers(observation, seg.grasp_frame, seg.release_frame, seg.object)
         if not numbers["end_distances"] and add_support(observation, seg.object, previous_end + 1, seg.grasp_frame):
             numbers = segment_numbers(observation, seg.grasp_frame, seg.release_frame, seg.object)
         if not numbers["end_distances"]:
             raise ValueError(f"segment {seg.segment}: no other object visible to act as master")
+        numbers["touch"] = touch          # the fingers never closed on the slave: it is touched, not held
         answer = reasoner.answer(SubtaskRecognition(numbers=numbers, start_frame=seg.grasp_frame,
                                                     end_frame=seg.release_frame, slave=seg.object))
         for subtask in answer.subtasks:
@@ -88,6 +91,6 @@ def recognize_subtasks(observation: VideoObservation, segments: pd.DataFrame, re
             else:
                 span = (seg.grasp_frame, seg.release_frame)
             rows.append({"subtask": len(rows), "segment": seg.segment, **subtask.model_dump(),
-                         "start_frame": span[0], "end_frame": span[1]})
+                         "start_frame": span[0], "end_frame": span[1], "touch": touch})
         previous_end = seg.release_frame       # the next approach starts once the fingers have let go
     return pd.DataFrame(rows, columns=SUBTASK_COLUMNS)

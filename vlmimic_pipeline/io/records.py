@@ -32,14 +32,14 @@ def interactions_table(result) -> pd.DataFrame:
             "master_xyz": master[:3].tolist(), "master_quat_xyzw": master[3:].tolist(),
             "master_extents": i.master_props.extents.tolist(),
             "keypoints": np.asarray(i.keypoints).tolist(),
-            "track_fitness": i.track_fitness, "grasp_rigidity_m": i.grasp_rigidity_m})
+            "track_fitness": i.track_fitness, "grasp_rigidity_m": i.grasp_rigidity_m, "touch": i.touch})
     return pd.DataFrame(rows, columns=INTERACTION_COLUMNS)
 
 
 INTERACTION_COLUMNS = ["subtask", "grasp_subtask", "slave", "master", "description", "start_frame", "end_frame",
                        "grasp_xyz", "grasp_quat_xyzw", "grasp_width_m", "slave_xyz", "slave_quat_xyzw",
                        "slave_extents", "master_xyz", "master_quat_xyzw", "master_extents", "keypoints",
-                       "track_fitness", "grasp_rigidity_m"]
+                       "track_fitness", "grasp_rigidity_m", "touch"]
 
 
 def grasp_transform(row) -> np.ndarray:

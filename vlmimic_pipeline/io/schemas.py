@@ -21,17 +21,18 @@ DISTANCES = pa.schema([("frame", pa.int64()), ("stamp_ns", pa.int64()), ("object
 SEGMENTS = pa.schema([("segment", pa.int64()), ("object", pa.string()), ("start_frame", pa.int64()),
                       ("end_frame", pa.int64()), ("grasp_frame", pa.int64()), ("release_frame", pa.int64()),
                       ("hand_path_m", pa.float64()),
-                      ("kept", pa.bool_()), ("reason", pa.string())])
+                      ("kept", pa.bool_()), ("touch", pa.bool_()), ("reason", pa.string())])
 SUBTASKS = pa.schema([("subtask", pa.int64()), ("segment", pa.int64()), ("description", pa.string()),
                       ("phase", pa.string()), ("master", pa.string()), ("slave", pa.string()),
-                      ("start_frame", pa.int64()), ("end_frame", pa.int64())])
+                      ("start_frame", pa.int64()), ("end_frame", pa.int64()), ("touch", pa.bool_())])
 INTERACTIONS = pa.schema([
     ("subtask", pa.int64()), ("grasp_subtask", pa.int64()), ("slave", pa.string()), ("master", pa.string()),
     ("description", pa.string()), ("start_frame", pa.int64()), ("end_frame", pa.int64()),
     ("grasp_xyz", XYZ), ("grasp_quat_xyzw", QUAT), ("grasp_width_m", pa.float64()),
     ("slave_xyz", XYZ), ("slave_quat_xyzw", QUAT), ("slave_extents", XYZ),
     ("master_xyz", XYZ), ("master_quat_xyzw", QUAT), ("master_extents", XYZ),
-    ("keypoints", POSES), ("track_fitness", pa.float64()), ("grasp_rigidity_m", pa.float64())])
+    ("keypoints", POSES), ("track_fitness", pa.float64()), ("grasp_rigidity_m", pa.float64()),
+    ("touch", pa.bool_())])
 POSE_TRACKS = pa.schema([("subtask", pa.int64()), ("object", pa.string()), ("frame", pa.int64()),
                          ("xyz", XYZ), ("quat_xyzw", QUAT)])
 HAND_TRACK = pa.schema([("frame", pa.int64()), ("xyz", XYZ), ("quat_xyzw", QUAT), ("aperture_m", pa.float64())])

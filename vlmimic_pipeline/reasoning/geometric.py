@@ -258,8 +258,10 @@ class GeometricReasoner:
         if master == SUPPORT_LABEL and family == "prismatic" and n["moved_away_from_master"]:
             verbs["prismatic"] = f"lift the {slave} off the {master}"
         verb = verbs.get(family, f"move the {slave} relative to the {master}")
+        # a touch (the fingers never closed on the slave) is learned apart from a grasp of the same object
+        approach = "touch" if n.get("touch") else "grasp"
         return {"subtasks": [
-            {"description": f"grasp the {slave}", "phase": "grasp", "master": slave, "slave": n["hand"]},
+            {"description": f"{approach} the {slave}", "phase": "grasp", "master": slave, "slave": n["hand"]},
             {"description": verb, "phase": "manipulation", "master": master, "slave": slave}]}
 
     # --- GraspGrouping: DBSCAN over normalised grasp features -------------------------------------

@@ -47,6 +47,7 @@ class GraspDemo:
     extents: list
     width_m: float
     source: str                   # video partition key
+    touch: bool = False           # the fingers touched the object at this pose without closing on it
 
     @classmethod
     def from_dict(cls, doc: dict) -> "GraspDemo":
@@ -73,6 +74,13 @@ class GraspConstraint:
     region: GraspRegion           # the bounded region in normalised object coordinates
     groups: list[list[int]]
     demos: list[GraspDemo]
+
+    @property
+    def touch(self) -> bool:
+        """Most of the region's demonstrations touched the object without closing the fingers on it."""
+        members = self.groups[0] if self.groups and self.groups[0] else range(len(self.demos))
+        touches = [self.demos[i].touch for i in members]
+        return bool(touches) and 2 * sum(touches) > len(touches)
 
     def as_dict(self) -> dict:
         return {"object": self.object, "description": self.description, "semantic": self.semantic,
@@ -199,7 +207,8 @@ def grasp_demos(interactions, subtasks, source: str) -> list[tuple[str, str, Gra
 
     descriptions = dict(zip(subtasks["subtask"], subtasks["description"]))
     return [(row.slave, descriptions[row.grasp_subtask],
-             GraspDemo(grasp_transform(row).tolist(), list(row.slave_extents), float(row.grasp_width_m), source))
+             GraspDemo(grasp_transform(row).tolist(), list(row.slave_extents), float(row.grasp_width_m), source,
+                       bool(getattr(row, "touch", False))))
             for row in interactions.itertuples()]
 
 
