@@ -66,6 +66,27 @@ def pour_demo(bowl, cup, start_xy=(0.15, 0.10), goal_xy=(0.01, -0.02), clearance
     return demo(keypoints, cup, bowl)
 
 
+def pour_back_demo(bowl, cup, start_xy=(0.15, 0.10), toward: float = -0.03, clearance: float = 0.04,
+                   tilt_deg: float = 115.0) -> dict:
+    """Lift the cup from the table, carry it beside the bowl's centre, tilt it towards the bowl (its
+    up axis leaning towards the centre), set it upright, carry it back and put it down where it stood.
+    The cup spins about its own axis as a round object's tracked pose does."""
+    table_z = -bowl[2] / 2 + cup[2] / 2
+    pour_z = bowl[2] / 2 + cup[2] / 2 + clearance
+    start = np.array([*start_xy, table_z])
+    u = -start[:2] / np.linalg.norm(start[:2])
+    goal = np.array([*(toward * u), pour_z])
+    positions = list(np.linspace(start, [*start_xy, pour_z], 4)) + list(np.linspace([*start_xy, pour_z], goal, 5)[1:])
+    keypoints = [list(p) + list(Rotation.from_euler("z", 3 * i, degrees=True).as_quat()) for i, p in enumerate(positions)]
+    axis = np.array([-u[1], u[0], 0.0])              # z x u: the top swings towards the bowl
+    angles = list(np.linspace(0.0, tilt_deg, 4)[1:]) + [tilt_deg] * 2 + list(np.linspace(tilt_deg, 0.0, 4)[1:])
+    keypoints += [list(goal) + list((Rotation.from_rotvec(axis * np.radians(a)) * Rotation.from_euler("z", 20, degrees=True)).as_quat())
+                  for a in angles]
+    back = list(np.linspace(goal, [*start_xy, pour_z], 4)[1:]) + list(np.linspace([*start_xy, pour_z], start, 4)[1:])
+    keypoints += [list(p) + list(Rotation.from_euler("z", 25, degrees=True).as_quat()) for p in back]
+    return demo(keypoints, cup, bowl)
+
+
 def press_demo(button, finger, xy=(0.0, 0.0), gap: float = 0.03, depth: float = 0.008, count: int = 8) -> dict:
     """From above the master, down until contact and ``depth`` further, then back up."""
     start = np.array([*xy, button[2] / 2 + finger[2] / 2 + gap])
@@ -99,6 +120,7 @@ DEMOS = {
     "revolute": door_demo(CABINET, DOOR),
     "screw": lid_demo(JAR, LID),
     "tilt_pour": pour_demo(BOWL, CUP),
+    "tilt_pour_back": pour_back_demo(BOWL, CUP),
     "press": press_demo(BUTTON, FINGER),
     "approach_retreat": approach_demo(SHELF, PROBE),
 }
@@ -270,3 +292,29 @@ def test_describe_new_families(family, words):
     text = f.describe(family, f.fit_family(family, [DEMOS[family]]), "door", "cabinet")
     for word in words:
         assert word in text
+
+
+def test_fit_tilt_pour_back_spot_and_tilt_are_towards_the_master():
+    params = f.fit_family("tilt_pour_back", [DEMOS["tilt_pour_back"]])
+    assert params["toward_m"] == pytest.approx(-0.03, abs=1e-4)
+    assert params["side_m"] == pytest.approx(0.0, abs=1e-4)
+    assert params["pour_clearance_m"] == pytest.approx(0.04, abs=1e-4)
+    assert params["tilt_deg"] == pytest.approx(115.0, abs=1e-3)
+    assert params["tilt_heading_deg"] == pytest.approx(0.0, abs=1e-3)     # straight towards the master
+
+
+@pytest.mark.parametrize("start_xy", [(0.15, 0.10), (-0.12, 0.05), (0.0, -0.14)])
+def test_tilt_pour_back_pours_from_the_side_it_came_from_and_puts_the_slave_back(start_xy):
+    from vlmimic_pipeline.skills.sandbox import run_trajectory_code
+
+    code = f.trajectory_code("tilt_pour_back", f.fit_family("tilt_pour_back", [DEMOS["tilt_pour_back"]]))
+    start = [*start_xy, -BOWL[2] / 2 + CUP[2] / 2, *IDENTITY_Q]
+    trajectory = np.asarray(run_trajectory_code(code, f.props_for(start, CUP, BOWL)))
+    u = -np.asarray(start_xy) / np.linalg.norm(start_xy)
+    up = Rotation.from_quat(trajectory[:, 3:7]).as_matrix()[:, :, 2]
+    peak = int(np.argmax(np.degrees(np.arccos(np.clip(up[:, 2], -1, 1)))))
+    np.testing.assert_allclose(trajectory[peak, :2], -0.03 * u, atol=1e-3)        # 3 cm short, on its side
+    assert up[peak, :2] @ u > 0.8                                                   # leaning towards the master
+    np.testing.assert_allclose(trajectory[-1, :3], start[:3], atol=1e-6)            # put back where it stood
+    np.testing.assert_allclose(up[-1], [0.0, 0.0, 1.0], atol=1e-6)
+    assert f.classify_motion(f.motion_features(trajectory)) == "tilt_pour_back"

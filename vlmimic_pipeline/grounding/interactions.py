@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 from pydantic import BaseModel
 
-from vlmimic_pipeline.geometry import interpolate_poses, invert, matrix_to_pose, pose_to_matrix
+from vlmimic_pipeline.geometry import interpolate_poses, invert, matrix_to_pose, pose_to_matrix, rotation_angle
 from vlmimic_pipeline.grounding.observation import VideoObservation
 from vlmimic_pipeline.grounding.subtasks import add_support
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
@@ -24,6 +24,8 @@ class InteractionConfig(BaseModel):
 
     keypoints: int = 10                  # V_k per trajectory
     icp_max_correspondence_m: float = 0.015
+    held_tolerance_m: float = 0.02       # a held object's ICP pose this far from the grasp's is a bad fit,
+    held_tolerance_deg: float = 10.0     # or turned this far from it
     object_model: str = "observed"
 
 
@@ -128,11 +130,18 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
         touch = bool(getattr(manip, "touch", False))
         # untouched objects do not move: the grasp is relative to the object as last seen unoccluded
         T_slave_tcp = invert(slave_props.T_world_object) @ pose_to_matrix(hand[start])
-        # while held and hidden behind the hand, the object moves with the hand; a touched one is not
-        # held: hidden, it stays where it was last tracked (the tracker keeps that pose)
+        # while held, the object moves with the hand: hidden behind it, or where ICP puts it far from
+        # where the grasp holds it (a tilted object shows faces its upright model lacks, and the fit
+        # slides), it is where the hand holds it. A touched one is not held: hidden, it stays where it
+        # was last tracked (the tracker keeps that pose)
         for i in range(len(slave_track)):
-            if not touch and fitness[offset_s + i] == 0.0 and hand[start + i] is not None:
-                slave_track[i] = pose_to_matrix(hand[start + i]) @ invert(T_slave_tcp)
+            if touch or hand[start + i] is None:
+                continue
+            held = pose_to_matrix(hand[start + i]) @ invert(T_slave_tcp)
+            if (fitness[offset_s + i] == 0.0
+                    or np.linalg.norm(held[:3, 3] - slave_track[i][:3, 3]) > config.held_tolerance_m
+                    or rotation_angle(held, slave_track[i]) > np.radians(config.held_tolerance_deg)):
+                slave_track[i] = held
         in_slave = [(invert(slave_track[i - start]) @ pose_to_matrix(hand[i]))[:3, 3]
                     for i in range(start, end + 1) if hand[i] is not None]
         relative = np.array([matrix_to_pose(relative_pose(m, s)) for m, s in zip(master_track, slave_track)])

@@ -253,6 +253,7 @@ class GeometricReasoner:
                  "revolute": f"swing the {slave} open about its hinge on the {master}",
                  "screw": f"turn the {slave} about its axis on the {master}",
                  "tilt_pour": f"pour the {slave} into the {master}",
+                 "tilt_pour_back": f"pour from the {slave} into the {master}",
                  "press": f"press the {master} with the {slave}",
                  "approach_retreat": f"bring the {slave} to the {master} and back"}
         if master == SUPPORT_LABEL and family == "prismatic" and n["moved_away_from_master"]:
@@ -281,7 +282,9 @@ class GeometricReasoner:
         demos = query.numbers["demos"]
         votes = [families.classify_motion(families.motion_features(d["keypoints"])) for d in demos]
         family = max(set(votes), key=votes.count)
-        parameters = families.fit_family(family, demos)
+        # fitted on the demonstrations that show the family: one whose tracking lost the motion (a pour
+        # sampled past its peak tilt) would drag the parameters towards another family's
+        parameters = families.fit_family(family, [d for d, vote in zip(demos, votes) if vote == family])
         return {"semantic": families.describe(family, parameters, query.slave, query.master),
                 "family": family, "parameters": parameters,
                 "code": families.trajectory_code(family, parameters)}

@@ -29,6 +29,8 @@ RETURN_MAX = 0.25          # an out-and-back motion ends within this fraction of
 LINE_DEVIATION_MAX = 0.2   # ... and stays within this fraction of it from the line out
 EXCURSION_MIN_M = 0.005
 PRESS_MAX_M = 0.05         # a press is a short stroke; a longer out-and-back is approach_retreat
+POUR_BACK_SMOOTH = 0.75    # a pour carried there and back tilts over in steps of at most this share of
+                           # its peak (a tracking flip of a symmetric object jumps the whole way at once)
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,10 @@ class MotionFeatures:
     arc_residual_m: float = 0.0       # off the fitted circle (in plane and out of it)
     arc_sweep_deg: float = 0.0        # about the circle normal oriented along the rotation axis
     arc_axis_alignment: float = 0.0   # |cos| between the circle normal and the rotation axis
+    # of the slave's up (+z) axis, which a spin about it (ill-defined for a round object) leaves alone
+    up_tilt_deg: float = 0.0          # largest angle from its start direction
+    up_tilt_end_deg: float = 0.0      # at the end
+    up_tilt_step_deg: float = 0.0     # largest change between neighbouring keypoints
 
     def as_dict(self) -> dict:
         return {k: (list(v) if isinstance(v, tuple) else round(float(v), 5)) for k, v in self.__dict__.items()}
@@ -135,6 +141,7 @@ def motion_features(keypoints) -> MotionFeatures:
     line_deviation = float(np.linalg.norm(relative - (relative @ out_line)[:, None] * out_line, axis=1).max())
     normal = _plane_normal(positions, axis)
     _, radius, residual, sweep = _fit_arc(positions, normal)
+    up = _up_tilts(k)
     return MotionFeatures(path, chord, chord / path if path > 1e-9 else 1.0, lift, rotation,
                           tuple(float(x) for x in chord_vec),
                           turned, tuple(float(x) for x in axis.round(5)),
@@ -142,7 +149,14 @@ def motion_features(keypoints) -> MotionFeatures:
                           float(np.degrees(tilt[peak])), tuple(float(x) for x in _unit(from_start[peak]).round(5)),
                           tilted_travel, off_axis, excursion, line_deviation,
                           radius, residual if np.isfinite(residual) else 1e3, float(np.degrees(sweep)),
-                          abs(float(normal @ axis)))
+                          abs(float(normal @ axis)), float(up.max()), float(up[-1]),
+                          float(np.abs(np.diff(up)).max()) if len(up) > 1 else 0.0)
+
+
+def _up_tilts(k: np.ndarray) -> np.ndarray:
+    """Degrees between the slave's up axis at each keypoint and at the start."""
+    up = Rotation.from_quat(k[:, 3:7]).as_matrix()[:, :, 2]
+    return np.degrees(np.arccos(np.clip(up @ up[0], -1.0, 1.0)))
 
 
 def _is_tilt_pour(f: MotionFeatures) -> bool:
@@ -151,6 +165,13 @@ def _is_tilt_pour(f: MotionFeatures) -> bool:
             and f.turned_deg < f.peak_tilt_deg / 2             # went there and back, not round
             and f.max_step_deg <= 0.6 * f.peak_tilt_deg        # smooth, not a pose-tracking flip
             and f.tilted_travel_m <= TILT_TRAVEL_MAX_M)
+
+
+def _is_pour_back(f: MotionFeatures) -> bool:
+    """Tilted over and upright again, smoothly, and set down near where it started (a lifted pour)."""
+    return (f.up_tilt_deg >= TILT_MIN_DEG and f.up_tilt_end_deg <= ROTATION_MAX_DEG
+            and f.up_tilt_step_deg <= POUR_BACK_SMOOTH * f.up_tilt_deg
+            and f.excursion_m >= EXCURSION_MIN_M and f.chord_m <= RETURN_MAX * f.excursion_m)
 
 
 def _is_screw(f: MotionFeatures) -> bool:
@@ -174,7 +195,8 @@ def classify_motion(features: MotionFeatures) -> str:
     """First matching rule wins; the rotation-based rules need orientations that actually change, so
     position-only keypoints (identity quaternions) classify as before they existed."""
     if features.lift_m >= LIFT_MIN_M:
-        return "lift_carry_place"
+        # carried over to the master, tilted towards it and brought back: a pour that returns the slave
+        return "tilt_pour_back" if _is_pour_back(features) else "lift_carry_place"
     # a pour that ends upright and a screw of whole turns look like straight moves by their end points
     if _is_tilt_pour(features):
         return "tilt_pour"
@@ -348,8 +370,38 @@ def _fit_approach_retreat(demos: list[dict]) -> dict:
             "hold_fraction": round(float(np.mean(holds)), 3)}
 
 
+def _towards_master(start_xy) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal unit vectors in the master frame: u from the slave's start towards the master's
+    centre, v = z x u. A pour's spot and tilt are expressed in them, not in the master's own axes,
+    which a round master (a cup, a bowl) does not define."""
+    u = _unit(-np.asarray(start_xy, float)[:2], (1.0, 0.0))
+    return u, np.array([-u[1], u[0]])
+
+
+def _fit_tilt_pour_back(demos: list[dict]) -> dict:
+    toward, side, clearance, angles, headings, holds = [], [], [], [], [], []
+    for demo in demos:
+        k = np.asarray(demo["keypoints"], float)
+        m, s = np.asarray(demo["master_extents"], float), np.asarray(demo["slave_extents"], float)
+        u, v = _towards_master(k[0, :2])
+        tilts = _up_tilts(k)
+        peak = int(np.argmax(tilts))
+        up = Rotation.from_quat(k[peak, 3:7]).as_matrix()[:, 2]
+        toward.append(float(k[peak, :2] @ u))
+        side.append(float(k[peak, :2] @ v))
+        clearance.append(k[peak, 2] - (m[2] / 2 + s[2] / 2))
+        angles.append(tilts[peak])
+        headings.append(np.arctan2(float(up[:2] @ v), float(up[:2] @ u)))
+        holds.append(float(np.mean(tilts >= 0.9 * tilts[peak])))
+    heading = np.degrees(np.arctan2(np.mean(np.sin(headings)), np.mean(np.cos(headings))))
+    return {"toward_m": round(float(np.mean(toward)), 4), "side_m": round(float(np.mean(side)), 4),
+            "pour_clearance_m": round(float(max(np.mean(clearance), 0.0)), 4),
+            "tilt_deg": round(float(np.mean(angles)), 3), "tilt_heading_deg": round(float(heading), 3),
+            "hold_fraction": round(float(np.mean(holds)), 3)}
+
+
 _NEW_FITS = {"revolute": _fit_revolute, "screw": _fit_screw, "tilt_pour": _fit_tilt_pour, "press": _fit_press,
-             "approach_retreat": _fit_approach_retreat}
+             "approach_retreat": _fit_approach_retreat, "tilt_pour_back": _fit_tilt_pour_back}
 
 
 _COMMON = '''import numpy as np
@@ -565,6 +617,53 @@ def generate_trajectory(params, props):
         out.append(list(g) + quat_multiply(axis_angle_quat(TILT_AXIS, angle), q))
     return out
 """,
+    "tilt_pour_back": """
+TOWARD_M = {toward_m!r}
+SIDE_M = {side_m!r}
+POUR_CLEARANCE_M = {pour_clearance_m!r}
+TILT_DEG = {tilt_deg!r}
+TILT_HEADING_DEG = {tilt_heading_deg!r}
+HOLD_FRACTION = {hold_fraction!r}
+
+
+def estimate_parameters(props):
+    master = props["master"]["extents"]
+    start = props["slave"]["pose_in_master"]
+    # u: from the slave towards the master's centre, v = z x u (a round master has no axes of its own)
+    u = -np.array(start[:2], dtype=float)
+    u = u / float(np.linalg.norm(u)) if float(np.linalg.norm(u)) > 1e-9 else np.array([1.0, 0.0])
+    v = np.array([-u[1], u[0]])
+    goal_xy = TOWARD_M * u + SIDE_M * v
+    goal = [float(goal_xy[0]), float(goal_xy[1]),
+            master[2] / 2 + props["slave"]["extents"][2] / 2 + POUR_CLEARANCE_M]
+    heading = math.radians(TILT_HEADING_DEG)
+    lean = math.cos(heading) * u + math.sin(heading) * v
+    # turning about z x lean swings the slave's top towards lean
+    return {{"start": list(start[:3]), "orientation": list(start[3:7]), "goal": goal,
+            "carry_z": max(start[2], goal[2]), "axis": [float(-lean[1]), float(lean[0]), 0.0],
+            "tilt": math.radians(TILT_DEG)}}
+
+
+def generate_trajectory(params, props):
+    count = max({poses}, 12)
+    hold = max(1, min(int(round(HOLD_FRACTION * count)), count // 4))
+    going = count // 3
+    coming = count // 4
+    tilting = max(1, (count - going - coming - hold) // 2)
+    untilting = count - going - coming - hold - tilting
+    s = params["start"]
+    g = params["goal"]
+    z = params["carry_z"]
+    q = params["orientation"]
+    out = [p + list(q) for p in resample_path([s, [s[0], s[1], z], [g[0], g[1], z], g], going)]
+    tilt = params["tilt"]
+    angles = ([tilt * (i + 1) / tilting for i in range(tilting)] + [tilt] * hold
+              + [tilt * (1.0 - (i + 1) / untilting) for i in range(untilting)])
+    for angle in angles:
+        out.append(list(g) + quat_multiply(axis_angle_quat(params["axis"], angle), q))
+    back = resample_path([g, [g[0], g[1], z], [s[0], s[1], z], s], coming + 1)[1:]
+    return out + [p + list(q) for p in back]
+""",
     "press": """
 DIRECTION = {direction!r}
 PUSH_DEPTH_M = {push_depth_m!r}
@@ -671,6 +770,10 @@ def describe(family: str, parameters: dict, slave: str, master: str) -> str:
         return (f"lift the {slave} to {parameters['pour_clearance_m'] * 100:.0f} cm above the {master}, tilt it "
                 f"{parameters['tilt_deg']:.0f} deg about {[round(x, 2) for x in parameters['tilt_axis']]}, hold, "
                 f"and set it upright again")
+    if family == "tilt_pour_back":
+        return (f"lift the {slave}, carry it to {parameters['pour_clearance_m'] * 100:.0f} cm above the {master} "
+                f"{-parameters['toward_m'] * 100:.0f} cm short of its centre, tilt it {parameters['tilt_deg']:.0f} deg "
+                f"towards the {master}, hold, set it upright and put it back down where it stood")
     if family == "press":
         return (f"press the {slave} along {[round(x, 2) for x in parameters['direction']]} against the {master}, "
                 f"{parameters['push_depth_m'] * 1000:.0f} mm past contact, then release back to where it started")
