@@ -108,3 +108,23 @@ def test_pull_the_drawer_open_by_its_handle(client):
     assert controller.move_tcp_linear(_pose(handle_xyz - [0.15, 0, 0], facing))
     controller.hold(30)
     assert p.getJointState(cabinet, drawer, physicsClientId=client)[0] >= 0.10
+
+
+def test_a_pose_the_path_repeats_is_held_not_passed_in_a_step(client):
+    from vlmimic_pipeline.execution.controller import HOLD_STEPS
+
+    panda = Panda(client)
+    controller = Controller(client, panda)
+    q = panda.q()
+    moved = q + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.2])
+
+    def steps_of(path) -> int:
+        before = controller.steps_taken
+        assert controller.follow(path)
+        return controller.steps_taken - before
+
+    plain = steps_of([q, moved])
+    steps_of([moved, q])
+    held = steps_of([q, moved, moved, moved])           # the path holds its end twice
+    assert held - plain >= 2 * HOLD_STEPS - 10
+    assert held - plain <= 2 * HOLD_STEPS + 10

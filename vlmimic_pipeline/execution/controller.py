@@ -17,6 +17,8 @@ from vlmimic_pipeline.sim.panda import MAX_GRIPPER_WIDTH, Panda
 TIME_STEP = 1.0 / 240.0
 ARM_SPEED = 1.0            # rad/s of the fastest joint at speed=1 (half the Panda's limit)
 LINEAR_SPEED = 0.10        # m/s for move_tcp_linear
+HELD_Q_RAD = 1e-3          # a path waypoint this close to the previous one repeats it: the arm holds
+HOLD_STEPS = 60            # ... for a quarter of a second per repetition
 POSITION_GAIN = 0.3
 VELOCITY_GAIN = 1.0
 FINGER_SPEED = 0.1         # m/s per finger
@@ -45,7 +47,13 @@ class Controller:
             return False
         step = ARM_SPEED * speed * TIME_STEP
         current = self.panda.q()
+        previous = None
         for waypoint in (np.asarray(q, dtype=float) for q in joint_path):
+            if previous is not None and np.max(np.abs(waypoint - previous)) < HELD_Q_RAD:
+                # a pose the path repeats is held there a while (a pour's hold), not passed in a step
+                self.hold(HOLD_STEPS)
+                continue
+            previous = waypoint
             count = max(1, int(np.ceil(np.max(np.abs(waypoint - current)) / step)))
             for k in range(1, count + 1):
                 target = current + (waypoint - current) * (k / count)
