@@ -28,3 +28,51 @@ def test_reference_frame(counts, start, end, expected):
 def test_an_object_never_seen_before_its_grasp_is_refused_with_its_name():
     with pytest.raises(ValueError, match="'lid'"):
         _reference_frame(_observation([0, 0, 0, 4]), "lid", 1, 2)
+
+
+def _box_points(centre, half) -> np.ndarray:
+    """Points on the faces of an axis-aligned box, 5 mm apart."""
+    ticks = [np.arange(-h, h + 1e-9, 0.005) for h in half]
+    out = []
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        grid = np.stack(np.meshgrid(ticks[others[0]], ticks[others[1]]), axis=-1).reshape(-1, 2)
+        for sign in (-1, 1):
+            face = np.zeros((len(grid), 3))
+            face[:, others] = grid
+            face[:, axis] = sign * half[axis]
+            out.append(face)
+    return np.vstack(out) + np.asarray(centre)
+
+
+@pytest.mark.parametrize("touch", [False, True])
+def test_a_held_object_whose_fit_slides_away_moves_with_the_hand(touch):
+    """A cube is lifted 1 cm per frame from frame 2; in frames 5-6 its points show it 4 cm aside of the
+    hand that holds it (as ICP of a tilted cup slides). Held, it is where the grasp holds it; touched,
+    it is where it is seen."""
+    import pandas as pd
+
+    from vlmimic_pipeline.grounding.interactions import InteractionConfig, extract_interactions
+
+    frames, hands = [], []
+    plate = _box_points([0.7, 0.0, 0.005], [0.08, 0.08, 0.005])
+    for i in range(10):
+        centre = np.array([0.5, 0.0, 0.02 + 0.01 * max(0, i - 2)])
+        seen = centre + ([0.04, 0.0, 0.0] if i in (5, 6) else 0.0)
+        cube = _box_points(seen, [0.02, 0.02, 0.02])
+        frames.append(FrameObservation(i, {"cube": cube, "plate": plate}, {"cube": len(cube), "plate": len(plate)}))
+        hands.append(np.array([*centre, 1.0, 0.0, 0.0, 0.0]))
+    observation = VideoObservation(frames, hands, [0.04] * 10, np.arange(10, dtype=np.int64) * 66_666_667,
+                                   {1: "cube", 2: "plate"}, privileged=True)
+    subtasks = pd.DataFrame([
+        {"subtask": 0, "segment": 0, "description": "grasp the cube", "phase": "grasp", "master": "cube",
+         "slave": "gripper", "start_frame": 0, "end_frame": 2, "touch": touch},
+        {"subtask": 1, "segment": 0, "description": "put the cube on the plate", "phase": "manipulation",
+         "master": "plate", "slave": "cube", "start_frame": 2, "end_frame": 9, "touch": touch}])
+    interaction = extract_interactions(observation, subtasks, InteractionConfig()).interactions[0]
+    assert interaction.touch is touch
+    sideways = np.abs(np.asarray(interaction.keypoints)[:, :2] - np.asarray(interaction.keypoints)[0, :2]).max()
+    if touch:
+        assert sideways > 0.02          # a touched object is not carried by the hand: as seen
+    else:
+        assert sideways < 0.005
