@@ -128,3 +128,25 @@ def test_cartesian_line_through_the_wall_is_partly_feasible(scene):
         scene.q_left, [_pose(0.5, 0.2, 0.2), _pose(0.5, 0.0, 0.1), _pose(0.5, -0.2, 0.1)])
     assert path is None
     assert fraction == pytest.approx(1 / 3)
+
+
+@pytest.mark.parametrize("flip_at, expected_steps", [(None, 2), (0.006, None)])
+def test_a_step_whose_joints_jump_is_halved_unless_the_jump_is_a_branch_flip(flip_at, expected_steps):
+    """A fake IK moves every joint 10 rad per metre of hand travel: a 1 cm step jumps 0.1 rad, over
+    the 0.05 limit, its halves 0.05 each (a smooth motion: kept). With a jump to another branch at
+    6 mm, halving never brings the jump under the limit: refused."""
+    from types import SimpleNamespace
+
+    def ik(pose, seed, restarts=0):
+        q = np.full(7, 10.0 * pose[0])
+        return q + 1.0 if flip_at is not None and pose[0] > flip_at else q
+
+    fake = SimpleNamespace(panda=SimpleNamespace(ik=ik))
+    fake._ik_step = lambda *args: JointSpacePlanner._ik_step(fake, *args)
+    start, end = _pose(0.0, 0.0, 0.3), _pose(0.01, 0.0, 0.3)
+    steps = JointSpacePlanner._ik_step(fake, np.zeros(7), start, end, 0.05, 3)
+    if expected_steps is None:
+        assert steps is None
+    else:
+        assert len(steps) == expected_steps
+        np.testing.assert_allclose(steps[-1], np.full(7, 0.1))

@@ -23,6 +23,7 @@ from vlmimic_pipeline.geometry import interpolate_poses, matrix_to_pose, pose_to
 from vlmimic_pipeline.sim.panda import Panda
 
 ou.setLogLevel(ou.LOG_ERROR)
+SUBDIVISIONS = 3  # halvings of a Cartesian step whose joint jump is too large (down to 1/8)
 _SEEDED = False  # OMPL's global seed can only be set before its first random number is drawn
 
 Attached = tuple[int, np.ndarray] | None
@@ -344,12 +345,31 @@ class JointSpacePlanner:
         angle = rotation_angle(pose_to_matrix(pose_from), pose_to_matrix(pose_to))
         count = max(1, int(np.ceil(max(distance / step_m, angle / step_rad))))
         out = []
+        previous = pose_from
         for step_pose in interpolate_poses(np.stack([pose_from, pose_to]), count + 1)[1:]:
-            q_next = self.panda.ik(step_pose, q, restarts=0)
-            if q_next is None or np.max(np.abs(q_next - q)) > max_joint_step:
+            steps = self._ik_step(q, previous, step_pose, max_joint_step, SUBDIVISIONS)
+            if steps is None:
                 return None
-            if not self.is_valid(q_next, attached, ignore=ignore):
-                return None
-            out.append(q_next)
-            q = q_next
+            for q_next in steps:
+                if not self.is_valid(q_next, attached, ignore=ignore):
+                    return None
+            out += steps
+            q, previous = steps[-1], step_pose
         return out
+
+    def _ik_step(self, q, pose_from, pose_to, max_joint_step: float, depth: int) -> list | None:
+        """Joint configurations from ``q`` (at ``pose_from``) to ``pose_to``, each within
+        ``max_joint_step`` of the last. A step that jumps further is halved (up to ``depth`` times):
+        turning the hand about its own axis moves some joints further than the hand turns, and that
+        shrinks with the step; a jump to another IK branch does not."""
+        q_next = self.panda.ik(pose_to, q, restarts=0)
+        if q_next is not None and np.max(np.abs(q_next - q)) <= max_joint_step:
+            return [q_next]
+        if depth <= 0:
+            return None
+        middle = interpolate_poses(np.stack([pose_from, pose_to]), 3)[1]
+        first = self._ik_step(q, pose_from, middle, max_joint_step, depth - 1)
+        if first is None:
+            return None
+        second = self._ik_step(first[-1], middle, pose_to, max_joint_step, depth - 1)
+        return None if second is None else first + second
