@@ -341,9 +341,10 @@ def touch_observation(button_drop_m: float, frames: int = 8, contact=(2, 4)) -> 
 
 
 @pytest.mark.parametrize("drop_m, contact, kept", [
-    (0.008, (2, 4), True),       # the touch pushed the button down: a press, kept though shorter than γ
-    (0.0, (2, 4), False),        # it moved nothing and the hand went on: incidental, dropped by γ
+    (0.008, (2, 5), True),       # the touch pushed the button down: a press, kept though shorter than γ
+    (0.0, (2, 5), False),        # it moved nothing and the hand went on: incidental, dropped by γ
     (0.0, (2, 7), True),         # the video ends in it: where the hand went (a reach), kept
+    (0.008, (2, 3), False),      # a brush of 0.1 s is incidental even if the object moved
 ])
 def test_a_touch_is_kept_when_it_moved_the_object_or_the_video_ends_in_it(drop_m, contact, kept):
     result = parse_segments(touch_observation(drop_m, contact=contact), SegmentConfig())
@@ -367,3 +368,16 @@ def test_touch_frame_is_the_first_within_the_settling_margin_of_the_closest():
 
     distances = np.array([0.05, 0.011, 0.006, 0.0025, 0.0012, 0.0015, 0.004, 0.011])
     assert touch_frame(distances, 1, 7) == 3
+
+
+@pytest.mark.parametrize("touch_span, kept", [((69, 71), False), ((90, 110), True)])
+def test_a_touch_just_after_a_grasp_of_the_object_is_its_release(touch_span, kept):
+    from vlmimic_pipeline.grounding.segments import drop_touches_beside_grasps
+
+    table = pd.DataFrame([
+        {"object": "lid", "start_frame": 30, "end_frame": 65, "grasp_frame": 33, "release_frame": 66, "kept": True,
+         "touch": False, "reason": ""},
+        {"object": "lid", "start_frame": touch_span[0], "end_frame": touch_span[1], "grasp_frame": touch_span[0],
+         "release_frame": touch_span[1], "kept": True, "touch": True, "reason": ""}])
+    drop_touches_beside_grasps(table, np.arange(120, dtype=np.int64) * 66_666_667)      # 15 fps
+    assert table["kept"].tolist() == [True, kept]

@@ -211,6 +211,9 @@ def hidden_points(remembered: np.ndarray, frame) -> np.ndarray:
 
 
 TOUCH_SETTLE_M = 0.0015         # a touch has arrived once the distance is this close to its smallest
+TOUCH_STILL_M = 0.005           # in a touch the opening stays within this (a grasp or release moves it cm)
+TOUCH_APART_S = 0.5             # a touch this close to a grasp of the same object belongs to that grasp
+TOUCH_MIN_S = 0.3               # a touch shorter than γ is a deed of its own only if it lasts this long
 
 
 def touch_frame(distances: np.ndarray, start: int, end: int) -> int:
@@ -272,6 +275,23 @@ def release_frame(apertures: list, stamps_ns, start: int, end: int) -> int:
     if not after or np.percentile(opening, 80) <= closed + 2 * tolerance:
         return held
     return after[int(np.argmax(opening >= np.percentile(opening, 80) - tolerance))]
+
+
+def drop_touches_beside_grasps(table: pd.DataFrame, stamps_ns, within_s: float = TOUCH_APART_S) -> None:
+    """Unkeep (in place) a touch that ends within ``within_s`` of the start of a grasp of the same object
+    or starts within it of one's end: the hand is still there, so it is that grasp's approach (fingers
+    not yet closing) or its release (the object settling after the fingers let go), not a deed of its own."""
+    stamps = np.asarray(stamps_ns)
+    grasps = table[table["kept"].astype(bool) & ~table["touch"].astype(bool)]
+    for i, row in table[table["kept"].astype(bool) & table["touch"].astype(bool)].iterrows():
+        for _, grasp in grasps[grasps["object"] == row["object"]].iterrows():
+            before = 0 <= stamps[grasp["start_frame"]] - stamps[row["end_frame"]] <= within_s * 1e9
+            after = 0 <= stamps[row["start_frame"]] - stamps[max(grasp["end_frame"], grasp["release_frame"])] \
+                <= within_s * 1e9
+            if before or after:
+                table.loc[i, ["kept", "reason"]] = [False, f"a touch beside the grasp of segment frames "
+                                                           f"{grasp['start_frame']}-{grasp['end_frame']}"]
+                break
 
 
 def drop_nested_contacts(table: pd.DataFrame) -> None:
@@ -356,12 +376,15 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
             kept = hand_path >= config.min_hand_path_m
             grasp = grasp_frame(observation.apertures, start, end)
             reason = "" if kept else f"hand path {hand_path:.3f} m < γ"
-            # the fingers never closed on the object: it was touched (pressed, pushed, reached), not held
-            touch = (_known(observation.apertures, start, end) is not None
-                     and closing_in(observation.apertures, start, end) is None)
-            if touch and not kept:
-                # γ drops incidental touches; one that moved the object or that the video ends in is
-                # what the demonstration did
+            # the fingers kept their opening throughout: the object was touched (pressed, pushed,
+            # reached), not held (fingers closing on it) nor let go (fingers opening off it)
+            span = _known(observation.apertures, start, end)
+            touch = bool(span is not None and np.ptp(span) <= TOUCH_STILL_M
+                         and closing_in(observation.apertures, start, end) is None)
+            lasted_s = (observation.stamps_ns[end] - observation.stamps_ns[start]) / 1e9
+            if touch and not kept and lasted_s >= TOUCH_MIN_S:
+                # γ drops incidental touches (a brush lasts a moment); one that moved the object or that
+                # the video ends in is what the demonstration did
                 shift = object_shift(observation, label, start, end,
                                      max(1.0, config.min_visible_fraction * best_view[label]))
                 kept = bool(shift >= config.touch_moved_m or end == len(observation.frames) - 1)
@@ -376,6 +399,7 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
     table = pd.DataFrame(segments, columns=["object", "start_frame", "end_frame", "grasp_frame", "release_frame",
                                             "hand_path_m", "kept", "touch", "reason"])
     table = table.sort_values("start_frame").reset_index(drop=True)
+    drop_touches_beside_grasps(table, observation.stamps_ns)
     drop_nested_contacts(table)
     table.insert(0, "segment", np.arange(len(table)))
     first = observation.frames[0] if observation.frames else None
