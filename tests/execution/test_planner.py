@@ -158,3 +158,25 @@ def test_a_start_resting_just_beyond_a_joint_limit_is_planned_from(scene):
     far = np.array(HOME, float)
     far[3] = scene.panda.upper[3] + 0.3                 # well beyond: still refused, with the reason
     assert scene.planner.plan(far, scene.q_left).reason == "start invalid: joint limits"
+
+
+@pytest.mark.parametrize("flip_at, expected_steps", [(None, 2), (0.006, None)])
+def test_a_step_whose_joints_jump_is_halved_unless_the_jump_is_a_branch_flip(flip_at, expected_steps):
+    """A fake IK moves every joint 10 rad per metre of hand travel: a 1 cm step jumps 0.1 rad, over
+    the 0.05 limit, its halves 0.05 each (a smooth motion: kept). With a jump to another branch at
+    6 mm, halving never brings the jump under the limit: refused."""
+    from types import SimpleNamespace
+
+    def ik(pose, seed, restarts=0):
+        q = np.full(7, 10.0 * pose[0])
+        return q + 1.0 if flip_at is not None and pose[0] > flip_at else q
+
+    fake = SimpleNamespace(panda=SimpleNamespace(ik=ik))
+    fake._ik_step = lambda *args: JointSpacePlanner._ik_step(fake, *args)
+    start, end = _pose(0.0, 0.0, 0.3), _pose(0.01, 0.0, 0.3)
+    steps = JointSpacePlanner._ik_step(fake, np.zeros(7), start, end, 0.05, 3)
+    if expected_steps is None:
+        assert steps is None
+    else:
+        assert len(steps) == expected_steps
+        np.testing.assert_allclose(steps[-1], np.full(7, 0.1))

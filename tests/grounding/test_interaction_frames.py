@@ -44,8 +44,8 @@ def _stacking(master_cut_late: bool, slave_drift_m: float, slave_hidden_after_re
         hands.append(matrix_to_pose(make_matrix(np.diag([1.0, -1.0, -1.0]), centre + [0, 0, 0.01])))
     observation = VideoObservation(frames, hands, [0.08] * GRASP + [EDGE] * (RELEASE - GRASP) + [0.08] * (FRAMES - RELEASE),
                                    np.arange(FRAMES, dtype=np.int64), {}, privileged=True)
-    subtasks = pd.DataFrame([[0, 0, "grasp the top", "grasp", "top", "gripper", 0, GRASP],
-                             [1, 0, "put the top on the base", "manipulation", "base", "top", GRASP, RELEASE]],
+    subtasks = pd.DataFrame([[0, 0, "grasp the top", "grasp", "top", "gripper", 0, GRASP, False],
+                             [1, 0, "put the top on the base", "manipulation", "base", "top", GRASP, RELEASE, False]],
                             columns=SUBTASK_COLUMNS)
     return observation, subtasks
 

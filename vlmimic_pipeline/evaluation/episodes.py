@@ -337,7 +337,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 moving = _moving_with(world, scene, under.get(step.slave, ""), seen[step.slave], seen, instance_of,
                                       exclude=(step.slave, step.master))
                 report = executor.run_pair(step.description, current.grasp.region, current.manipulation.code,
-                                           seen[step.slave], seen[step.master], ignore, moving)
+                                           seen[step.slave], seen[step.master], ignore, moving,
+                                           touch=current.grasp.touch)
                 planning += report.planning_time_s
                 failure = report.reason
                 if report.ok and config.outcome_tolerance_m is None:

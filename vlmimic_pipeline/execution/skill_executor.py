@@ -17,6 +17,7 @@ from pydantic import BaseModel
 
 from vlmimic_pipeline.geometry import invert, matrix_to_pose, pose_to_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.sim.panda import MAX_GRIPPER_WIDTH
 from vlmimic_pipeline.skills.families import props_for
 from vlmimic_pipeline.skills.sandbox import SandboxError, run_trajectory_code
 
@@ -233,10 +234,13 @@ class SkillExecutor:
         return best, plan, ""
 
     def run_pair(self, description: str, region, code: str, slave: ObjectProperties, master: ObjectProperties,
-                 ignore: set[int], moving=frozenset()) -> StepReport:
+                 ignore: set[int], moving=frozenset(), touch: bool = False) -> StepReport:
         """Grasp ``slave`` inside ``region`` and move it along ``code``'s trajectory relative to
         ``master``. ``ignore``: bodies the gripper may touch; ``moving``: (body, link) pairs that move
-        with the slave during the carry (its own links, what lies in it), no obstacle then."""
+        with the slave during the carry (its own links, what lies in it), no obstacle then. With
+        ``touch`` nothing is held (a press, a reach): the fingers take the region's opening before the
+        approach instead of closing at the object, and stay where the trajectory ends, as the
+        demonstrated hand did."""
         started = time.perf_counter()
         try:
             candidates = self.candidates(region, code, slave, master)
@@ -249,15 +253,14 @@ class SkillExecutor:
         if best is None:
             report.reason = reason
             return report
-        self.controller.open()
+        self.controller.open(region.width_high if touch else MAX_GRIPPER_WIDTH)
         if not self.controller.follow(plan.path):
             report.reason = "did not reach the pre-grasp"
             return report
         if not self.controller.follow(best.approach, speed=0.5):
             report.reason = "approach to the grasp failed"
             return report
-        width = self.controller.grasp()
-        if width < EMPTY_GRASP_M:
+        if not touch and self.controller.grasp() < EMPTY_GRASP_M:
             report.reason = "grasp closed on nothing"
             return report
         # re-plan from the actual grasp (contact may have shifted the hand); the scored path from the
@@ -273,11 +276,11 @@ class SkillExecutor:
         if carry is None or not self.controller.follow(carry, speed=0.5):
             report.reason = report.reason or "lost track of the trajectory"
             return report
-        if self.panda.gripper_width() < EMPTY_GRASP_M:
+        if not touch and self.panda.gripper_width() < EMPTY_GRASP_M:
             # the fingers met: what they held fell out on the way (a grasp on an edge or a corner)
             report.reason = "the object slipped out of the grasp during the carry"
             return report
-        if self.release_at_end:
+        if self.release_at_end and not touch:
             self.controller.open()
             self.retreat(ignore)
         report.ok = not report.reason
