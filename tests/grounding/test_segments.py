@@ -325,9 +325,10 @@ def cube(centre, size: float = 0.04, n: int = 5) -> np.ndarray:
     return np.stack(np.meshgrid(axis, axis, axis), -1).reshape(-1, 3) + np.asarray(centre, float)
 
 
-def carry_hand(i: int) -> np.ndarray:
+def carry_hand(i: int, sink: float = 0.0) -> np.ndarray:
     """The hand's TCP: approaches (0-4), stands still while the fingers close (5-9), lifts, moves and sets
-    the block down (10-24), stands still while they open (25-29), moves away up (30-35)."""
+    the block down (10-24), sinks on by ``sink`` (25) and stands still while they open (25-29), moves
+    away up (30-35)."""
     if i <= 4:
         return np.array([0.2 - 0.04 * i, 0.0, 0.0])
     if i <= 9:
@@ -339,16 +340,16 @@ def carry_hand(i: int) -> np.ndarray:
     if i <= 24:
         return np.array([0.1, 0.0, 0.1 - 0.02 * (i - 19)])
     if i <= 29:
-        return np.array([0.1, 0.0, 0.0])
-    return np.array([0.1, 0.0, 0.02 * (i - 29)])
+        return np.array([0.1, 0.0, -sink])
+    return np.array([0.1, 0.0, 0.02 * (i - 29) - sink])
 
 
-def carry_observation(observed: bool) -> VideoObservation:
+def carry_observation(observed: bool, sink: float = 0.0) -> VideoObservation:
     """A 4 cm block carried by a hand whose opening stays at its open value: seen from behind, the
     fingers are hidden (``observed`` False) — the finger pads stay 17.5 mm from the block's sides."""
     frames, poses = [], []
     for i in range(36):
-        hand = carry_hand(i)
+        hand = carry_hand(i, sink)
         block = hand if 10 <= i <= 24 else (np.zeros(3) if i < 10 else np.array([0.1, 0.0, 0.0]))
         frames.append(FrameObservation(i, {"hand": hand[None] + [0.0, 0.0, 0.1], "block": cube(block)},
                                        {"hand": 40, "block": 125}))
@@ -358,12 +359,14 @@ def carry_observation(observed: bool) -> VideoObservation:
                             privileged=False, aperture_observed=None if observed else [False] * 36)
 
 
-def test_a_carry_is_found_from_the_objects_motion():
+@pytest.mark.parametrize("sink", [0.0, 0.012])
+def test_a_carry_is_found_from_the_objects_motion(sink):
     from vlmimic_pipeline.grounding.segments import carried_spans
 
     # grasped when the hand last stood still before lifting it, held until the set-down ended,
-    # released when the hand last stood still before moving away
-    assert carried_spans(carry_observation(False), "block", np.ones(36, bool)) == [(9, 24, 29)]
+    # released when the hand last stood still before moving away; the hand sinking on 12 mm as the
+    # block lands, the fingers still closed, is no release
+    assert carried_spans(carry_observation(False, sink), "block", np.ones(36, bool)) == [(9, 24, 29)]
 
 
 def test_a_grasp_behind_the_palm_is_a_segment_from_the_objects_motion():

@@ -271,7 +271,10 @@ def carried_spans(observation: VideoObservation, label: str, near: np.ndarray) -
             # it was held while the hand moved it: until the motion since the reference view ended
             moving = [k for k in range(mark[1] + 1, t + 1) if _step(hands, k) > STILL_STEP_M]
             last_carried, left = max(moving[-1] if moving else t, last_carried or 0), None
-        elif grasp is not None and left is None:
+        elif grasp is not None and left is None and mark[1] > last_carried:
+            # judged from a view after the last motion it was carried in: one from during it calls the
+            # object left as it lands and the hand sinks on a little, the fingers still closed (with the
+            # recorded masks, put_block_on_plate seed 1 released at frame 72, not 79)
             left = t
     if grasp is not None:
         spans.append((grasp, last_carried, None if left is None else _last_still(hands, left - 1, last_carried)))
