@@ -15,7 +15,7 @@ REPRODUCTION_LIMIT_M = 0.02
 
 
 @dg.asset(partitions_def=videos, group_name="constraint_learning", kinds={"parquet", "png"},
-          code_version=f"grasp-constraints-1+{GraspGrouping.template_version()}")
+          code_version=f"grasp-constraints-2+{GraspGrouping.template_version()}")
 def grasp_constraints(context: dg.AssetExecutionContext, interactions, subtasks, reasoner: ReasonerResource,
                       config: ConstraintLearningConfig) -> dg.Output:
     """Bounded grasp regions (normalised object coordinates) with the indexed grasp picture."""

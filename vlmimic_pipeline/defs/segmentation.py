@@ -36,7 +36,7 @@ def segments_found(video_segments) -> dg.AssetCheckResult:
 
 
 @dg.asset(partitions_def=videos, group_name="segmentation", kinds={"parquet"},
-          code_version=f"subtasks-3+{SubtaskRecognition.template_version()}")
+          code_version=f"subtasks-4+{SubtaskRecognition.template_version()}")
 def subtasks(raw_video, video_segments, perception: PerceptionResource, reasoner: ReasonerResource) -> dg.Output:
     """Per kept segment: a grasp and a manipulation subtask, each with description, master and slave."""
     observation = observe_video(open_video(raw_video), perception.config())
