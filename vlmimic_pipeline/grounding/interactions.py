@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 from pydantic import BaseModel
 
-from vlmimic_pipeline.geometry import interpolate_poses, invert, matrix_to_pose, pose_to_matrix, rotation_angle
+from vlmimic_pipeline.geometry import interpolate_poses, invert, matrix_to_pose, pose_to_matrix
 from vlmimic_pipeline.grounding.observation import VideoObservation
 from vlmimic_pipeline.grounding.subtasks import add_support
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
