@@ -48,32 +48,42 @@ def test_demos_write_mcap_files_an_independent_reader_decodes(tmp_path):
     assert read_ground_truth(files[0])["task"] == "put_block_on_plate"
 
 
-@pytest.fixture(scope="module")
-def grounded(tiny_demos, tmp_path_factory):
+# `vlmimic ground`'s default is pixel-only perception (colour, depth and the gripper's mesh registered to
+# it); the privileged channels (recorded masks and gripper pose) only when asked for
+PERCEPTION_OPTIONS = {"pixels": [], "privileged": ["--segmenter", "instances", "--hand", "recorded"]}
+
+
+@pytest.fixture(scope="module", params=list(PERCEPTION_OPTIONS))
+def grounded(request, tiny_demos, tmp_path_factory):
     """`vlmimic ground --json` on a demo and on the same demo with its ground_truth record deleted."""
-    root = tmp_path_factory.mktemp("ground")
+    root = tmp_path_factory.mktemp(f"ground_{request.param}")
     original = tiny_demos["put_block_on_plate"]
     stripped = root / "no_truth.mcap"
     copy_without_ground_truth(original, stripped)
     assert read_ground_truth(stripped) is None
     outputs = {}
     for name, video in (("original", original), ("stripped", stripped)):
-        result = vlmimic("ground", str(video), "--out", str(root / name), "--json")
+        result = vlmimic("ground", str(video), "--out", str(root / name), "--json", *PERCEPTION_OPTIONS[request.param])
         outputs[name] = json.loads(result.stdout)
-    return outputs, root
+    return outputs, root, request.param
+
+
+# with pixels, objects are named by what they look like (the red block a red box, the plate a blue disc)
+INSTRUCTIONS = {"pixels": "put the red_box on the blue_disc", "privileged": "put the block on the plate"}
 
 
 def test_ground_json_has_the_design_shape(grounded):
-    document = grounded[0]["original"]
+    outputs, _, perception = grounded
+    document = outputs["original"]
     assert set(document) == {"video", "instruction", "objects", "segments", "perception", "hand", "timings_s"}
     assert document["hand"] == "gripper"
-    assert document["instruction"] == "put the block on the plate"
+    assert document["instruction"] == INSTRUCTIONS[perception]
     assert [s["phase"] for s in document["segments"]] == ["grasp", "manipulation"]
-    assert document["perception"] == "privileged"
+    assert document["perception"] == perception
 
 
 def test_deleting_ground_truth_changes_no_grounding_output(grounded):
-    documents, root = grounded
+    documents, root, _ = grounded
     without_volatile = [{k: v for k, v in d.items() if k not in ("video", "timings_s")} for d in documents.values()]
     assert without_volatile[0] == without_volatile[1]
     tables = sorted((root / "original").glob("*.parquet"))

@@ -79,8 +79,8 @@ def cmd_demos(args) -> None:
     print(f"wrote {len(paths)} demonstration videos under {args.out}")
 
 
-def ground_video(video_path: Path, out: Path, reasoner_name: str, segmenter: str = "instances",
-                 hand: str = "recorded") -> dict:
+def ground_video(video_path: Path, out: Path, reasoner_name: str, segmenter: str = "pixels",
+                 hand: str = "gripper_icp") -> dict:
     """The grounding stages on one recording without Dagster; tables written under ``out``.
 
     A ROS 2 bag or a BundleSDF-style folder is first converted to the demo MCAP form under ``out``.
@@ -384,8 +384,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("video")
     p.add_argument("--out", required=True)
     p.add_argument("--reasoner", default="geometric")
-    p.add_argument("--segmenter", default="instances", help="instances (privileged masks) or pixels")
-    p.add_argument("--hand", default="recorded", help="hand tracker: recorded (privileged), gripper_icp, human")
+    # a user's recording has only what an RGB-D camera gives: pixel-only perception unless told otherwise
+    p.add_argument("--segmenter", default="pixels", help="pixels (colour and depth) or instances (privileged masks)")
+    p.add_argument("--hand", default="gripper_icp",
+                   help="hand tracker: gripper_icp (the gripper's mesh registered to the depth), human, "
+                        "recorded (privileged /hand/pose)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_ground)
     p = sub.add_parser("hands", help="human-hand detection and retargeting on any video, for inspection")

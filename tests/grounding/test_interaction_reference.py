@@ -109,3 +109,37 @@ def test_a_held_object_whose_fit_slides_away_moves_with_the_hand(touch):
         assert sideways > 0.02          # a touched object is not carried by the hand: as seen
     else:
         assert sideways < 0.005
+
+
+def _press_observation(hidden_from: int) -> tuple[VideoObservation, list[np.ndarray]]:
+    """A button cap (2 cm, top at z 0.02) seen until ``hidden_from``, then behind the fingertips: the hand
+    comes down from 6 cm above it to the cap's top (frame 4), presses it 1 cm (frames 5-6) and lifts off."""
+    cap = np.random.default_rng(1).uniform([-0.01, -0.01, 0.0], [0.01, 0.01, 0.02], (100, 3))
+    hand_z = [0.08, 0.06, 0.04, 0.025, 0.02, 0.015, 0.01, 0.01, 0.03, 0.06]
+    frames, hands = [], []
+    for i, z in enumerate(hand_z):
+        # the fingertips' points (no gripper model): what touches the cap
+        points = {"gripper": np.array([[0.0, 0.0, z]]), **({"cap": cap} if i < hidden_from else {})}
+        frames.append(FrameObservation(i, points, {k: len(v) for k, v in points.items()}))
+        hands.append(np.array([0.0, 0.0, z, 0, 0, 0, 1.0]))
+    observation = VideoObservation(frames, hands, [0.01] * len(frames), np.arange(len(frames), dtype=np.int64), {},
+                                   privileged=False, hand_model=False)
+    return observation, [np.eye(4) for _ in frames]
+
+
+@pytest.mark.parametrize("hidden_from", [2, 3])
+def test_a_touched_object_hidden_behind_the_fingers_is_pushed_as_deep_as_the_hand_went(hidden_from):
+    from vlmimic_pipeline.grounding.interactions import _pushed_while_hidden
+
+    observation, track = _press_observation(hidden_from)
+    pushed = _pushed_while_hidden(observation, "cap", 0, track, reference_pixels=100)
+    depth = [-T[2, 3] for T in pushed]
+    # unmoved until the fingers reach it (frame 4), then down with them; lifting off leaves it pressed
+    np.testing.assert_allclose(depth, [0, 0, 0, 0, 0, 0.005, 0.01, 0.01, 0.01, 0.01], atol=1e-9)
+
+
+def test_a_touched_object_in_view_keeps_its_own_track():
+    from vlmimic_pipeline.grounding.interactions import _pushed_while_hidden
+
+    observation, track = _press_observation(hidden_from=99)
+    assert all(np.array_equal(a, b) for a, b in zip(_pushed_while_hidden(observation, "cap", 0, track, 100), track))

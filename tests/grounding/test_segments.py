@@ -377,6 +377,36 @@ def test_a_grasp_behind_the_palm_is_a_segment_from_the_objects_motion():
     assert kept[["object", "grasp_frame", "release_frame"]].values.tolist() == [["block", 9, 29]]
 
 
+def hidden_carry_observation(last_hidden: int, put_down_at=(0.1, 0.0, 0.0)) -> VideoObservation:
+    """`carry_observation` with the block out of view from the grasp (frame 10) to ``last_hidden`` (the
+    fingers around it, seen from above), and seen again at ``put_down_at`` from then on."""
+    observation = carry_observation(False)
+    for i, frame in enumerate(observation.frames):
+        if 10 <= i <= last_hidden:
+            frame.points["block"], frame.pixels["block"] = np.zeros((0, 3)), 0
+        elif i > last_hidden:
+            frame.points["block"] = cube(put_down_at)
+    return observation
+
+
+@pytest.mark.parametrize("last_hidden", [29, 33])
+def test_a_block_hidden_in_the_hand_from_grasp_to_release_is_carried(last_hidden):
+    from vlmimic_pipeline.grounding.segments import hidden_carries
+
+    observation = hidden_carry_observation(last_hidden)
+    assert hidden_carries(observation, "block", 30) == [(9, 29, 29)]
+    kept = parse_segments(observation, SegmentConfig()).kept
+    assert kept[["object", "grasp_frame", "release_frame"]].values.tolist() == [["block", 9, 29]]
+
+
+@pytest.mark.parametrize("put_down_at", [(0.0, 0.0, 0.0), (0.1, 0.12, 0.0)],
+                         ids=["seen again where it was", "not where the hand took it"])
+def test_an_object_hidden_beside_the_hand_is_not_carried_unless_it_moved_with_it(put_down_at):
+    from vlmimic_pipeline.grounding.segments import hidden_carries
+
+    assert hidden_carries(hidden_carry_observation(31, put_down_at), "block", 30) == []
+
+
 @pytest.mark.parametrize("grasp, release, observed, closed, expected", [
     (6, 21, None, True, (6, 21)),                 # measured openings closed before the lift: they stand
     (6, 21, [False] * 30, True, (9, 22)),         # the last value seen, not a measurement: the motion decides

@@ -10,6 +10,7 @@ from pydantic import BaseModel
 
 from vlmimic_pipeline.geometry import interpolate_poses, invert, matrix_to_pose, pose_to_matrix
 from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.grounding.segments import TOUCH_SETTLE_M, cloud_distance
 from vlmimic_pipeline.grounding.subtasks import add_support
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.perception.object_model import ObjectView, make_object_model
@@ -113,6 +114,47 @@ def _track(observation: VideoObservation, label: str, reference: int, end: int, 
     return props, track.poses, track.fitness, model
 
 
+PUSHED_HIDDEN_SHARE = 0.3      # a touched object showing less than this share of its reference view is behind the fingers
+
+
+def _pushed_while_hidden(observation: VideoObservation, label: str, start: int, track: list[np.ndarray],
+                         reference_pixels: int) -> list[np.ndarray]:
+    """A touched object's track from frame ``start``, where the fingers hide it: it stays where it was
+    last seen until the fingers reach it (their closest approach to its last seen points, within
+    `TOUCH_SETTLE_M`), then is pushed along the hand's approach as deep as the hand has gone since (a
+    pressed button cap under the fingertips; its own track stands still without points to fit). The
+    hand backing off or turning leaves it: a touch pushes, it does not hold."""
+    out = list(track)
+    hidden = [observation.frames[start + i].pixels.get(label, 0) < PUSHED_HIDDEN_SHARE * reference_pixels
+              for i in range(len(track))]
+    poses, i = observation.hand_poses, 0
+    while i < len(track):
+        if not hidden[i]:
+            i += 1
+            continue
+        # a run of hidden frames; before it, the object as last seen (before ``start``: untouched, unmoved)
+        run = range(i, next((k for k in range(i, len(track)) if not hidden[k]), len(track)))
+        seen_at = next((f for f in range(start + i - 1, -1, -1)
+                        if observation.frames[f].pixels.get(label, 0) >= PUSHED_HIDDEN_SHARE * reference_pixels), None)
+        base = out[max(i - 1, 0)]
+        points = np.zeros((0, 3)) if seen_at is None else observation.frames[seen_at].points.get(label, np.zeros((0, 3)))
+        if len(points) and all(poses[start + k] is not None for k in run):
+            gaps = [cloud_distance(observation.hand_cloud(start + k), points) for k in run]
+            reached = run[int(np.argmax(np.asarray(gaps) <= np.nanmin(gaps) + TOUCH_SETTLE_M))]
+            at = np.asarray(poses[start + reached][:3], float)
+            approach = at - np.asarray(poses[seen_at][:3], float) if poses[seen_at] is not None else np.zeros(3)
+            push = approach / np.linalg.norm(approach) if np.linalg.norm(approach) > 1e-6 else np.zeros(3)
+            depth = 0.0
+            for k in run:
+                # pushed along the approach as deep as the hand went; the hand backing off leaves it there
+                if k > reached:
+                    depth = max(depth, float(np.dot(np.asarray(poses[start + k][:3], float) - at, push)))
+                out[k] = base.copy()
+                out[k][:3, 3] += depth * push
+        i = run[-1] + 1
+    return out
+
+
 def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
                          config: InteractionConfig) -> InteractionsResult:
     interactions, track_rows, meshes = [], [], {}
@@ -158,6 +200,9 @@ def extract_interactions(observation: VideoObservation, subtasks: pd.DataFrame,
         for i in range(len(slave_track)):
             if not touch and hand[start + i] is not None:
                 slave_track[i] = pose_to_matrix(hand[start + i]) @ invert(T_slave_tcp)
+        if touch:
+            slave_track = _pushed_while_hidden(observation, manip.slave, start, slave_track,
+                                               observation.frames[reference].pixels.get(manip.slave, 0))
         in_slave = [(invert(slave_track[i - start]) @ pose_to_matrix(hand[i]))[:3, 3]
                     for i in range(start, end + 1) if hand[i] is not None]
         relative = np.array([matrix_to_pose(relative_pose(m, s)) for m, s in zip(master_track, slave_track)])

@@ -285,6 +285,49 @@ def carried_spans(observation: VideoObservation, label: str, near: np.ndarray) -
     return spans
 
 
+HIDDEN_BESIDE_M = 0.03           # a hidden carry starts and ends with the hand this near the object (openings unknown)
+HIDDEN_MOVED_M = 0.02            # ... the object reappears at least this far from where it vanished
+HIDDEN_MATCH_M = 0.03            # ... and this near to where the hand's motion between grasp and release took it
+
+
+def hidden_carries(observation: VideoObservation, label: str, min_pixels: float) -> list[tuple[int, int, int]]:
+    """(grasp, last frame carried, release) of each time the object went out of view beside the hand and
+    came back into view beside it elsewhere, moved as the hand moved between standing still at its old
+    place and at its new one: it was carried hidden in the hand (a block inside the fingers, seen from
+    above, is not seen from grasp to release; `carried_spans` needs it in view). The grasp is where the
+    hand stood still last before it left the old place, the release where it stood still last before it
+    left the new one. ``min_pixels``: fewer of the object's pixels are no view of it."""
+    frames, hands = observation.frames, hand_positions(observation)
+    seen = [i for i, frame in enumerate(frames) if frame.pixels.get(label, 0) >= max(min_pixels, 1)
+            and len(frame.points.get(label, ())) >= CARRY_MIN_POINTS]
+    spans = []
+    for a, b in zip(seen, seen[1:]):
+        before, after = frames[a].points[label], frames[b].points[label]
+        if b - a < 2 or np.linalg.norm(after.mean(axis=0) - before.mean(axis=0)) < HIDDEN_MOVED_M:
+            continue
+        near_before = [cloud_distance(observation.hand_cloud(t), before) < HIDDEN_BESIDE_M for t in range(a, b)]
+        if not any(near_before):
+            continue
+        first = a + near_before.index(True)
+        away = next((t for t in range(first + 1, b) if not near_before[t - a]), None)
+        if away is None:
+            continue
+        grasp = _last_still(hands, away - 1, first)
+        near_after = [cloud_distance(observation.hand_cloud(t), after) < HIDDEN_BESIDE_M
+                      for t in range(away, len(frames))]
+        arrived = next((k for k, near in enumerate(near_after) if near), None)
+        if arrived is None:
+            continue
+        leave = next((away + k for k in range(arrived, len(near_after)) if not near_after[k]), len(frames))
+        release = _last_still(hands, leave - 1, grasp)
+        if hands[grasp] is None or hands[release] is None or release <= grasp:
+            continue
+        carried_by_hand = hands[release] - hands[grasp]
+        if np.linalg.norm(after.mean(axis=0) - before.mean(axis=0) - carried_by_hand) < HIDDEN_MATCH_M:
+            spans.append((grasp, release, release))
+    return spans
+
+
 def _observed_share(observed: list[bool] | None, start: int, end: int) -> float:
     return 1.0 if observed is None else float(np.mean(observed[start:end + 1])) if end >= start else 0.0
 
@@ -521,7 +564,10 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
                 d[start:end + 1] = hidden[start:end + 1]
         distances.loc[rows_of, "distance_m"] = d
         # the object's motion tells a grasp the openings may not show (fingers behind the palm)
-        carries = [c for c in carried_spans(observation, label, ~(d >= CARRY_NEAR_M)) if nearest_at(c[0])]
+        carries = carried_spans(observation, label, ~(d >= CARRY_NEAR_M))
+        carries += [h for h in hidden_carries(observation, label, config.min_visible_fraction * best_view[label])
+                    if not any(g <= h[2] and h[0] <= (r if r is not None else last) for g, last, r in carries)]
+        carries = sorted(c for c in carries if nearest_at(c[0]))
         carried = [(g, r if r is not None else last) for g, last, r in carries]
 
         def carry_in(start: int, end: int, carries=carries):
