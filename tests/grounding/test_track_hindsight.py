@@ -1,10 +1,14 @@
-"""Pixel tracks revised once the whole video is seen: transient tracks dropped, swallowed surfaces given back."""
+"""Pixel tracks revised once the whole video is seen: transient tracks dropped, swallowed surfaces given
+back, pieces of one static object joined."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from vlmimic_pipeline.grounding.observation import _drop_labels, _transient_labels, return_swallowed
+import pytest
+
+from vlmimic_pipeline.grounding.observation import (
+    _drop_labels, _transient_labels, merge_static_pieces, return_swallowed, static_labels)
 from vlmimic_pipeline.perception.segmentation import FrameObservation
 
 W, H, F = 80, 60, 100.0
@@ -83,3 +87,55 @@ def test_nothing_is_given_to_an_object_seen_best_while_carried():
     held = frame(2, [("target", 10, 10, 25, 30, 0.90), ("cup", 25, 10, 35, 20, 0.90)])
     return_swallowed([first, hidden, held])
     assert len(hidden.points["target"]) == 20 * 20 and "cup" not in hidden.points
+
+
+def pan_video(wall: tuple, inside: tuple, lid_moves: bool = True) -> list[FrameObservation]:
+    """A saucepan cut into two tracks (its wall and, beyond the rim, its inside) and a lid lifted off
+    it: the lid covers the pan's top at frame 0 and lies beside it from frame 1 on (or stays put)."""
+    lid_at = [(20, 5, 40, 15, 0.85)] + [(55, 40, 75, 55, 0.9) if lid_moves else (20, 5, 40, 15, 0.85)] * 2
+    return [frame(i, [("gray_cylinder", *lid_at[i]), wall] + ([inside] if i else [])) for i in range(3)]
+
+
+WALL = ("black_panel", 20, 20, 40, 30, 0.90)
+INSIDE_BEYOND_THE_RIM = ("gray_disc", 20, 10, 40, 20, 0.95)      # 5 cm farther, sharing the rim's border
+
+
+def test_pieces_of_one_object_that_never_moved_are_joined_under_the_first_label():
+    frames = pan_video(WALL, INSIDE_BEYOND_THE_RIM)
+    assert static_labels(frames) == {"black_panel", "gray_disc"}
+    assert merge_static_pieces(frames) == {"gray_disc": "black_panel"}
+    later = frames[2]
+    assert list(later.pixels) == ["gray_cylinder", "black_panel"] and "gray_disc" not in later.points
+    assert len(later.points["black_panel"]) == later.pixels["black_panel"] == 20 * 10 + 20 * 10
+    assert (later.instances[10:30, 20:40] == 2).all() and set(np.unique(later.instances)) == {0, 1, 2}
+
+
+@pytest.mark.parametrize("inside, lid_moves", [
+    # a red piece is not a grey object's
+    (("red_box", 20, 10, 40, 20, 0.95), True),
+    # sharing a border in the image but farther behind it than either is long: another object
+    (("gray_disc", 20, 10, 40, 20, 1.30), True),
+    # apart in the image and in depth
+    (("gray_disc", 60, 10, 70, 20, 0.90), True),
+])
+def test_static_tracks_that_are_not_pieces_of_one_object_stay_apart(inside, lid_moves):
+    frames = pan_video(WALL, inside, lid_moves)
+    assert merge_static_pieces(frames) == {}
+    assert {"black_panel", inside[0]} <= set(frames[2].pixels)
+
+
+def test_a_track_that_moves_is_never_joined_to_what_it_touches():
+    # the lid lies on the wall in 3D at frame 0 (touching), then is lifted away
+    frames = pan_video(WALL, INSIDE_BEYOND_THE_RIM)
+    frames[0] = frame(0, [("gray_cylinder", 20, 10, 40, 20, 0.90), WALL])
+    assert "gray_cylinder" not in static_labels(frames)
+    assert "gray_cylinder" not in merge_static_pieces(frames)
+
+
+@pytest.mark.parametrize("hand_over_it, static", [(True, {"black_panel"}), (False, set())])
+def test_a_track_hidden_behind_the_hand_in_its_best_view_still_counts_as_static(hand_over_it, static):
+    # the wall shows its left end best at frame 1, where the gripper hides its right end: still
+    # there; without the gripper, the right end is gone, so the wall moved
+    hand = [("gripper", 30, 15, 45, 35, 0.6)] if hand_over_it else []
+    frames = [frame(0, [WALL]), frame(1, [("black_panel", 5, 20, 30, 30, 0.90)] + hand)]
+    assert static_labels(frames) == static

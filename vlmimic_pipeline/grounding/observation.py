@@ -10,13 +10,16 @@ from __future__ import annotations
 import inspect
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from pydantic import BaseModel
+from scipy.spatial import cKDTree
 
 # gripper_tracking registers "gripper_icp" with the hand trackers; imported here, where trackers are made
 from vlmimic_pipeline.perception import gripper_tracking  # noqa: F401
 from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.perception.hand import hand_model_points, make_hand_tracker
+from vlmimic_pipeline.perception.pixel_segmentation import NEUTRAL, look_name_parts
 from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.perception.segmentation import (
     FrameObservation, make_segmenter, observation_from_masks)
@@ -172,6 +175,112 @@ def return_swallowed(frames: list[FrameObservation]) -> None:
                 _move_points(frame, a, b, theirs)
 
 
+PIECE_TOUCH_M = 0.01      # two pieces of one object meet: this many of their points this near each other
+PIECE_TOUCH_POINTS = 10
+PIECE_BORDER_PIXELS = 10  # ... or share this long a border in the image
+PIECE_MIN_POINTS = 20     # sightings smaller than this say nothing about whether a track stood still
+
+
+def static_labels(frames: list[FrameObservation]) -> set[str]:
+    """The object tracks that never moved: in every frame it is seen in, at least STATIC_SHARE of a
+    track's points are where it is in the frame it shows most of itself (or hidden there behind
+    something nearer the camera)."""
+    static = set()
+    labels = dict.fromkeys(label for f in frames for label in f.object_labels())
+    for label in labels:
+        seen = [f for f in frames if len(f.points.get(label, ())) >= PIECE_MIN_POINTS]
+        if not seen:
+            continue
+        best = max(seen, key=lambda f: len(f.points[label]))
+        where, nearest = _near_cells(best.points[label]), _nearest_depth(best)
+        if all(np.mean(_still_there(f.points[label], where, best, nearest)) >= STATIC_SHARE for f in seen):
+            static.add(label)
+    return static
+
+
+def _same_colour(a: str, b: str) -> bool:
+    """Whether two look-named tracks are of one colour class: both neutral (white, gray and black are
+    shades of one surface under the light), or one hue. Labels not named by their look never are."""
+    looks = look_name_parts(a), look_name_parts(b)
+    if None in looks:
+        return False
+    (colour_a, _), (colour_b, _) = looks
+    return colour_a == colour_b or (colour_a in NEUTRAL and colour_b in NEUTRAL)
+
+
+def _pieces_meet(frame: FrameObservation, a: str, b: str) -> bool:
+    """Whether two tracks could be pieces of one object in a frame: they touch in 3D (at least
+    PIECE_TOUCH_POINTS of ``a``'s points within PIECE_TOUCH_M of ``b``'s), or share a border in the
+    image of at least PIECE_BORDER_PIXELS and lie no farther apart than the smaller is long (a pan's
+    rim is cut away at the depth step between its wall and its inside: they meet across it only in
+    the image)."""
+    points_a, points_b = frame.points.get(a, ()), frame.points.get(b, ())
+    if min(len(points_a), len(points_b)) < PIECE_TOUCH_POINTS:
+        return False
+    distances, _ = cKDTree(points_b).query(points_a, k=1)
+    if np.count_nonzero(distances < PIECE_TOUCH_M) >= PIECE_TOUCH_POINTS:
+        return True
+    if frame.instances is None:
+        return False
+    labels = list(frame.pixels)
+    mask_a = (frame.instances == 1 + labels.index(a)).astype(np.uint8)
+    ring = cv2.dilate(mask_a, np.ones((3, 3), np.uint8), iterations=2).astype(bool)
+    border = np.count_nonzero(ring & (frame.instances == 1 + labels.index(b)))
+    length = min(_length(points_a), _length(points_b))
+    return border >= PIECE_BORDER_PIXELS and float(distances.min()) <= length
+
+
+def _length(points: np.ndarray) -> float:
+    """A cloud's longest extent (10-90 percentile per world axis: a few stray points do not count)."""
+    return float(np.max(np.percentile(points, 90, axis=0) - np.percentile(points, 10, axis=0)))
+
+
+def merge_static_pieces(frames: list[FrameObservation]) -> dict[str, str]:
+    """Join, with hindsight, the tracks that are pieces of one object that never moved (in place);
+    returns {piece: the label it joined}.
+
+    A neutral object is cut at its own depth steps (a saucepan's wall, its inside and its handle), and
+    pieces first seen apart (a lid hides the rim between them) become tracks of their own. Tracks that
+    both stood still all video, are of one colour class and touch in 3D in some frame are one object:
+    two objects placed touching are not told apart this way, but as neither is ever moved, no stage
+    acts on either alone. The merged track keeps the label seen first.
+    """
+    still = static_labels(frames)
+    static = [label for label in dict.fromkeys(l for f in frames for l in f.object_labels()) if label in still]
+    root = {label: label for label in static}
+
+    def find(label: str) -> str:
+        while root[label] != label:
+            label = root[label]
+        return label
+
+    for i, a in enumerate(static):
+        for b in static[i + 1:]:
+            if find(a) == find(b) or not _same_colour(a, b):
+                continue
+            if any(_pieces_meet(f, a, b) for f in frames if a in f.points and b in f.points):
+                root[find(b)] = find(a)
+    joined = {label: find(label) for label in static if find(label) != label}
+    for frame in frames:
+        for piece, whole in joined.items():
+            if piece in frame.pixels:
+                _join_label(frame, piece, whole)
+    return joined
+
+
+def _join_label(frame: FrameObservation, piece: str, whole: str) -> None:
+    """Make ``piece`` a part of ``whole`` in a frame: its points, pixels and instance image."""
+    if whole not in frame.pixels:       # a new label takes the next instance id
+        frame.points[whole], frame.pixels[whole] = np.zeros((0, 3)), 0
+    labels = list(frame.pixels)
+    if frame.instances is not None:
+        frame.instances[frame.instances == 1 + labels.index(piece)] = 1 + labels.index(whole)
+    frame.points[whole] = np.vstack([frame.points[whole], frame.points[piece]])
+    frame.pixels[whole] += frame.pixels[piece]
+    frame.points[piece], frame.pixels[piece] = np.zeros((0, 3)), 0
+    _drop_labels(frame, {piece})
+
+
 HIDDEN_M = 0.01           # a point is hidden where the frame shows something this much nearer the camera
 
 
@@ -294,6 +403,8 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
             _drop_labels(frame, transient)
         seen_labels = [label for label in seen_labels if label not in transient]
         return_swallowed(frames)
+        joined = merge_static_pieces(frames)
+        seen_labels = [label for label in seen_labels if label not in joined]
         if hand_label not in seen_labels:
             seen_labels.append(hand_label)
         labels = {i: label for i, label in enumerate(seen_labels, start=1)}
