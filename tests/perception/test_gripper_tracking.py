@@ -182,3 +182,55 @@ def test_a_poor_fit_frames_apart_is_checked_by_a_search(monkeypatch, second_inde
     estimates = GripperICPTracker(initial_pose7=matrix_to_pose(pose_at(0))).track(frames)
     assert calls[:1] == ([True] if searched else [])        # the last orientation first: one fit per cluster
     assert np.linalg.norm(pose_to_matrix(estimates[1].pose7)[:3, 3] - pose_at(1)[:3, 3]) < 0.008
+
+
+@pytest.mark.parametrize("indices, found", [((0, 1, 2, 3), 3), ((0, 5, 6, 7), 2)])
+def test_the_gripper_is_followed_back_in_time_from_a_later_pose(indices, found):
+    # frames before the one the gripper was found in, newest first; a jump in the indices ends it
+    frames = [render(pose_at(i), 0.07, index) for i, index in enumerate(indices)]
+    tracker = GripperICPTracker(initial_pose7=matrix_to_pose(pose_at(3)))
+    tracker.reset()
+    later = tracker.step(frames[3])
+    history = [T.copy() for T in tracker._history]
+    back = tracker.track_back(frames[2::-1], later, indices[3])
+    assert len(back) == found
+    for estimate, i in zip(back, (2, 1, 0)):
+        assert np.linalg.norm(pose_to_matrix(estimate.pose7)[:3, 3] - pose_at(i)[:3, 3]) < 0.008
+    assert all(np.allclose(a, b) for a, b in zip(tracker._history, history))   # forward state untouched
+
+
+class SyntheticVideo:
+    """Rendered frames behind the `DemoVideo` calls observe_video makes (no recorded channels)."""
+
+    info = SimpleNamespace(path="synthetic", has_hand_pose=False, has_instances=False)
+    instance_labels: dict = {}
+
+    def __init__(self, frames):
+        self._frames = frames
+
+    def frames(self, indices=None):
+        return iter(self._frames if indices is None else [self._frames[i] for i in sorted(indices)])
+
+    def stamps_ns(self):
+        return np.arange(len(self._frames)) * 66_666_667
+
+
+@pytest.mark.parametrize("backfill", [45, 0])
+def test_frames_missed_before_the_gripper_is_found_are_filled_and_its_pixels_are_no_object(monkeypatch, backfill):
+    from vlmimic_pipeline.grounding import observation as observation_module
+    from vlmimic_pipeline.grounding.observation import PerceptionConfig, observe_video
+
+    search = GripperICPTracker._search
+    # the search misses the gripper in frame 0, then waits its cooldown (4 frames) and finds it in frame 5
+    monkeypatch.setattr(GripperICPTracker, "_search", lambda self, world, candidates, frame, rotations=None:
+                        None if frame.index == 0 else search(self, world, candidates, frame, rotations))
+    monkeypatch.setattr(observation_module, "BACKFILL_FRAMES", backfill)
+    video = SyntheticVideo([render(pose_at(i), 0.07, i) for i in range(7)])
+    observation = observe_video(video, PerceptionConfig(segmenter="pixels", hand_pose="gripper_icp"))
+    assert [f.index for f in observation.frames] == list(range(7))
+    missing = [i for i, pose in enumerate(observation.hand_poses) if pose is None]
+    if backfill:
+        assert missing == [] and observation.object_labels() == []
+        assert all(np.linalg.norm(pose[:3] - pose_at(i)[:3, 3]) < 0.008 for i, pose in enumerate(observation.hand_poses))
+    else:
+        assert missing == [0, 1, 2, 3, 4] and observation.object_labels()       # the gripper's pixels, as an object

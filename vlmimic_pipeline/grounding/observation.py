@@ -344,6 +344,9 @@ def _move_points(frame: FrameObservation, source: str, target: str, which: np.nd
         frame.pixels[target] += int(which.sum())
 
 
+BACKFILL_FRAMES = 45      # 3 s at 15 fps: the longest run of frames held for the hand tracker to fill
+
+
 def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObservation:
     """Segment, track the hand in and back-project every frame (or ``indices``) of a `DemoVideo`."""
     segmenter = make_segmenter(config.segmenter)
@@ -372,8 +375,8 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
         estimates = tracker.track(frames_in)
     frames, hands, apertures, aperture_observed = [], [], [], []
     seen_labels: list[str] = []
-    for k, frame in enumerate(frames_in):
-        estimate = tracker.step(frame) if stepping else estimates[k]
+
+    def take(frame, estimate) -> None:
         hand_mask = None if estimate is None else estimate.mask
         if hand_mask is None and estimate is not None and hand_label == "gripper" and not segmenter.privileged:
             # a gripper pose without pixels (the recorded channel): its pixels are where its model is
@@ -386,7 +389,7 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
             masks[hand_label] = hand_mask
         observed = observation_from_masks(frame, masks, config.stride)
         frames.append(observed)
-        seen_labels += [label for label in masks if label not in seen_labels]
+        seen_labels.extend(label for label in masks if label not in seen_labels)
         if estimate is None:
             hands.append(None)
             apertures.append(None)
@@ -394,6 +397,29 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
             hands.append(np.asarray(estimate.pose7, float))
             apertures.append(float(estimate.aperture_m) if np.isfinite(estimate.aperture_m) else None)
         aperture_observed.append(estimate is not None and bool(estimate.details.get("opening_observed", True)))
+
+    # a tracker that can follow the hand back in time (gripper_icp) fills the frames it missed before
+    # finding it; those frames wait for it (at most BACKFILL_FRAMES of them), as the segmenter must
+    # not take the hand's pixels for an object's
+    backfill = hasattr(tracker, "track_back")
+    pending = []
+    for k, frame in enumerate(frames_in):
+        estimate = tracker.step(frame) if stepping else estimates[k]
+        if not backfill:
+            take(frame, estimate)
+            continue
+        if estimate is None:
+            pending.append(frame)
+            if len(pending) > BACKFILL_FRAMES:
+                take(pending.pop(0), None)
+            continue
+        found = tracker.track_back(pending[::-1], estimate, frame.index) if pending else []
+        for held, filled in zip(pending, [None] * (len(pending) - len(found)) + found[::-1]):
+            take(held, filled)
+        pending = []
+        take(frame, estimate)
+    for held in pending:
+        take(held, None)
     stamps = video.stamps_ns()
     if indices is not None:
         stamps = stamps[list(indices)]

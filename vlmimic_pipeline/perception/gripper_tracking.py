@@ -345,8 +345,32 @@ class GripperICPTracker:
         self.reset()
         return [self.step(frame) for frame in frames]
 
+    def track_back(self, frames, start: HandEstimate, start_index: int | None = None) -> list[HandEstimate]:
+        """Follow the gripper back in time from a pose found later (in frame ``start_index``):
+        ``frames`` newest first, up to the first frame it is lost in (not searched for). The global
+        search can miss the gripper for a while (seen from above over a grey pan, no start orientation
+        is near enough), while following from a pose a frame away does not; the forward state is left
+        as it was. Frames that are not consecutive end it: there is no motion to follow across them."""
+        saved = self._history, self._last_score, self._last_index, self._opening, self._cooldown
+        self._history, self._last_score, self._last_index = [pose_to_matrix(start.pose7)], None, None
+        self._opening = start.aperture_m
+        found, later = [], start_index
+        try:
+            for frame in frames:
+                index = getattr(frame, "index", None)
+                if later is not None and index is not None and later - index != 1:
+                    break
+                later = index
+                estimate = self.step(frame, search=False)
+                if estimate is None:
+                    break
+                found.append(estimate)
+        finally:
+            self._history, self._last_score, self._last_index, self._opening, self._cooldown = saved
+        return found
+
     # -- one frame
-    def step(self, frame) -> HandEstimate | None:
+    def step(self, frame, search: bool = True) -> HandEstimate | None:
         depth = frame.depth_m
         if self._plane is None:
             self._plane = fit_support_plane(backproject(depth, frame.K, stride=2))
@@ -378,6 +402,8 @@ class GripperICPTracker:
                             or self._search(world, candidates, frame))
                 if searched is not None:
                     fit, self._history, self._last_score = searched, [], None
+        if fit is None and not search:
+            return None
         if fit is None:
             self._history, self._last_score = [], None
             # searching is costly: after a failed search, wait a few frames before the next
