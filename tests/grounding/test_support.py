@@ -109,3 +109,30 @@ def test_a_slave_out_of_view_after_its_release_is_measured_where_it_was_last_see
                               "grasp_frame": 2, "release_frame": FRAMES - 1}])
     subtasks = recognize_subtasks(observation, segments, make_reasoner("geometric"))
     assert subtasks[subtasks["phase"] == "manipulation"].iloc[0].master == "cabinet"
+
+
+@pytest.mark.parametrize("blade_moves, master", [(True, "board"), (False, "blade")])
+def test_what_moved_along_with_the_slave_is_not_its_master(blade_moves, master):
+    # a knife's handle is carried 20 cm and its blade, first seen once lifted, 8 cm beside it (3 cm
+    # gap), comes along; the board stands 10 cm from where the handle ends (5 cm gap). A blade that
+    # stood there all along instead is the nearest thing at the release, so the master
+    frames, poses = [], []
+    end = np.array([0.5, 0.2, 0.05])
+    for i in range(FRAMES):
+        t = np.clip((i - 2) / 5, 0.0, 1.0)
+        at = np.array([0.5, 0.0, 0.025]) * (1 - t) + end * t
+        handle = CUBE - CUBE.mean(axis=0) + at
+        objects = {"handle": handle, "board": CUBE - CUBE.mean(axis=0) + end + [0.0, 0.1, 0.0]}
+        if not blade_moves:
+            objects["blade"] = CUBE - CUBE.mean(axis=0) + end + [0.08, 0.0, 0.0]
+        elif i >= 3:
+            objects["blade"] = handle + [0.08, 0.0, 0.0]
+        frames.append(FrameObservation(i, objects, {k: len(v) for k, v in objects.items()}))
+        poses.append(np.array([*(at + [0.0, 0.0, 0.03]), 0, 0, 0, 1.0]))
+    observation = VideoObservation(frames=frames, hand_poses=poses, apertures=[0.05] * FRAMES,
+                                   stamps_ns=np.arange(FRAMES, dtype=np.int64),
+                                   labels={1: "handle", 2: "board", 3: "blade"}, privileged=True)
+    segments = pd.DataFrame([{"segment": 0, "object": "handle", "start_frame": 2, "end_frame": FRAMES - 1,
+                              "grasp_frame": 2, "release_frame": FRAMES - 1}])
+    subtasks = recognize_subtasks(observation, segments, make_reasoner("geometric"))
+    assert subtasks[subtasks["phase"] == "manipulation"]["master"].tolist() == [master]

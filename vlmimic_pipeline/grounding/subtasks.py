@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 
 from vlmimic_pipeline.geometry import interpolate_poses
-from vlmimic_pipeline.grounding.observation import VideoObservation
+from vlmimic_pipeline.grounding.observation import PIECE_MIN_POINTS, VideoObservation, static_labels
 from vlmimic_pipeline.grounding.segments import cloud_distance, hand_positions
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL, support_cloud
 from vlmimic_pipeline.grounding.task import box_of
@@ -46,6 +46,13 @@ def segment_numbers(observation: VideoObservation, start: int, end: int, slave: 
     others = [label for label in last.object_labels() if label != slave]
     end_distances = {label: cloud_distance(slave_points, last.points[label]) for label in others}
     end_distances = {k: v for k, v in end_distances.items() if np.isfinite(v)}
+    # the master stands still while the slave is manipulated: what moved meanwhile came along with the
+    # slave (a knife's blade first seen once lifted by its handle, a toy's other colours, a cup's beads)
+    during = observation.frames[start:end + 1]
+    moved = {label for f in during for label in f.object_labels()
+             if len(f.points[label]) >= PIECE_MIN_POINTS} - static_labels(during) - {slave}
+    if set(end_distances) - moved:
+        end_distances = {k: v for k, v in end_distances.items() if k not in moved}
     hand = next((label for label in HAND_LABELS if label in observation.labels.values()), "hand")
     moved_away = {}
     for label in end_distances:
