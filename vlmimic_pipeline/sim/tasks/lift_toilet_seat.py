@@ -11,8 +11,11 @@ from vlmimic_pipeline.sim.tasks._articulated import (
 from vlmimic_pipeline.sim.tasks.base import Scene, Waypoint, register_task
 from vlmimic_pipeline.sim.world import World
 
-LAYOUT = {"seen": {"x": (0.60, 0.68), "y": (-0.08, 0.08), "yaw_deg": 12.0},
-          "unseen": {"x": (0.58, 0.70), "y": (-0.14, 0.14), "yaw_deg": 25.0, "scale": (0.85, 1.10)}}
+# The lifted tab ends ~0.28 m beyond the toilet's centre and ~0.43 m up, the gripper pointing down: 0.12 m
+# nearer the robot than it once stood, and off to its left, so a Panda reaches that end from the tab's start
+# (in line with the base the arm would fold onto itself at the start); the ranges' widths are as they were.
+LAYOUT = {"seen": {"x": (0.48, 0.56), "y": (0.06, 0.22), "yaw_deg": 12.0},
+          "unseen": {"x": (0.46, 0.58), "y": (0.0, 0.28), "yaw_deg": 25.0, "scale": (0.85, 1.10)}}
 SUCCESS_ANGLE = np.radians(80.0)
 LIFT_ANGLE_DEG = (91.0, 95.5)     # just past vertical (the seat's limit is 97 deg): gravity keeps it up
 TAB_M = 0.012
@@ -28,10 +31,10 @@ class LiftToiletSeat(HingedPartTask):
     Task Description: grasp the tab on the front edge of the toilet seat from the front (fingers closing
         across the 1.2 cm tab, approaching 5..25 deg from above) and lift the seat about its hinge at the
         back of the bowl until it stands just past vertical, leaning towards the tank.
-    Randomizations (seen): toilet centre x 0.60..0.68 m, y -0.08..0.08 m, yaw within +-12 deg (front
+    Randomizations (seen): toilet centre x 0.48..0.56 m, y 0.06..0.22 m, yaw within +-12 deg (front
         facing the robot at yaw 0); the seat starts down; the demonstrator lifts it 91..95.5 deg.
     Randomizations (unseen): a resized instance (uniform scale 0.85..1.10), another colour (one of six, all
-        links), centre x 0.58..0.70 m, y -0.14..0.14 m, yaw within +-25 deg, and 1-3 distractors on the
+        links), centre x 0.46..0.58 m, y 0.0..0.28 m, yaw within +-25 deg, and 1-3 distractors on the
         table clear of the seat's swing and the gripper's path (from ``object_pool`` when given, else
         built-in blocks, plates and cubes).
     Success Conditions: the seat joint is lifted by at least 80 deg.

@@ -11,8 +11,10 @@ from vlmimic_pipeline.sim.tasks._articulated import (
 from vlmimic_pipeline.sim.tasks.base import Scene, Waypoint, register_task
 from vlmimic_pipeline.sim.world import World
 
-LAYOUT = {"seen": {"x": (0.55, 0.65), "y": (-0.10, 0.10), "yaw_deg": 15.0},
-          "unseen": {"x": (0.50, 0.68), "y": (-0.18, 0.18), "yaw_deg": 30.0, "scale": (0.8, 1.2)}}
+# 0.10 m nearer the robot than it once stood: the opened lid's tab ends ~0.2 m beyond the box's centre and
+# ~0.32 m up, past vertical, where a Panda further out could not follow it; the ranges' widths are as they were.
+LAYOUT = {"seen": {"x": (0.45, 0.55), "y": (-0.10, 0.10), "yaw_deg": 15.0},
+          "unseen": {"x": (0.40, 0.58), "y": (-0.18, 0.18), "yaw_deg": 30.0, "scale": (0.8, 1.2)}}
 SUCCESS_ANGLE = np.radians(70.0)
 OPEN_ANGLE_DEG = (95.0, 106.0)     # past vertical, so gravity keeps the lid open against its 110 deg limit
 TAB_M = 0.012
@@ -28,10 +30,10 @@ class OpenBox(HingedPartTask):
     Task Description: grasp the tab on the front edge of the box's lid from the front (fingers closing
         across the 1.2 cm tab, approaching 15..30 deg from above) and lift the lid about its hinge on the
         back edge until it stands past vertical.
-    Randomizations (seen): box centre x 0.55..0.65 m, y -0.10..0.10 m, yaw within +-15 deg (front facing
+    Randomizations (seen): box centre x 0.45..0.55 m, y -0.10..0.10 m, yaw within +-15 deg (front facing
         the robot at yaw 0); the lid starts closed; the demonstrator opens it 95..106 deg.
     Randomizations (unseen): a resized instance (uniform scale 0.8..1.2), another colour (one of six, all
-        links), centre x 0.50..0.68 m, y -0.18..0.18 m, yaw within +-30 deg, and 1-3 distractors on the
+        links), centre x 0.40..0.58 m, y -0.18..0.18 m, yaw within +-30 deg, and 1-3 distractors on the
         table clear of the lid's swing and the gripper's path (from ``object_pool`` when given, else
         built-in blocks, plates and cubes).
     Success Conditions: the lid joint is open by at least 70 deg.
