@@ -214,3 +214,31 @@ def test_distractors_stay_clear_of_the_demonstration(task_id, pool):
             assert np.linalg.norm(world.body_pose(body)[:3] - start[label][:3]) < 0.01, label
     finally:
         world.close()
+
+
+
+def _panda_reaches_opened_pose(task_id, env, seed) -> bool:
+    """Has the part's end pose past vertical (the demonstrator's last held pose) a collision-free Panda IK
+    solution? (A floating gripper reaches anywhere; the robot that must repeat the task does not.)"""
+    from vlmimic_pipeline.execution.planner import JointSpacePlanner
+    from vlmimic_pipeline.sim.panda import Panda
+
+    world, scene = _build(task_id, env, seed)
+    try:
+        panda = Panda(world.client)
+        panda.reset()
+        planner = JointSpacePlanner(world.client, panda, sorted({world.table, *scene.objects.values()}))
+        waypoints = get_task(task_id).demonstration(scene, world, np.random.default_rng(seed))
+        opened = [w.pose for w in waypoints if w.attach][-1]
+        return next(planner.ik_solutions(opened, panda.q(), attempts=20), None) is not None
+    finally:
+        world.close()
+
+
+@pytest.mark.parametrize("env", ENVS)
+@pytest.mark.parametrize("task_id", ["open_box", "lift_toilet_seat"])
+def test_a_panda_reaches_the_demonstrated_opened_pose_in_half_the_scenes(task_id, env):
+    # where they first stood, 0-2 scenes of 6 had one; the demonstrator's steeper pitches (more of the hand
+    # beyond the tab at the end) still put some out of reach, where the robot's own grasps may differ
+    reached = sum(_panda_reaches_opened_pose(task_id, env, seed) for seed in range(6))
+    assert reached >= 3, f"{reached} of 6 scenes"
