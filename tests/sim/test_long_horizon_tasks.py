@@ -61,3 +61,35 @@ def test_tidy_ground_truth_has_four_grasp_manipulation_pairs():
     assert [s["phase"] for s in segments] == ["grasp", "manipulation"] * 4
     slaves = [s["slave"] for s in segments if s["phase"] == "manipulation"]
     assert slaves[0] == slaves[3] == "drawer" and set(slaves[1:3]) == {"red_block", "green_block"}
+
+
+def _set_tower(world, scene, order, offset_m=0.0):
+    """Teleport the blocks into a tower on the plate, ``order`` lowest first, each shifted by ``offset_m`` in x."""
+    plate = world.body_pose(scene.objects["plate"])
+    top = plate[2] + scene.params["plate_height"] / 2
+    for level, name in enumerate(order):
+        size = scene.params["block_sizes"][name]
+        world.set_body_pose(scene.objects[name], [plate[0] + level * offset_m, plate[1], top + size / 2, 0, 0, 0, 1])
+        world.set_body_velocity(scene.objects[name])
+        top += size
+
+
+@pytest.mark.parametrize("env", ["seen", "unseen"])
+@pytest.mark.parametrize("reverse", [False, True])
+def test_tower_on_plate_counts_in_any_order_since_the_instruction_names_none(env, reverse):
+    task = get_task("stack_tower_on_plate")
+    assert not any(word in task.description for word in ("red", "green", "blue", "yellow", "order"))
+    with World() as world:
+        scene = build_scene(task, world, np.random.default_rng(4), env, seed=4)
+        order = scene.params["order"][::-1] if reverse else scene.params["order"]
+        _set_tower(world, scene, order)
+        assert task.success(world, scene), task.failure_reason(world, scene)
+
+
+def test_tower_on_plate_still_fails_when_a_level_is_off_the_one_below():
+    task = get_task("stack_tower_on_plate")
+    with World() as world:
+        scene = build_scene(task, world, np.random.default_rng(4), "unseen", seed=4)
+        _set_tower(world, scene, scene.params["order"][::-1], offset_m=0.03)
+        assert not task.success(world, scene)
+        assert "off the centre below it" in task.failure_reason(world, scene)

@@ -26,16 +26,18 @@ def _palm_clear(xy, other) -> bool:
 
 @register_task("stack_tower_on_plate", horizon="long")
 class StackTowerOnPlate(Task):
-    """Stack three blocks into a tower on the plate, in the order named.
+    """Stack three blocks into a tower on the plate, in any order.
 
     Task Description: put the first block on the plate, the second on the first and the third on the
-        second, each picked from the table by a top grasp.
+        second, each picked from the table by a top grasp (the demonstrator takes them in the scene's
+        `order`; the instruction names no order, so the success check accepts every order).
     Randomizations (seen): plate centre x 0.50..0.58 m, y -0.05..0.05 m; three 4.5 cm blocks (red,
         green, blue) at x 0.32..0.62 m, |y| 0.16..0.28 m, clear of each other's grasp, yaw uniform.
         (unseen): blocks scaled 0.9..1.1 and coloured yellow, blue, red; plate x 0.48..0.60 m,
         y -0.08..0.08 m; two distractors behind the plate (from `object_pool` when given).
-    Success Conditions: every block is within 2 cm (xy) of the one below it (the first of the plate's
-        centre, within the plate's radius), at the height of a tower of the three blocks, and still.
+    Success Conditions: the blocks, taken lowest first, form a tower: every block is within 2 cm (xy)
+        of the one below it (the lowest within the plate's radius of its centre), at the height of a
+        tower of the three blocks, and still.
     """
 
     description = "stack the blocks into a tower on the plate"
@@ -81,12 +83,14 @@ class StackTowerOnPlate(Task):
         problems = []
         below = world.body_pose(scene.objects["plate"])
         top = below[2] + scene.params["plate_height"] / 2
-        for name in scene.params["order"]:
+        # The instruction names no order, so any order counts: the tower's levels are the blocks by height.
+        tower = sorted(scene.params["order"], key=lambda name: world.body_pose(scene.objects[name])[2])
+        for name in tower:
             pose = world.body_pose(scene.objects[name])
             size = scene.params["block_sizes"][name]
             offset = float(np.linalg.norm(pose[:2] - below[:2]))
-            limit = scene.params["plate_radius"] if below is None else STACK_OFFSET_MAX_M
-            if name == scene.params["order"][0]:
+            limit = STACK_OFFSET_MAX_M
+            if name == tower[0]:
                 limit = scene.params["plate_radius"] - size / 2
             if offset > limit:
                 problems.append(f"{name} is {offset * 100:.1f} cm off the centre below it (at most {limit * 100:.1f})")
