@@ -8,7 +8,7 @@ import pytest
 
 from vlmimic_pipeline.grounding.observation import VideoObservation
 from vlmimic_pipeline.grounding.segments import (
-    SegmentConfig, cloud_distance, find_markers, hand_positions, parse_segments, path_length)
+    HiddenContact, SegmentConfig, cloud_distance, find_markers, hand_positions, parse_segments, path_length)
 from vlmimic_pipeline.perception.segmentation import FrameObservation
 
 EPS = 0.012
@@ -150,6 +150,34 @@ def test_an_object_hidden_during_contact_stays_in_contact():
     block = result.distances[result.distances["object"] == "block"].set_index("frame")["distance_m"]
     assert np.isnan(block[4]) and np.isnan(block[5])
     assert result.kept[["object", "start_frame", "end_frame"]].values.tolist() == [["block", 2, 6]]
+
+
+@pytest.mark.parametrize("openings, hand_xs, expected", [
+    ([0.01, 0.003, 0.003], [0.0, 0.1, 0.2], [np.nan, np.nan, np.nan]),         # closing and holding on
+    ([0.003, 0.003, 0.01, 0.01], [0.0, 0.1, 0.1, 0.3], [np.nan, np.nan, 0.0, 0.2]),   # let go at 0.1, then left
+    ([0.003, 0.006, 0.006], [0.0, 0.1, 0.2], [np.nan, np.nan, np.nan]),        # 3 mm of noise is no letting go
+    ([0.003, None, 0.01, 0.01], [0.0, 0.1, 0.1, 0.15], [np.nan, np.nan, 0.0, 0.05]),  # an unknown opening waits
+    ([0.003, 0.01, 0.01], [0.0, 0.0, None], [np.nan, 0.0, np.nan]),            # so does an unknown hand
+])
+def test_a_hidden_contact_ends_where_the_fingers_let_go(openings, hand_xs, expected):
+    contact = HiddenContact()
+    distances = [contact.distance(opening, None if x is None else np.array([x, 0.0, 0.0]))
+                 for opening, x in zip(openings, hand_xs)]
+    np.testing.assert_allclose(distances, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("let_go, block_end", [(True, 6), (False, FRAMES - 1)])
+def test_an_object_let_go_out_of_view_is_no_longer_in_contact_once_the_hand_leaves(let_go, block_end):
+    # the block goes out of view while carried (down in a drawer) and is never seen well again; once the
+    # fingers open and the hand leaves, the contact ends instead of running to the end of the video
+    observation = hand_made_observation()
+    for i in range(5, FRAMES):
+        observation.frames[i].pixels["block"] = 10
+        observation.frames[i].points["block"] = np.array([[3.0, 3.0, 3.0]])
+    observation.apertures = [APERTURE_M] * 2 + [0.003] * 4 + [APERTURE_M if let_go else 0.003] * (FRAMES - 6)
+    result = parse_segments(observation, SegmentConfig())
+    block = result.segments[result.segments["object"] == "block"]
+    assert block[["start_frame", "end_frame"]].values.tolist() == [[2, block_end]]
 
 
 def test_an_object_hidden_before_contact_is_measured_where_it_was_last_seen():

@@ -323,6 +323,29 @@ def absorb_touches(contacts: list[tuple[int, int]], grasped: Callable[[int, int]
     return out
 
 
+@dataclass
+class HiddenContact:
+    """A contact with an object that went out of view while the hand touched it (behind the fingers,
+    down in a drawer, a drawer pushed shut). It goes on while the object stays out of view, until the
+    fingers open on it (by `MIN_STROKE_M` from their narrowest since): from then on the object is where
+    they let go of it, and its distance is the hand's from there. An object does not follow a hand
+    that let go of it; without this a block set down in a drawer, never well in view again, was in
+    contact to the end of the video and swallowed the drawer's push (tidy_blocks_into_drawer seed 1),
+    and so did a drawer pushed shut (sort_blocks seed 3: the second block's pick and place)."""
+    narrowest: float = float("inf")
+    let_go_at: np.ndarray | None = None
+
+    def distance(self, aperture: float | None, hand_at: np.ndarray | None) -> float:
+        """The hand's distance from where it let go; nan while it holds on, or when unknown."""
+        if aperture is not None and hand_at is not None and self.let_go_at is None:
+            self.narrowest = min(self.narrowest, aperture)
+            if aperture >= self.narrowest + MIN_STROKE_M:
+                self.let_go_at = hand_at
+        if self.let_go_at is None or hand_at is None:
+            return float("nan")
+        return float(np.linalg.norm(hand_at - self.let_go_at))
+
+
 VOXEL_M = 0.003                  # the remembered cloud of an object is kept at this resolution
 
 
@@ -466,14 +489,18 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
     remembered = {label: np.zeros((0, 3)) for label in objects}
     last_distance = {label: float("inf") for label in objects}
     last_with_hidden = {label: float("inf") for label in objects}
+    out_of_view = {label: HiddenContact() for label in objects}
+    hands = hand_positions(observation)
     eps = config.contact_threshold_m
     for index, (frame, stamp) in enumerate(zip(observation.frames, observation.stamps_ns)):
         hand = observation.hand_cloud(index)
         for label in objects:
             # A mostly hidden object is measured where it was last seen while untouched (objects
-            # do not move by themselves); once in contact, it stays in contact until seen again.
+            # do not move by themselves); once in contact, it stays in contact until seen again or
+            # until the hand lets go of it (`HiddenContact`).
             with_hidden = float("nan")
             if frame.pixels.get(label, 0) >= config.min_visible_fraction * best_view[label]:
+                out_of_view[label] = HiddenContact()
                 last_points[label] = frame.points[label]
                 distance = cloud_distance(hand, last_points[label])
                 # ... and a partly hidden one also by the parts of it last seen while untouched that
@@ -488,8 +515,8 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
                         remembered[label] = (_thin(np.vstack([frame.points[label], covered]))
                                              if untouched and len(covered) else frame.points[label])
                     last_with_hidden[label] = with_hidden
-            elif last_distance[label] < eps:
-                distance = float("nan")
+            elif last_distance[label] < eps or out_of_view[label].let_go_at is not None:
+                distance = out_of_view[label].distance(observation.apertures[index], hands[index])
             else:
                 distance = cloud_distance(hand, last_points[label])
             if np.isfinite(distance):
@@ -498,7 +525,6 @@ def parse_segments(observation: VideoObservation, config: SegmentConfig) -> Segm
     distances = pd.DataFrame(rows, columns=["frame", "stamp_ns", "object", "distance_m", "with_hidden_m"])
     nearest = (distances.assign(d=distances[["distance_m", "with_hidden_m"]].min(axis=1))
                .pivot_table(index="frame", columns="object", values="d").fillna(np.inf).idxmin(axis=1))
-    hands = hand_positions(observation)
     lookback = frames_in(observation.stamps_ns, CARRY_LOOKBACK_S)
     segments = []
     for label in objects:
