@@ -93,3 +93,26 @@ def test_tower_on_plate_still_fails_when_a_level_is_off_the_one_below():
         _set_tower(world, scene, scene.params["order"][::-1], offset_m=0.03)
         assert not task.success(world, scene)
         assert "off the centre below it" in task.failure_reason(world, scene)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("task_id", ["sort_blocks", "tidy_blocks_into_drawer"])
+def test_the_demonstrator_moves_the_drawer_only_by_its_handle(task_id, seed):
+    # on the way from the block it set in the open drawer to the handle, the gripper used to sweep
+    # through the drawer's front panel and push the drawer 3-5 cm before grasping the handle
+    from vlmimic_pipeline.sim.demonstrator import FloatingGripper, run_demonstration
+
+    task = get_task(task_id)
+    rng = np.random.default_rng(seed)
+    with World() as world:
+        scene = build_scene(task, world, rng, "seen", seed=seed)
+        waypoints = task.demonstration(scene, world, rng)
+        body, joint = scene.joints["drawer"]
+        moved, last, held = 0.0, world.joint_position(body, joint), None
+        for frame in run_demonstration(world, scene, waypoints, FloatingGripper(world)):
+            position = world.joint_position(body, joint)
+            if "drawer" not in (frame.attached, held):
+                moved += abs(position - last)
+            last, held = position, frame.attached
+        assert task.success(world, scene)
+    assert moved < 0.02

@@ -83,8 +83,14 @@ def box_on_top(T_world_base: np.ndarray, base_top_z: float, size: float, rng: np
 
 def drawer_handle_motion(T_world_handle: np.ndarray, into_cabinet: np.ndarray, travel_m: float, label: str,
                          master: str, rng: np.random.Generator, pace: float,
-                         rise_to_z_m: float = 0.38) -> list[Waypoint]:
-    """Grasp the drawer handle from the front and move it by ``travel_m`` (> 0 pulls out, < 0 pushes in)."""
+                         rise_to_z_m: float = 0.38, come_from: np.ndarray | None = None) -> list[Waypoint]:
+    """Grasp the drawer handle from the front and move it by ``travel_m`` (> 0 pulls out, < 0 pushes in).
+
+    With ``come_from`` (the gripper's pose when the piece starts, over the open drawer after putting
+    something in it) the gripper first rises straight up to ``rise_to_z_m`` and comes down to the
+    pre-grasp in front of the drawer: a straight line from there sweeps the fingers through the
+    drawer's front panel, pushing the drawer part of the way before the handle is grasped.
+    """
     turn = Rotation.from_euler("zy", [rng.uniform(-8, 8), rng.uniform(-5, 5)], degrees=True)
     approach = turn.apply(into_cabinet)
     grasp_point = T_world_handle[:3, 3] + T_world_handle[:3, 1] * rng.uniform(-0.02, 0.02) \
@@ -92,10 +98,17 @@ def drawer_handle_motion(T_world_handle: np.ndarray, into_cabinet: np.ndarray, t
     grasp = frame_from_axes(approach, [0, 0, -1], grasp_point)
     moved = offset_pose(grasp, -into_cabinet * travel_m)
     backed_off = offset_pose(moved, -approach * rng.uniform(0.10, 0.13))
+    pregrasp = offset_pose(grasp, -approach * rng.uniform(0.09, 0.12))
     verb = "pull" if travel_m > 0 else "push"
+    clear = [] if come_from is None else [
+        Waypoint(offset_pose(come_from, [0, 0, max(rise_to_z_m - come_from[2], 0.0)]), OPEN_WIDTH_M, 0.8 * pace,
+                 name=f"rise clear of {label}"),
+        Waypoint(offset_pose(pregrasp, [0, 0, max(rise_to_z_m - pregrasp[2], 0.0)]), OPEN_WIDTH_M, 1.2 * pace,
+                 name=f"above {label} handle"),
+    ]
     return [
-        Waypoint(offset_pose(grasp, -approach * rng.uniform(0.09, 0.12)), OPEN_WIDTH_M, 1.2 * pace,
-                 name=f"pregrasp {label} handle"),
+        *clear,
+        Waypoint(pregrasp, OPEN_WIDTH_M, (0.8 if clear else 1.2) * pace, name=f"pregrasp {label} handle"),
         Waypoint(grasp, OPEN_WIDTH_M, 0.8 * pace, name=f"grasp {label} handle"),
         Waypoint(grasp, HANDLE_BAR_M, 0.4 * pace, attach=label, master=master, name=f"close on {label} handle"),
         Waypoint(moved, HANDLE_BAR_M, 1.6 * pace, attach=label, name=f"{verb} {label}"),

@@ -97,7 +97,7 @@ class SortBlocks(TidyBlocksIntoDrawer):
         T_world_handle_open = T_world_handle.copy()
         T_world_handle_open[:3, 3] -= into_cabinet * pull
         plan += drawer_handle_motion(T_world_handle_open, into_cabinet, -pull * rng.uniform(1.0, 1.05),
-                                     "drawer", "cabinet", rng, pace)
+                                     "drawer", "cabinet", rng, pace, come_from=plan[-1].pose)
 
         name = scene.params["plate_block"]
         T_plate = pose_to_matrix(world.body_pose(scene.objects["plate"]))

@@ -125,5 +125,5 @@ class TidyBlocksIntoDrawer(Task):
         T_world_handle_open = T_world_handle.copy()
         T_world_handle_open[:3, 3] -= into_cabinet * pull
         plan += drawer_handle_motion(T_world_handle_open, into_cabinet, -pull * rng.uniform(1.0, 1.05),
-                                     "drawer", "cabinet", rng, pace)
+                                     "drawer", "cabinet", rng, pace, come_from=plan[-1].pose)
         return [start_waypoint(plan[0], rng), *plan]
