@@ -72,6 +72,7 @@ def test_a_recordings_instance_names_still_decide_over_size():
     ("red_box", "purple_box", "red_cylinder"),      # the shape word counts, the colour only breaks ties
     ("red_box", "red_box_2", "blue_box"),            # ... which it does between equal shapes
     ("red_block", "red_block", "blue_block"),        # instance names (not made from a look) count whole
+    ("red_block", "yellow_block", "red_cup"),        # ... but their colour, which scenes change, only breaks ties
 ])
 def test_role_quality_by_name(role, name, better_than):
     assert role_quality(role, name) > role_quality(role, better_than)

@@ -298,6 +298,34 @@ def test_high_level_plan_matches_roles_to_distinct_objects(reasoner, scene, expe
     assert len(set(answer.object_mapping.values())) == len(answer.object_mapping)
 
 
+def _move(slave: str, master: str) -> dict:
+    return {"description": f"move the {slave} to the {master}", "phase": "manipulation", "master": master,
+            "slave": slave, "knowledge_key": f"move the {slave} to the {master}"}
+
+
+DRAWER_SIZES = {"drawer": [0.32, 0.18, 0.13], "cabinet": [0.36, 0.3, 0.31]}
+BLOCK_SIZE = [0.045, 0.045, 0.044]
+TIDY = {"similarity": 0.716, "objects": ["cabinet", "drawer", "green_block", "red_block"],
+        "role_sizes": {**DRAWER_SIZES, "red_block": BLOCK_SIZE, "green_block": BLOCK_SIZE},
+        "steps": [_move("drawer", "cabinet"), _move("red_block", "drawer"), _move("green_block", "drawer")]}
+OPEN_DRAWER = {"similarity": 0.715, "objects": ["cabinet", "drawer"], "role_sizes": DRAWER_SIZES,
+               "steps": [_move("drawer", "cabinet")]}
+
+
+@pytest.mark.parametrize("blocks", [("red_block", "green_block"), ("yellow_block", "blue_block")])
+def test_high_level_plan_maps_blocks_of_other_colours_to_the_demonstrated_ones(reasoner, blocks):
+    # an unseen scene recolours the blocks: the task that uses them still beats the one that uses only
+    # the drawer (their instructions are as similar), and each block takes a block's role
+    scene_sizes = {**DRAWER_SIZES, **{name: BLOCK_SIZE for name in blocks}, "distractor_0": [0.054, 0.054, 0.052]}
+    answer = reasoner.answer(q.HighLevelPlan(
+        numbers={"candidates": [OPEN_DRAWER, TIDY], "scene_sizes": scene_sizes},
+        instruction="put the blocks in the drawer", scene_objects=["cabinet", "drawer", *blocks, "distractor_0"]))
+    assert len(answer.steps) == 3
+    assert {answer.object_mapping["red_block"], answer.object_mapping["green_block"]} == set(blocks)
+    if blocks[0] == "red_block":        # the demonstrated colours keep their own blocks
+        assert answer.object_mapping["red_block"] == "red_block"
+
+
 def test_high_level_plan_keeps_the_support_role(reasoner):
     lift = {"description": "lift the cup off the table", "phase": "manipulation", "master": "table", "slave": "cup",
             "knowledge_key": "lift the cup off the table"}

@@ -13,7 +13,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
-from vlmimic_pipeline.perception.pixel_segmentation import look_name_parts
+from vlmimic_pipeline.perception.pixel_segmentation import COLOURS, look_name_parts
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning import queries as q
 from vlmimic_pipeline.reasoning.protocol import register_reasoner
@@ -122,7 +122,18 @@ def _name_match(role: str, name: str) -> float:
         return _same(role_look[1], name_look[1]) + LOOK_COLOUR_WEIGHT * _same(role_look[0], name_look[0])
     if role == name:
         return 1.0
+    recoloured = _kind_of_coloured(role), _kind_of_coloured(name)
+    if recoloured[0] is not None and recoloured[0] == recoloured[1]:
+        # the same kind of object in another colour ("red_block", "yellow_block"): scenes change colours
+        # (unseen ones recolour the blocks), so, as between look names, the colour only breaks ties
+        return 1.0 - LOOK_COLOUR_WEIGHT
     return 0.5 if set(role.split("_")) & set(name.split("_")) else 0.0
+
+
+def _kind_of_coloured(name: str) -> str | None:
+    """What a "<colour>_<kind>" instance name names apart from its colour ("block" of "red_block")."""
+    colour, _, kind = name.partition("_")
+    return kind if kind and colour in COLOURS else None
 
 
 def _same(a: str, b: str) -> float:
