@@ -72,10 +72,19 @@ def test_a_recordings_instance_names_still_decide_over_size():
     ("red_box", "purple_box", "red_cylinder"),      # the shape word counts, the colour only breaks ties
     ("red_box", "red_box_2", "blue_box"),            # ... which it does between equal shapes
     ("red_block", "red_block", "blue_block"),        # instance names (not made from a look) count whole
-    ("red_block", "yellow_block", "red_cup"),        # ... but their colour, which scenes change, only breaks ties
 ])
 def test_role_quality_by_name(role, name, better_than):
     assert role_quality(role, name) > role_quality(role, better_than)
+
+
+@pytest.mark.parametrize("across_scenes", [False, True])
+def test_a_recoloured_instance_name_plays_the_role_only_across_scenes(across_scenes):
+    # a demonstration's red_block in a scene that recolours it: the yellow block is the same kind and
+    # may play it; within one scene's names (binding a plan's objects again) the own name decides,
+    # even against a better size (the trials' blocks have other sizes than the planning scene's)
+    own = role_quality("yellow_block", "yellow_block", [0.05, 0.05, 0.05], [0.04, 0.04, 0.04], across_scenes)
+    other = role_quality("yellow_block", "blue_block", [0.05, 0.05, 0.05], [0.05, 0.05, 0.05], across_scenes)
+    assert (other > own) == across_scenes
 
 
 OPEN_BOX = {"similarity": 0.5, "objects": ["blue_box", "gripper", "yellow_box"],

@@ -113,19 +113,19 @@ def _size_match(a, b) -> float:
     return float(np.exp(-np.sqrt(np.mean(ratio ** 2)) / SIZE_SCALE))
 
 
-def _name_match(role: str, name: str) -> float:
+def _name_match(role: str, name: str, across_scenes: bool = False) -> float:
     """Names of a recording's instances count whole (1) or by a shared word (1/2). Names made from the
     pixels' look ("red_box") count by their shape word: an unseen scene changes colours, so a shared
-    colour only breaks ties (LOOK_COLOUR_WEIGHT)."""
+    colour only breaks ties (LOOK_COLOUR_WEIGHT). So do instance names of one kind in two colours
+    ("red_block", "yellow_block") ``across_scenes`` (roles named in a demonstration, objects in another
+    scene, which may recolour them); within one scene's naming an object keeps its own name."""
     role_look, name_look = look_name_parts(role), look_name_parts(name)
     if role_look and name_look:
         return _same(role_look[1], name_look[1]) + LOOK_COLOUR_WEIGHT * _same(role_look[0], name_look[0])
     if role == name:
         return 1.0
-    recoloured = _kind_of_coloured(role), _kind_of_coloured(name)
-    if recoloured[0] is not None and recoloured[0] == recoloured[1]:
-        # the same kind of object in another colour ("red_block", "yellow_block"): scenes change colours
-        # (unseen ones recolour the blocks), so, as between look names, the colour only breaks ties
+    kind = _kind_of_coloured(role)
+    if across_scenes and kind is not None and kind == _kind_of_coloured(name):
         return 1.0 - LOOK_COLOUR_WEIGHT
     return 0.5 if set(role.split("_")) & set(name.split("_")) else 0.0
 
@@ -140,32 +140,33 @@ def _same(a: str, b: str) -> float:
     return 1.0 if a == b else 0.0
 
 
-def role_quality(role: str, name: str, role_size=None, name_size=None) -> float:
+def role_quality(role: str, name: str, role_size=None, name_size=None, across_scenes: bool = False) -> float:
     """How well scene object ``name`` plays ``role``: by name alone, or, with both size profiles known,
     by name and size. An instance name counts twice as much as the size (a recording's names are the
     objects' own, so the one so named plays the role whatever its size); between look-based names the
     size decides and the shape word only weighs it (looks change between scenes, sizes transfer: an
     object of another size is not the role's, whatever it looks like)."""
     if role_size is None or name_size is None:
-        return _name_match(role, name)
+        return _name_match(role, name, across_scenes)
     size = _size_match(role_size, name_size)
     role_look, name_look = look_name_parts(role), look_name_parts(name)
     if role_look and name_look:
         weight = LOOK_SHAPE_FLOOR + (1.0 - LOOK_SHAPE_FLOOR) * _same(role_look[1], name_look[1])
         return size * weight + LOOK_COLOUR_WEIGHT * _same(role_look[0], name_look[0])
-    return (2 * _name_match(role, name) + size) / 3
+    return (2 * _name_match(role, name, across_scenes) + size) / 3
 
 
 def match_roles(roles: list[str], scene: list[str], role_sizes: dict | None = None,
-                scene_sizes: dict | None = None) -> dict[str, tuple[str, float]]:
+                scene_sizes: dict | None = None, across_scenes: bool = False) -> dict[str, tuple[str, float]]:
     """Each role to a distinct scene object, best matches first (greedy): {role: (object, quality)}.
-    ``role_sizes`` / ``scene_sizes`` (size_profile by name) add size to the match where known."""
+    ``role_sizes`` / ``scene_sizes`` (size_profile by name) add size to the match where known;
+    ``across_scenes``: see `_name_match`."""
     role_sizes, scene_sizes = role_sizes or {}, scene_sizes or {}
     pairs = []
     for i, role in enumerate(roles):
         for name in scene:
             sized = role in role_sizes and name in scene_sizes
-            quality = role_quality(role, name, role_sizes.get(role), scene_sizes.get(name))
+            quality = role_quality(role, name, role_sizes.get(role), scene_sizes.get(name), across_scenes)
             if quality > 0 and (not sized or quality >= MIN_ROLE_QUALITY):
                 pairs.append((quality, i, role, name))
     out, taken = {}, set()
@@ -320,7 +321,7 @@ class GeometricReasoner:
             return [r for r in candidate.get("objects", []) if r not in (*HAND_LABELS, SUPPORT_LABEL)]
 
         def matched_roles(candidate) -> dict[str, tuple[str, float]]:
-            return match_roles(roles_of(candidate), scene, candidate.get("role_sizes"), scene_sizes)
+            return match_roles(roles_of(candidate), scene, candidate.get("role_sizes"), scene_sizes, across_scenes=True)
 
         def score(candidate) -> float:
             roles = roles_of(candidate)
