@@ -116,3 +116,29 @@ def test_the_demonstrator_moves_the_drawer_only_by_its_handle(task_id, seed):
             last, held = position, frame.attached
         assert task.success(world, scene)
     assert moved < 0.02
+
+
+@pytest.mark.parametrize("swap", [False, True])
+def test_sort_blocks_counts_either_block_put_away_first(swap):
+    # "put the first block in the drawer ... the second block on the plate": first and second are the
+    # order of handling, not blocks the instruction names, so either block may go into the drawer
+    task = get_task("sort_blocks")
+    with World() as world:
+        scene = build_scene(task, world, np.random.default_rng(6), "unseen", seed=6)
+        into_drawer, onto_plate = scene.params["drawer_blocks"][0], scene.params["plate_block"]
+        if swap:
+            into_drawer, onto_plate = onto_plate, into_drawer
+        body, link = scene.parts["drawer"]
+        drawer = world.link_pose(body, link)
+        floor_z = drawer[2] + 0.172 + scene.params["block_sizes"][into_drawer] / 2 + 0.002
+        world.set_body_pose(scene.objects[into_drawer], [drawer[0], drawer[1], floor_z, 0, 0, 0, 1])
+        plate = world.body_pose(scene.objects["plate"])
+        top = plate[2] + scene.params["plate_height"] / 2 + scene.params["block_sizes"][onto_plate] / 2 + 0.002
+        world.set_body_pose(scene.objects[onto_plate], [plate[0], plate[1], top, 0, 0, 0, 1])
+        world.step(60)
+        assert task.success(world, scene), task.failure_reason(world, scene)
+        # both blocks on the plate's side of the task is still a failure
+        world.set_body_pose(scene.objects[into_drawer], [plate[0] + 0.4, plate[1], top, 0, 0, 0, 1])
+        world.step(60)
+        assert not task.success(world, scene)
+        assert "not inside the drawer" in task.failure_reason(world, scene)

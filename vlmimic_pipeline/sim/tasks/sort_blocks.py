@@ -28,9 +28,10 @@ class SortBlocks(TidyBlocksIntoDrawer):
         at x 0.27..0.33 m, y -0.07..0.07 m. (unseen): cabinet yaw +-14 deg and
         y -0.08..0.08 m, yellow and blue blocks scaled 0.85..1.15, and two distractors beside the
         cabinet (from `object_pool` when given).
-    Success Conditions: the first block lies inside the drawer's inner volume, the drawer is closed to
-        at most 12 % of its travel, and the second block rests on the plate (within its radius, at most
-        1.5 cm above it, nearly still).
+    Success Conditions: one block lies inside the drawer's inner volume, the drawer is closed to at
+        most 12 % of its travel, and the other block rests on the plate (within its radius, at most
+        1.5 cm above it, nearly still); either block may be the one put away (the instruction's "first"
+        is the first one handled, not a named block).
     """
 
     description = "put the first block in the drawer, close it, and the second block on the plate"
@@ -52,12 +53,21 @@ class SortBlocks(TidyBlocksIntoDrawer):
         return scene
 
     def _problems(self, world: World, scene: Scene) -> list[str]:
-        problems = [f"{name} is not inside the drawer" for name, inside in self._blocks_inside(world, scene).items()
-                    if name in scene.params["drawer_blocks"] and not inside]
+        """What is wrong with the fewest problems over the two ways to sort the blocks: the instruction's
+        "first" and "second" block are whichever the robot puts away first (in the demonstrations the
+        scene's `drawer_blocks` and `plate_block`), not blocks it names."""
+        drawer_block, plate_block = *scene.params["drawer_blocks"], scene.params["plate_block"]
+        return min((self._problems_sorted(world, scene, into_drawer, onto_plate)
+                    for into_drawer, onto_plate in ((drawer_block, plate_block), (plate_block, drawer_block))),
+                   key=len)
+
+    def _problems_sorted(self, world: World, scene: Scene, into_drawer: str, onto_plate: str) -> list[str]:
+        inside = self._blocks_inside(world, scene)[into_drawer]
+        problems = [] if inside else [f"{into_drawer} is not inside the drawer"]
         fraction = world.joint_fraction(*scene.joints["drawer"])
         if fraction > 0.12:
             problems.append(f"the drawer is open by {fraction:.0%} of its travel")
-        name = scene.params["plate_block"]
+        name = onto_plate
         pose, plate = world.body_pose(scene.objects[name]), world.body_pose(scene.objects["plate"])
         offset = float(np.linalg.norm(pose[:2] - plate[:2]))
         gap = pose[2] - scene.params["block_sizes"][name] / 2 - (plate[2] + scene.params["plate_height"] / 2)
