@@ -171,6 +171,42 @@ def test_fingers_that_meet_during_the_carry_report_a_slip(monkeypatch, after_car
     assert (report.ok, report.reason) == (not reason, reason)
 
 
+class _LoadedHand(_Hand):
+    """A scripted arm that never settles into the carry's last configuration (a loaded wrist), its TCP
+    ending ``off_m`` from where that configuration puts it."""
+
+    def __init__(self, off_m: float):
+        super().__init__(grasped_m=0.015, after_carry_m=0.015)
+        self.off_m = off_m
+
+    def tcp_pose_at(self, q):
+        return np.array([0.43, 0.0, 0.22, 0.0, 0.0, 0.0, 1.0])
+
+    def tcp_pose(self):
+        return self.tcp_pose_at(None) + [self.off_m, 0, 0, 0, 0, 0, 0]
+
+    def follow(self, path, speed=1.0):
+        return path != ["carry"]
+
+
+@pytest.mark.parametrize("off_m, reason", [(0.002, ""), (0.03, "lost track of the trajectory")])
+def test_a_carry_that_ends_in_place_without_settling_is_done(monkeypatch, off_m, reason):
+    from types import SimpleNamespace
+
+    from vlmimic_pipeline.execution.skill_executor import Candidate
+
+    hand = _LoadedHand(off_m)
+    planner = SimpleNamespace(cartesian_path=lambda q, trajectory, ignore=None, moving=frozenset(): (["carry"], 1.0))
+    executor = SkillExecutor(hand, planner, hand, ExecutionConfig(), np.random.default_rng(0))
+    candidate = Candidate(np.eye(4), np.zeros(7), np.zeros(7), [np.zeros(7)], 1.0, np.zeros(7), ["approach"], None)
+    monkeypatch.setattr(executor, "candidates", lambda *args: [candidate])
+    monkeypatch.setattr(executor, "_select", lambda candidates, ignore, moving=frozenset(): (
+        candidate, SimpleNamespace(path=["pre"]), ""))
+    executor.release_at_end = False
+    report = executor.run_pair("pull the drawer out of the cabinet", None, "", None, None, set())
+    assert (report.ok, report.reason) == (not reason, reason)
+
+
 DRAWER, CABINET, SUPPORT = (0.067, 0.32, 0.128), (0.30, 0.36, 0.32), (0.3, 0.3, 0.001)
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import BaseModel
 
-from vlmimic_pipeline.geometry import invert, matrix_to_pose, pose_to_matrix
+from vlmimic_pipeline.geometry import invert, matrix_to_pose, pose_to_matrix, rotation_angle
 from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.sim.panda import MAX_GRIPPER_WIDTH
 from vlmimic_pipeline.skills.families import props_for
@@ -81,6 +81,8 @@ REST_TOLERANCE_M = 0.03     # a slave let go this close above a surface settles 
 EMPTY_GRASP_M = 0.002       # the fingers closed this far hold nothing
 SHORTER_APPROACHES = (0.6, 0.35)   # shares of pregrasp_offset_m tried when the pre-grasp has no IK
 RETREAT_STEPS = 8           # the retreat is checked in this many pieces; the valid prefix is taken
+END_POSITION_TOLERANCE_M = 0.005   # a carry that ends with the TCP this close to its end pose is done
+END_ANGLE_TOLERANCE_RAD = 0.05
 
 
 def rests_at_end(slave_in_master: np.ndarray, slave_extents, master_extents,
@@ -273,7 +275,7 @@ class SkillExecutor:
             reachable = best.trajectory[:int(fraction * len(best.trajectory))]
             carry, _ = self.planner.cartesian_path(self.panda.q(), reachable, ignore=ignore, moving=moving)
             report.reason = f"trajectory only {fraction:.0%} feasible from the actual grasp"
-        if carry is None or not self.controller.follow(carry, speed=0.5):
+        if carry is None or not (self.controller.follow(carry, speed=0.5) or self._at(carry[-1])):
             report.reason = report.reason or "lost track of the trajectory"
             return report
         if not touch and self.panda.gripper_width() < EMPTY_GRASP_M:
@@ -285,6 +287,14 @@ class SkillExecutor:
             self.retreat(ignore)
         report.ok = not report.reason
         return report
+
+    def _at(self, q_end) -> bool:
+        """Whether the TCP is where ``q_end`` puts it, though the arm did not settle into ``q_end``
+        itself: a part held on its joint (a drawer pulled out 15 cm) loads the wrist, which then stays
+        a little beyond the controller's joint tolerance (0.012 rad for 0.01) with the hand in place."""
+        here, end = pose_to_matrix(self.panda.tcp_pose()), pose_to_matrix(self.panda.tcp_pose_at(q_end))
+        return bool(np.linalg.norm(here[:3, 3] - end[:3, 3]) <= END_POSITION_TOLERANCE_M
+                    and rotation_angle(here, end) <= END_ANGLE_TOLERANCE_RAD)
 
     def retreat(self, ignore: set[int]) -> None:
         """Back off along the approach by up to ``retreat_m``, as far as the planner finds the line
