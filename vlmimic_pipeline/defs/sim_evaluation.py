@@ -23,7 +23,7 @@ from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
 from vlmimic_pipeline.io.artifacts import ArtifactBundle, load_bundle
 from vlmimic_pipeline.io.records import VIDEO_FILE, bank_from_bundle
 
-SIM_EVALUATION_VERSION = "sim-evaluation-7"   # 7: a tower in any order; recoloured blocks keep their roles
+SIM_EVALUATION_VERSION = "sim-evaluation-7"   # 7: long-horizon checks as instructed; a carry ending in place is done
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", dg.BetaWarning)     # the mapping is what this graph needs; noted once here
