@@ -77,6 +77,16 @@ def test_role_quality_by_name(role, name, better_than):
     assert role_quality(role, name) > role_quality(role, better_than)
 
 
+@pytest.mark.parametrize("across_scenes", [False, True])
+def test_a_recoloured_instance_name_plays_the_role_only_across_scenes(across_scenes):
+    # a demonstration's red_block in a scene that recolours it: the yellow block is the same kind and
+    # may play it; within one scene's names (binding a plan's objects again) the own name decides,
+    # even against a better size (the trials' blocks have other sizes than the planning scene's)
+    own = role_quality("yellow_block", "yellow_block", [0.05, 0.05, 0.05], [0.04, 0.04, 0.04], across_scenes)
+    other = role_quality("yellow_block", "blue_block", [0.05, 0.05, 0.05], [0.05, 0.05, 0.05], across_scenes)
+    assert (other > own) == across_scenes
+
+
 OPEN_BOX = {"similarity": 0.5, "objects": ["blue_box", "gripper", "yellow_box"],
             "role_sizes": {"yellow_box": size_profile([0.3, 0.36, 0.02]), "blue_box": size_profile(CABINET)},
             "steps": [{"description": "pull the yellow_box out of the blue_box", "phase": "manipulation",
