@@ -152,21 +152,27 @@ class _Hand:
         return True
 
 
-@pytest.mark.parametrize("after_carry_m, reason", [(0.0, "the object slipped out of the grasp during the carry"),
-                                                   (0.019, "")])
-def test_fingers_that_meet_during_the_carry_report_a_slip(monkeypatch, after_carry_m, reason):
+def _one_candidate_executor(monkeypatch, hand) -> SkillExecutor:
+    """An executor on a scripted ``hand`` whose one grasp candidate is reached and whose carry is planned
+    whole, held at its end (what candidates() would say of a carry the fingers keep closed)."""
     from types import SimpleNamespace
 
     from vlmimic_pipeline.execution.skill_executor import Candidate
 
-    hand = _Hand(grasped_m=0.02, after_carry_m=after_carry_m)
     planner = SimpleNamespace(cartesian_path=lambda q, trajectory, ignore=None, moving=frozenset(): (["carry"], 1.0))
     executor = SkillExecutor(hand, planner, hand, ExecutionConfig(), np.random.default_rng(0))
     candidate = Candidate(np.eye(4), np.zeros(7), np.zeros(7), [np.zeros(7)], 1.0, np.zeros(7), ["approach"], None)
     monkeypatch.setattr(executor, "candidates", lambda *args: [candidate])
     monkeypatch.setattr(executor, "_select", lambda candidates, ignore, moving=frozenset(): (
         candidate, SimpleNamespace(path=["pre"]), ""))
-    executor.release_at_end = False            # what candidates() would say of a carry held at its end
+    executor.release_at_end = False
+    return executor
+
+
+@pytest.mark.parametrize("after_carry_m, reason", [(0.0, "the object slipped out of the grasp during the carry"),
+                                                   (0.019, "")])
+def test_fingers_that_meet_during_the_carry_report_a_slip(monkeypatch, after_carry_m, reason):
+    executor = _one_candidate_executor(monkeypatch, _Hand(grasped_m=0.02, after_carry_m=after_carry_m))
     report = executor.run_pair("put the knife on the board", None, "", None, None, set())
     assert (report.ok, report.reason) == (not reason, reason)
 
@@ -191,18 +197,7 @@ class _LoadedHand(_Hand):
 
 @pytest.mark.parametrize("off_m, reason", [(0.002, ""), (0.03, "lost track of the trajectory")])
 def test_a_carry_that_ends_in_place_without_settling_is_done(monkeypatch, off_m, reason):
-    from types import SimpleNamespace
-
-    from vlmimic_pipeline.execution.skill_executor import Candidate
-
-    hand = _LoadedHand(off_m)
-    planner = SimpleNamespace(cartesian_path=lambda q, trajectory, ignore=None, moving=frozenset(): (["carry"], 1.0))
-    executor = SkillExecutor(hand, planner, hand, ExecutionConfig(), np.random.default_rng(0))
-    candidate = Candidate(np.eye(4), np.zeros(7), np.zeros(7), [np.zeros(7)], 1.0, np.zeros(7), ["approach"], None)
-    monkeypatch.setattr(executor, "candidates", lambda *args: [candidate])
-    monkeypatch.setattr(executor, "_select", lambda candidates, ignore, moving=frozenset(): (
-        candidate, SimpleNamespace(path=["pre"]), ""))
-    executor.release_at_end = False
+    executor = _one_candidate_executor(monkeypatch, _LoadedHand(off_m))
     report = executor.run_pair("pull the drawer out of the cabinet", None, "", None, None, set())
     assert (report.ok, report.reason) == (not reason, reason)
 
