@@ -43,6 +43,20 @@ def _observed(x: float, y: float) -> tuple[ObjectProperties, ObjectProperties]:
     return drawer, cabinet
 
 
+def _drawer_executor(client, x: float, y: float, seed: int):
+    """A Panda, a cabinet at (x, y) and an executor over it; with the drawer as perception reports it."""
+    from types import SimpleNamespace
+
+    cabinet, joint = _cabinet(client, x, y)
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [cabinet], seed=1)   # the table is not listed: the plane rule holds it
+    controller = Controller(client, panda)
+    executor = SkillExecutor(panda, planner, controller, ExecutionConfig(), np.random.default_rng(seed))
+    drawer, master = _observed(x, y)
+    return SimpleNamespace(cabinet=cabinet, joint=joint, panda=panda, planner=planner, controller=controller,
+                           executor=executor, drawer=drawer, master=master)
+
+
 # the learned region of the drawer demos: on the handle bar, approach -x of the drawer (into the cabinet)
 HANDLE_REGION = GraspRegion(position_low=[0.75, -0.1, -0.12], position_high=[0.80, 0.1, -0.07],
                             approach=[-1.0, 0.0, 0.0], cone_deg=4.0, closing_axis=[0.0, 0.0, 1.0],
@@ -52,26 +66,19 @@ PULL_CODE = trajectory_code("prismatic", {"direction": [1.0, 0.0, 0.0], "distanc
 
 @pytest.mark.parametrize("x, y", [(0.70, -0.05), (0.71, 0.05), (0.78, -0.08)])  # near: the pull ends 0.35 m out
 def test_run_pair_pulls_the_drawer_open(client, x, y):
-    cabinet, drawer_joint = _cabinet(client, x, y)
-    panda = Panda(client)
-    planner = JointSpacePlanner(client, panda, [cabinet], seed=1)   # the table is not listed: the plane rule holds it
-    controller = Controller(client, panda)
-    executor = SkillExecutor(panda, planner, controller, ExecutionConfig(), np.random.default_rng(3))
-    drawer, master = _observed(x, y)
-    report = executor.run_pair("pull the drawer", HANDLE_REGION, PULL_CODE, drawer, master, ignore={cabinet})
-    controller.hold(60)
+    scene = _drawer_executor(client, x, y, seed=3)
+    report = scene.executor.run_pair("pull the drawer", HANDLE_REGION, PULL_CODE, scene.drawer, scene.master,
+                                     ignore={scene.cabinet})
+    scene.controller.hold(60)
     assert report.ok, report.reason
-    assert p.getJointState(cabinet, drawer_joint, physicsClientId=client)[0] >= 0.6 * DRAWER_TRAVEL_M
+    assert p.getJointState(scene.cabinet, scene.joint, physicsClientId=client)[0] >= 0.6 * DRAWER_TRAVEL_M
 
 
 def test_scoring_keeps_the_branch_it_scored(client):
-    cabinet, _ = _cabinet(client, 0.71, 0.0)
-    panda = Panda(client)
-    planner = JointSpacePlanner(client, panda, [cabinet], seed=1)
-    executor = SkillExecutor(panda, planner, Controller(client, panda), ExecutionConfig(), np.random.default_rng(0))
-    drawer, master = _observed(0.71, 0.0)
-    candidate = executor.candidates(HANDLE_REGION, PULL_CODE, drawer, master)[0]
-    executor.score(candidate, {cabinet})
+    scene = _drawer_executor(client, 0.71, 0.0, seed=0)
+    panda = scene.panda
+    candidate = scene.executor.candidates(HANDLE_REGION, PULL_CODE, scene.drawer, scene.master)[0]
+    scene.executor.score(candidate, {scene.cabinet})
     assert candidate.fraction > 0.2
     assert np.allclose(candidate.approach[0], candidate.q_pregrasp)
     assert np.linalg.norm(panda.tcp_pose_at(candidate.q_grasp)[:3] - candidate.grasp[:3]) < 0.005
@@ -232,12 +239,10 @@ def test_a_part_pushed_along_with_the_hand_is_no_obstacle_while_it_moves(client)
 
 
 def test_run_pair_lets_go_of_a_pulled_drawer_and_backs_off(client):
-    cabinet, _ = _cabinet(client, 0.72, 0.0)
-    panda = Panda(client)
-    planner = JointSpacePlanner(client, panda, [cabinet], seed=1)
-    executor = SkillExecutor(panda, planner, Controller(client, panda), ExecutionConfig(), np.random.default_rng(3))
-    drawer, master = _observed(0.72, 0.0)
-    report = executor.run_pair("pull the drawer", HANDLE_REGION, PULL_CODE, drawer, master, ignore={cabinet})
+    scene = _drawer_executor(client, 0.72, 0.0, seed=3)
+    panda, planner, executor = scene.panda, scene.planner, scene.executor
+    report = executor.run_pair("pull the drawer", HANDLE_REGION, PULL_CODE, scene.drawer, scene.master,
+                               ignore={scene.cabinet})
     assert report.ok, report.reason
     # the drawer stays where its joint holds it: the fingers open and back off, so the next motion
     # can be planned from here
