@@ -114,7 +114,8 @@ def _track(observation: VideoObservation, label: str, reference: int, end: int, 
     return props, track.poses, track.fitness, model
 
 
-PUSHED_HIDDEN_SHARE = 0.3      # a touched object showing less than this share of its reference view is behind the fingers
+# a touched object showing less than this share of its reference view is behind the fingers
+PUSHED_HIDDEN_SHARE = 0.3
 
 
 def _pushed_while_hidden(observation: VideoObservation, label: str, start: int, track: list[np.ndarray],
@@ -137,7 +138,8 @@ def _pushed_while_hidden(observation: VideoObservation, label: str, start: int, 
         seen_at = next((f for f in range(start + i - 1, -1, -1)
                         if observation.frames[f].pixels.get(label, 0) >= PUSHED_HIDDEN_SHARE * reference_pixels), None)
         base = out[max(i - 1, 0)]
-        points = np.zeros((0, 3)) if seen_at is None else observation.frames[seen_at].points.get(label, np.zeros((0, 3)))
+        points = (np.zeros((0, 3)) if seen_at is None
+                  else observation.frames[seen_at].points.get(label, np.zeros((0, 3))))
         if len(points) and all(poses[start + k] is not None for k in run):
             gaps = [cloud_distance(observation.hand_cloud(start + k), points) for k in run]
             reached = run[int(np.argmax(np.asarray(gaps) <= np.nanmin(gaps) + TOUCH_SETTLE_M))]

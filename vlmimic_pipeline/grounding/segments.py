@@ -313,12 +313,13 @@ def hidden_carries(observation: VideoObservation, label: str, min_pixels: float)
         if away is None:
             continue
         grasp = _last_still(hands, away - 1, first)
-        near_after = [cloud_distance(observation.hand_cloud(t), after) < HIDDEN_BESIDE_M
-                      for t in range(away, len(frames))]
+        # the hand arrives beside the object's new place, then leaves it (measured only that far)
+        near_after = (cloud_distance(observation.hand_cloud(t), after) < HIDDEN_BESIDE_M
+                      for t in range(away, len(frames)))
         arrived = next((k for k, near in enumerate(near_after) if near), None)
         if arrived is None:
             continue
-        leave = next((away + k for k in range(arrived, len(near_after)) if not near_after[k]), len(frames))
+        leave = next((away + arrived + 1 + k for k, near in enumerate(near_after) if not near), len(frames))
         release = _last_still(hands, leave - 1, grasp)
         if hands[grasp] is None or hands[release] is None or release <= grasp:
             continue
