@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
+
 from vlmimic_pipeline.reasoning.protocol import make_reasoner
-from vlmimic_pipeline.skills.bank import VideoKnowledge, build_knowledge_bank
+from vlmimic_pipeline.skills.bank import VideoKnowledge, build_knowledge_bank, unify_object_names
 
 STEPS = [{"description": "grasp the block", "phase": "grasp", "master": "block", "slave": "gripper"},
          {"description": "put the block on the plate", "phase": "manipulation", "master": "plate", "slave": "block"}]
@@ -66,3 +68,45 @@ def test_one_grasp_description_before_manipulations_of_different_masters_learns_
 def test_a_grasp_description_before_one_master_keeps_its_words():
     videos = [_lid_video("a", "saucepan", -1.0), _lid_video("b", "saucepan", -1.0)]
     assert sorted(build_knowledge_bank(videos, make_reasoner("geometric")).grasp) == ["grasp the lid"]
+
+
+def _pour_video(key: str, target: str, descriptors=()) -> VideoKnowledge:
+    steps = [{"description": "grasp the cyan_cylinder", "phase": "grasp", "master": "cyan_cylinder",
+              "slave": "gripper"},
+             {"description": f"pour from the cyan_cylinder into the {target}", "phase": "manipulation",
+              "master": target, "slave": "cyan_cylinder"}]
+    return VideoKnowledge(key, f"pour from the cyan_cylinder into the {target}", steps, [], [],
+                          {name: [1.0, 0.0] for name in ("cyan_cylinder", target, *descriptors)})
+
+
+def test_look_names_that_drift_in_shade_and_shape_become_one_task():
+    videos = [_pour_video("a", "gray_cylinder"), _pour_video("b", "white_panel"), _pour_video("c", "gray_cylinder")]
+    bank = build_knowledge_bank(videos, make_reasoner("geometric"))
+    assert [(e["task"], e["videos"]) for e in bank.high_level] == [
+        ("pour from the cyan_cylinder into the gray_cylinder", ["a", "b", "c"])]
+    renamed = unify_object_names(videos)[1]
+    assert renamed.steps[1]["master"] == "gray_cylinder"
+    assert renamed.steps[1]["description"] == "pour from the cyan_cylinder into the gray_cylinder"
+    assert sorted(renamed.object_descriptors) == ["cyan_cylinder", "gray_cylinder"]
+
+
+@pytest.mark.parametrize("other", [
+    "red_cylinder",          # another hue: another object, perhaps the one an instruction names
+    "target_cup",            # a recording's instance label: names that differ are different objects
+])
+def test_names_of_another_look_keep_their_task(other):
+    videos = [_pour_video("a", "gray_cylinder"), _pour_video("b", other), _pour_video("c", "gray_cylinder")]
+    assert unify_object_names(videos)[1] == videos[1]
+    assert len(build_knowledge_bank(videos, make_reasoner("geometric")).high_level) == 2
+
+
+def test_a_video_that_has_another_object_of_the_name_keeps_its_names():
+    videos = [_pour_video("a", "gray_cylinder"), _pour_video("b", "white_panel", descriptors=["gray_cylinder"]),
+              _pour_video("c", "gray_cylinder")]
+    assert unify_object_names(videos)[1] == videos[1]
+
+
+def test_a_label_is_renamed_whole_not_inside_a_longer_label():
+    video = _pour_video("b", "white_panel", descriptors=["white_panel_2"])
+    renamed = unify_object_names([_pour_video("a", "gray_cylinder"), video, _pour_video("c", "gray_cylinder")])[1]
+    assert sorted(renamed.object_descriptors) == ["cyan_cylinder", "gray_cylinder", "white_panel_2"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections import Counter, defaultdict
 from dataclasses import asdict, dataclass, field, replace
 
@@ -10,6 +11,7 @@ import numpy as np
 from vlmimic_pipeline.skills.constraints import (
     GraspConstraint, GraspDemo, LearningConfig, ManipulationConstraintRecord, ManipulationDemo,
     learn_grasp_constraints, learn_manipulation_constraints)
+from vlmimic_pipeline.perception.pixel_segmentation import NEUTRAL, look_name_parts
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.skills.retrieval import DEFAULT_ENCODER, BankIndex
 
@@ -130,7 +132,7 @@ def distinct_grasps(videos: list[VideoKnowledge]) -> list[VideoKnowledge]:
 def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: LearningConfig = LearningConfig(),
                          encoder: str = DEFAULT_ENCODER) -> KnowledgeBank:
     bank = KnowledgeBank()
-    videos = distinct_grasps(videos)
+    videos = distinct_grasps(unify_object_names(videos))
     for instruction, group in task_groups(videos):
         sequences = Counter(tuple((s["description"], s["phase"], s["master"], s["slave"]) for s in v.steps)
                             for v in group)
@@ -152,6 +154,94 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: Learnin
     bank.build_index(encoder)
     bank.object_descriptors = mean_descriptors(videos)
     return bank
+
+
+def _roles(video: VideoKnowledge) -> list[str]:
+    """The objects a video's steps involve, in order of first appearance (the hand is no role)."""
+    roles = []
+    for step in video.steps:
+        for name in (step["slave"], step["master"]):
+            if name not in HAND_LABELS and name not in roles:
+                roles.append(name)
+    return roles
+
+
+def _label_pattern(name: str) -> re.Pattern:
+    # a whole label only: "red_box" is not a part of "red_box_2"
+    return re.compile(rf"(?<![\w]){re.escape(name)}(?![\w])")
+
+
+def _task_pattern(video: VideoKnowledge, roles: list[str]) -> tuple:
+    """The instruction with each role's name replaced by its place, and the steps' phases and roles:
+    what videos of one task share whatever their objects were called."""
+    place = {name: f"<{i}>" for i, name in enumerate(roles)}
+    template = video.instruction
+    for name in sorted(roles, key=len, reverse=True):
+        template = _label_pattern(name).sub(place[name], template)
+    return template, tuple((s["phase"], place.get(s["slave"], s["slave"]), place.get(s["master"], s["master"]))
+                           for s in video.steps)
+
+
+def _same_look(a: str, b: str) -> bool:
+    """Whether two names can be one object's in different videos: the same label, or look names of one
+    hue (white, gray and black are one, as shading decides between them) with any shape word (a partial
+    view decides between a cylinder and a panel)."""
+    if a == b:
+        return True
+    looks = look_name_parts(a), look_name_parts(b)
+    if None in looks:
+        return False
+    (colour_a, _), (colour_b, _) = looks
+    return colour_a == colour_b or (colour_a in NEUTRAL and colour_b in NEUTRAL)
+
+
+def _renamed(video: VideoKnowledge, names: dict[str, str]) -> VideoKnowledge:
+    def text(value: str) -> str:
+        for old in sorted(names, key=len, reverse=True):
+            value = _label_pattern(old).sub(names[old], value)
+        return value
+
+    def label(value: str) -> str:
+        return names.get(value, value)
+
+    steps = [{**step, "description": text(step["description"]), "master": label(step["master"]),
+              "slave": label(step["slave"])} for step in video.steps]
+    return replace(video, instruction=text(video.instruction), steps=steps,
+                   grasps=[(label(o), text(d), g) for o, d, g in video.grasps],
+                   manipulations=[(label(s), label(m), text(d), x) for s, m, d, x in video.manipulations],
+                   object_descriptors={label(k): v for k, v in video.object_descriptors.items()})
+
+
+def unify_object_names(videos: list[VideoKnowledge]) -> list[VideoKnowledge]:
+    """Videos of one task given one name per object.
+
+    Pixel perception names an object by its look in each video, and the look drifts: shading turns a
+    white cup gray, a partial view turns it from a cylinder to a panel. Videos whose instructions and
+    steps agree once each object is replaced by its role ("pour from the <0> into the <1>") are one
+    task; each role takes the name most of them gave it, where every video's name for it has that
+    name's hue (`_same_look`). A video whose names differ in hue, or that calls another of its objects
+    by a name it would take, keeps its own names. Names that already agree are left as they are.
+    """
+    by_pattern: dict[tuple, list[int]] = defaultdict(list)
+    roles = [_roles(video) for video in videos]
+    for i, video in enumerate(videos):
+        if roles[i]:
+            by_pattern[_task_pattern(video, roles[i])].append(i)
+    out = list(videos)
+    for members in by_pattern.values():
+        if len(members) < 2:
+            continue
+        count = len(roles[members[0]])
+        canonical = [Counter(roles[i][r] for i in members).most_common(1)[0][0] for r in range(count)]
+        for i in members:
+            names = {old: new for old, new in zip(roles[i], canonical) if old != new}
+            if not names or not all(_same_look(old, new) for old, new in names.items()):
+                continue
+            others = (set(videos[i].object_descriptors) | set(roles[i])) - set(names)
+            if others & set(names.values()):
+                continue
+            out[i] = _renamed(videos[i], names)
+    return out
 
 
 def _step_objects(video: VideoKnowledge) -> tuple[str, ...]:
