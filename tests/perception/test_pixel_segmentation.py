@@ -201,3 +201,26 @@ def test_a_standing_neutral_object_cut_in_two_keeps_both_pieces():
     blue = next(label for label in cut if label.startswith("blue"))
     assert cut[white][21:31, 31:35].all() and cut[white][21:31, 41:45].all()
     assert not cut[blue][:, :36].any() and not cut[blue][:, 40:].any()
+
+
+BLACK, STEEL = (20, 20, 22), (199, 204, 214)
+
+
+def test_a_thin_blade_lying_on_the_table_is_part_of_the_handle_it_sticks_out_of():
+    # a knife: a black handle 1.8 cm tall and a steel blade 3 mm thick, too low for the height test
+    frame = scene([(10, 25, 30, 31, 0.018, BLACK), (30, 25, 60, 31, 0.003, STEEL)])
+    masks = make_segmenter("pixels").masks(frame)
+    assert len(masks) == 1
+    (mask,) = masks.values()
+    # the whole blade, and the handle but for its rim (a neutral part stops at its own depth steps)
+    assert mask[25:31, 30:60].all() and mask[26:30, 11:29].all()
+
+
+@pytest.mark.parametrize("strip, why", [
+    ((50, 50, 70, 56, 0.003, STEEL), "a flat piece that touches nothing standing is no object (a stain)"),
+    ((20, 20, 21, 40, 0.0, STEEL), "a fringe a pixel wide is an edge blended into the table"),
+])
+def test_flat_pieces_that_are_no_part_of_an_object_are_left_out(strip, why):
+    masks = make_segmenter("pixels").masks(scene([(10, 20, 20, 40, 0.05, RED), strip]))
+    assert len(masks) == 1, why
+    assert next(iter(masks.values())).sum() == 10 * 20, why

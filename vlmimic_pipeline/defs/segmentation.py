@@ -14,7 +14,7 @@ from vlmimic_pipeline.io.records import open_video
 from vlmimic_pipeline.reasoning.queries import SubtaskRecognition
 
 
-@dg.asset(partitions_def=videos, group_name="segmentation", kinds={"parquet", "mcap"}, code_version="segments-7")
+@dg.asset(partitions_def=videos, group_name="segmentation", kinds={"parquet", "mcap"}, code_version="segments-8")
 def video_segments(raw_video, config: SegmentsConfig, perception: PerceptionResource) -> dg.Output:
     """Per-frame hand-object point-cloud distances, interaction markers and the segments kept after γ."""
     observation = observe_video(open_video(raw_video), perception.config())

@@ -170,6 +170,40 @@ def foreground_mask(depth: np.ndarray, points: np.ndarray, plane: SupportPlane,
     return (depth > 0) & (plane.height(points.reshape(-1, 3)).reshape(depth.shape) > min_height_m)
 
 
+SUPPORT_COLOUR_SHARE = 0.9   # the support's own colours: the commonest classes covering this share of it
+FLAT_BELOW_M = 0.004         # a flat piece may seem this far below the plane (the fit's and depth's noise)
+
+
+def support_colours(classes: np.ndarray, on_support: np.ndarray) -> np.ndarray:
+    """The colour classes of the support itself: the commonest on it, covering SUPPORT_COLOUR_SHARE."""
+    counts = np.bincount(classes[on_support], minlength=len(COLOURS))
+    order = np.argsort(-counts, kind="stable")
+    cover = np.cumsum(counts[order]) / max(int(counts.sum()), 1)
+    return order[:int(np.searchsorted(cover, SUPPORT_COLOUR_SHARE)) + 1]
+
+
+def flat_pieces(classes: np.ndarray, depth: np.ndarray, height: np.ndarray, foreground: np.ndarray,
+                min_pixels: int) -> np.ndarray:
+    """Pixels of thin pieces lying on the support that touch what stands on it: a knife's blade (3 mm)
+    beside its handle. They are too low for the height test, but not of the support's colours; a piece
+    touching nothing standing is left out (a stain is no object), as is a fringe a pixel or two wide
+    (an object's edge blended into the support)."""
+    band = (depth > 0) & (height >= -FLAT_BELOW_M) & ~foreground
+    off_colour = band & ~np.isin(classes, support_colours(classes, band))
+    if not off_colour.any():
+        return off_colour
+    core = cv2.erode(off_colour.astype(np.uint8), _KERNEL)
+    count, labels = cv2.connectedComponents(off_colour.astype(np.uint8), connectivity=8)
+    near_standing = cv2.dilate(foreground.astype(np.uint8), _KERNEL, iterations=2).astype(bool)
+    out = np.zeros_like(off_colour)
+    for k in range(1, count):
+        piece = labels == k
+        if (np.count_nonzero(piece) >= min_pixels and np.count_nonzero(core[piece]) >= min_pixels // 2
+                and (piece & near_standing).any()):
+            out |= piece
+    return out
+
+
 def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: SupportPlane,
                 exclude: np.ndarray | None = None, min_pixels: int = 8, min_height_m: float = 0.005,
                 apart: Callable[[list[Part]], list[bool]] | None = None) -> FrameParts:
@@ -180,8 +214,12 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     foreground = foreground_mask(depth, points, plane, min_height_m)
     if exclude is not None:
         foreground &= ~exclude
-    usable = foreground & ~depth_edges(depth)
     classes = colour_classes(color)
+    height = plane.height(points.reshape(-1, 3)).reshape(depth.shape)
+    flat = flat_pieces(classes, depth, height, foreground, min_pixels)
+    if exclude is not None:
+        flat &= ~exclude
+    usable = foreground & ~depth_edges(depth)
     neutral = is_neutral(classes)
     # components: each chromatic colour on its own, all neutral shades together (shading turns white gray)
     group = np.where(neutral, 0, classes.astype(np.int32))
@@ -224,12 +262,30 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
             neutral_parts.append(mask)
         else:
             merged[best] |= mask
+    masks = merged + neutral_parts
+    foreground = foreground | _attach_flat_pieces(flat, masks)
     parts = []
     for (g, _), mask in zip(chromatic, merged):
         parts.append(_part(g, mask, points))
     for mask in neutral_parts:
         parts.append(_part(_neutral_shade(classes, mask), mask, points))
     return FrameParts(parts, points, foreground)
+
+
+def _attach_flat_pieces(flat: np.ndarray, masks: list[np.ndarray]) -> np.ndarray:
+    """Each flat piece joins (in place) the part sharing the longest border with it in the image: it
+    lies on the support where that part stands, so touching in the image is touching (a blade is
+    thinner than its handle, a depth step apart from above). Returns the pixels that joined a part."""
+    joined = np.zeros_like(flat)
+    count, labels = cv2.connectedComponents(flat.astype(np.uint8), connectivity=8)
+    for k in range(1, count):
+        piece = labels == k
+        ring = cv2.dilate(piece.astype(np.uint8), _KERNEL, iterations=2).astype(bool) & ~piece
+        borders = [int(np.count_nonzero(ring & mask)) for mask in masks]
+        if borders and max(borders) > 0:
+            masks[int(np.argmax(borders))] |= piece
+            joined |= piece
+    return joined
 
 
 def _spreads(points: np.ndarray, plane: SupportPlane) -> np.ndarray:
