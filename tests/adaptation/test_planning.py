@@ -10,7 +10,10 @@ import pytest
 from tests.adaptation.test_iterative import PLATE, SMALL_BLOCK, block_step, observed
 from vlmimic_pipeline.adaptation.planning import (
     AdaptedSkill,
+    DemonstratedPair,
     bind_objects,
+    carve_demonstrated_parts,
+    carve_pair,
     oriented_as_demonstrated,
     role_binding,
     role_sizes,
@@ -19,7 +22,7 @@ from vlmimic_pipeline.adaptation.planning import (
 from vlmimic_pipeline.geometry import yaw_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.reasoning import queries as q
-from vlmimic_pipeline.reasoning.geometric import role_quality, size_profile
+from vlmimic_pipeline.reasoning.geometric import match_roles_or_pairs, role_quality, size_profile
 from vlmimic_pipeline.reasoning.protocol import make_reasoner
 from vlmimic_pipeline.skills.bank import KnowledgeBank
 
@@ -162,3 +165,56 @@ def test_a_steps_slave_and_master_are_turned_and_other_objects_left_alone():
     np.testing.assert_allclose(out["block"].extents, KNIFE)
     np.testing.assert_allclose(out["plate"].extents, board)
     assert out["bar"] is seen["bar"]
+
+
+# ---- a pair seen as one object ------------------------------------------------------------------
+FRAME, DOOR = [0.14, 0.44, 0.40], [0.05, 0.32, 0.33]
+DOOR_IN_FRAME = [0.02, 0.0, -0.01]         # the door's centre in the frame's, as demonstrated
+
+
+def door_skill() -> AdaptedSkill:
+    """open the door: the door (slave) turns relative to its frame (master); the demo began closed."""
+    step = block_step()
+    demo = dataclasses.replace(step.manipulation.demos[0], keypoints=[[*DOOR_IN_FRAME, 0.0, 0.0, 0.0, 1.0]] * 3,
+                               slave_extents=DOOR, master_extents=FRAME)
+    step = dataclasses.replace(step, slave="door", master="frame",
+                               manipulation=dataclasses.replace(step.manipulation, demos=[demo]))
+    return AdaptedSkill("open the door", "open the door", 0.9, {}, [step], "geometric",
+                        {"door": size_profile(DOOR), "frame": size_profile(FRAME)})
+
+
+def test_a_pair_is_cut_out_of_one_object_as_demonstrated_and_scaled_to_it():
+    pair = DemonstratedPair.of(door_skill().steps[0].manipulation.demos)
+    np.testing.assert_allclose(pair.union_extents, FRAME)         # the door lies within its frame
+    whole = yawed("blue_panel", [0.7, 0.0, 0.22], np.multiply(FRAME, 1.1), 0.0)
+    master, slave = carve_pair(pair, whole, "blue_panel part")
+    np.testing.assert_allclose(master.extents, np.multiply(FRAME, 1.1))
+    np.testing.assert_allclose(slave.extents, np.multiply(DOOR, 1.1))
+    np.testing.assert_allclose(slave.T_world_object[:3, 3], [0.7 + 0.022, 0.0, 0.22 - 0.011])
+    assert slave.label == "blue_panel part" and master.label == "blue_panel"
+
+
+@pytest.mark.parametrize("seen, expected", [
+    # door and frame of one colour: one object of the frame's size plays both
+    ({"blue_panel": FRAME, "red_box": BIG_CUBE}, {"door": "blue_panel part", "frame": "blue_panel"}),
+    # both seen apart at their sizes: bound as they are, nothing cut
+    ({"white_panel": DOOR, "brown_panel": FRAME}, {"door": "white_panel", "frame": "brown_panel"}),
+])
+def test_a_steps_pair_seen_as_one_object_is_cut_in_two_and_pairs_seen_apart_are_not(seen, expected):
+    skill = door_skill()
+    objects = {name: observed(name, [0.7, 0.0, 0.2], extents) for name, extents in seen.items()}
+    carved_objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects))
+    assert binding == expected
+    assert set(carved) == ({"blue_panel part"} if "blue_panel" in seen else set())
+    assert set(carved_objects) == set(objects) | set(carved)
+
+
+@pytest.mark.parametrize("scene, expected", [
+    ({"blue_panel": FRAME, "red_box": BIG_CUBE}, {"door": "blue_panel", "frame": "blue_panel"}),
+    ({"white_panel": DOOR, "brown_panel": FRAME}, {"door": "white_panel", "frame": "brown_panel"}),
+])
+def test_the_planner_maps_both_roles_of_a_pair_to_one_object_only_where_that_fits_clearly_better(scene, expected):
+    sizes = {name: size_profile(extents) for name, extents in scene.items()}
+    matched = match_roles_or_pairs(["door", "frame"], sorted(scene), door_skill().object_sizes, sizes,
+                                   [["door", "frame", size_profile(FRAME)]], across_scenes=True)
+    assert {role: name for role, (name, _) in matched.items()} == expected

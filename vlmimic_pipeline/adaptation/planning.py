@@ -7,12 +7,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.geometry import yaw_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
-from vlmimic_pipeline.reasoning.geometric import match_roles, size_profile
+from vlmimic_pipeline.reasoning.geometric import match_roles, size_match, size_profile
 from vlmimic_pipeline.reasoning.protocol import describe_reasoner
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.skills.bank import KnowledgeBank
@@ -86,6 +87,22 @@ def role_sizes(bank: KnowledgeBank, steps: list[dict]) -> dict[str, list[float]]
             if found and name not in (*HAND_LABELS, SUPPORT_LABEL)}
 
 
+def role_pairs(bank: KnowledgeBank, steps: list[dict]) -> list[list]:
+    """[slave, master, size_profile of the box around both as demonstrated] for each manipulation step
+    of a retrieved plan that moves one object relative to another: the size one object has where
+    perception sees the two as one (see DemonstratedPair)."""
+    out = []
+    for step in steps:
+        key, roles = step["knowledge_key"], (step["slave"], step["master"])
+        if (step["phase"] != "manipulation" or key not in bank.manipulation
+                or set(roles) & {*HAND_LABELS, SUPPORT_LABEL}):
+            continue
+        pair = DemonstratedPair.of(bank.manipulation[key].demos)
+        if pair is not None:
+            out.append([*roles, size_profile(pair.union_extents)])
+    return out
+
+
 def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] | Mapping[str, ObjectProperties],
                 reasoner) -> AdaptedSkill:
     """Plan with the most similar demonstrated task; pair each grasp with its manipulation.
@@ -99,7 +116,8 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
     observed = dict(scene_objects) if isinstance(scene_objects, Mapping) else {}
     sizes_of = [role_sizes(bank, c["steps"]) for c in candidates]
     numbers = {"candidates": [{**{k: c[k] for k in ("task", "steps", "objects", "similarity")},
-                               "role_sizes": sizes} for c, sizes in zip(candidates, sizes_of)]}
+                               "role_sizes": sizes, "role_pairs": role_pairs(bank, c["steps"])}
+                              for c, sizes in zip(candidates, sizes_of)]}
     if observed:
         numbers["scene_sizes"] = {name: size_profile(props.extents) for name, props in observed.items()
                                   if name != SUPPORT_LABEL}
@@ -123,8 +141,12 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
         missing = [name for name in (step.slave, step.master) if name not in scene_objects]
         if missing:
             raise ValueError(f"plan step {step.description!r} needs {missing}, not seen in the scene {scene_objects}")
-        steps.append(SkillStep(pending.description, step.description, step.slave, step.master,
-                               bank.grasp[pending.knowledge_key], bank.manipulation[step.knowledge_key]))
+        skill_step = SkillStep(pending.description, step.description, step.slave, step.master,
+                               bank.grasp[pending.knowledge_key], bank.manipulation[step.knowledge_key])
+        if step.slave == step.master and step.master in observed:
+            # both roles mapped to one object: the pair seen as one (a door and its frame of one colour)
+            skill_step = _split_roles(skill_step, observed)
+        steps.append(skill_step)
         pending = None
     skill = AdaptedSkill(instruction, best["task"], float(best["similarity"]), plan.object_mapping, steps,
                          describe_reasoner(reasoner))
@@ -134,6 +156,19 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
     skill.object_sizes = {name: size_profile(observed[name].extents) if name in observed else demonstrated[name]
                           for name in skill.step_objects() if name in observed or name in demonstrated}
     return skill
+
+
+def _split_roles(step: SkillStep, observed: dict[str, ObjectProperties]) -> SkillStep:
+    """A step whose slave and master were both mapped to one observed object, with the slave renamed to
+    the part `carve_pair` cuts out of it (added to ``observed``), where the object is the demonstrated
+    pair's size (CARVE_MIN_QUALITY); else the step as it was."""
+    pair = DemonstratedPair.of(step.manipulation.demos)
+    whole = observed[step.master]
+    if pair is None or size_match(size_profile(pair.union_extents), size_profile(whole.extents)) < CARVE_MIN_QUALITY:
+        return step
+    part = f"{step.master} part"
+    observed[step.master], observed[part] = carve_pair(pair, whole, part)
+    return replace(step, slave=part)
 
 
 def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties]) -> dict[str, str]:
@@ -160,6 +195,97 @@ def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
             label = name if name not in bound else f"{name} (unbound)"
             bound[label] = props if label == name else replace(props, label=label)
     return bound
+
+
+CARVE_MARGIN = 0.3        # a carve must beat the pair's current binding by this much (sum of two qualities)
+CARVE_MIN_QUALITY = 0.6   # ... and the object must be the demonstrated pair's size this well
+
+
+@dataclass(frozen=True)
+class DemonstratedPair:
+    """Where a step's slave stood in its master's frame when the motion began, as demonstrated (means
+    over the demos): the master's box, the slave's box about ``slave_start``, and the box around both."""
+
+    master_extents: np.ndarray
+    slave_extents: np.ndarray
+    slave_start: np.ndarray        # (3,) slave centre in the master frame
+    slave_yaw: float               # slave yaw in the master frame
+    union_lo: np.ndarray
+    union_hi: np.ndarray
+
+    @classmethod
+    def of(cls, demos: list) -> "DemonstratedPair | None":
+        """From a manipulation constraint's demos (ManipulationDemo); None without any."""
+        if not demos:
+            return None
+        first = np.array([np.asarray(d.keypoints, float)[0] for d in demos])
+        master = np.mean([d.master_extents for d in demos], axis=0)
+        slave = np.mean([d.slave_extents for d in demos], axis=0)
+        start = first[:, :3].mean(axis=0)
+        turns = Rotation.from_quat(first[:, 3:7]).as_matrix()
+        yaw = float(np.angle(np.exp(1j * np.arctan2(turns[:, 1, 0], turns[:, 0, 0])).mean()))
+        half = np.abs(yaw_matrix(yaw)[:3, :3]) @ (slave / 2)
+        return cls(master, slave, start, yaw, np.minimum(-master / 2, start - half),
+                   np.maximum(master / 2, start + half))
+
+    @property
+    def union_extents(self) -> np.ndarray:
+        return self.union_hi - self.union_lo
+
+
+def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str
+               ) -> tuple[ObjectProperties, ObjectProperties]:
+    """(master, slave) boxes inside ``whole``, an object perception saw as one where the demonstrations
+    had two: the pair as demonstrated, scaled to ``whole``'s size and placed in its frame (turned a
+    quarter first where that fits the pair's footprint better)."""
+    whole = oriented_as_demonstrated(whole, pair.union_extents)
+    scale = float(np.exp(np.mean(np.log(np.maximum(whole.extents, 1e-3) / np.maximum(pair.union_extents, 1e-3)))))
+    centre = (pair.union_lo + pair.union_hi) / 2
+    T_master = np.asarray(whole.T_world_object, float) @ yaw_matrix(0.0, -centre * scale)
+    T_slave = T_master @ yaw_matrix(pair.slave_yaw, pair.slave_start * scale)
+    master = replace(whole, T_world_object=T_master, extents=pair.master_extents * scale)
+    slave = replace(whole, label=part_label, T_world_object=T_slave, extents=pair.slave_extents * scale)
+    return master, slave
+
+
+def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectProperties], binding: dict[str, str]
+                             ) -> tuple[dict[str, ObjectProperties], dict[str, str], dict[str, str]]:
+    """``seen`` and ``binding`` with a step's slave and master carved out of one object where that
+    explains the view better than the binding does: (objects, binding, {part: the object it was cut from}).
+
+    A segmenter that parts by colour sees a door and its frame of one colour, a button's cap and base,
+    a ball and its post, as one object; the plan then has two roles and one candidate. The demos say
+    where the slave stood in the master when the motion began, so the pair's box is known: an object
+    of that box's size, while the step's roles are bound to objects of the wrong sizes (or to none), is
+    cut into the two as demonstrated (`carve_pair`). Objects seen apart bind as before: the carve must
+    beat their sizes' fit by CARVE_MARGIN, which parts seen apart at their demonstrated sizes leave it no
+    room to do.
+    """
+    objects, binding, carved = dict(seen), dict(binding), {}
+    for step in skill.steps:
+        slave, master = step.slave, step.master
+        pair = DemonstratedPair.of(step.manipulation.demos) if SUPPORT_LABEL not in (slave, master) else None
+        if pair is None:
+            continue
+        current = sum(size_match(size_profile(extents), size_profile(objects[binding[role]].extents))
+                      for role, extents in ((slave, pair.slave_extents), (master, pair.master_extents))
+                      if role in binding and binding[role] in objects)
+        others = {name for role, name in binding.items() if role not in (slave, master)}
+        wanted = size_profile(pair.union_extents)
+        fits = {name: size_match(wanted, size_profile(props.extents)) for name, props in objects.items()
+                if name != SUPPORT_LABEL and name not in others and name not in carved.values()
+                and name not in carved}
+        if not fits:
+            continue
+        whole = max(fits, key=fits.get)
+        if fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
+            continue
+        part = f"{whole} part"
+        objects[whole], objects[part] = carve_pair(pair, objects[whole], part)
+        binding = {role: name for role, name in binding.items() if name not in (whole, part)}
+        binding.update({master: whole, slave: part})
+        carved[part] = whole
+    return objects, binding, carved
 
 
 # a quarter turn must explain the extents clearly better (log ratio sum) before a frame is turned

@@ -16,7 +16,7 @@ from vlmimic_pipeline.sim.tasks import get_task
 
 @dg.asset(partitions_def=scenarios, group_name="adaptation", kinds={"json", "pybullet"},
           automation_condition=dg.AutomationCondition.eager(),
-          code_version=f"adapted-skills-4+{HighLevelPlan.template_version()}")
+          code_version=f"adapted-skills-5+{HighLevelPlan.template_version()}")
 def adapted_skills(context: dg.AssetExecutionContext, knowledge_bank, reasoner: ReasonerResource,
                    perception: PerceptionResource, evaluation: EvaluationSettings) -> dg.Output:
     """The retrieved plan with its grasp and manipulation constraints, mapped onto the scenario's objects."""

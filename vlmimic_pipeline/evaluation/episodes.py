@@ -268,7 +268,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     """
     from vlmimic_pipeline.adaptation.failure import apply_correction, failure_query, step_outcome
     from vlmimic_pipeline.adaptation.iterative import adapt_step
-    from vlmimic_pipeline.adaptation.planning import bind_objects, role_binding, step_objects_oriented
+    from vlmimic_pipeline.adaptation.planning import (bind_objects, carve_demonstrated_parts, role_binding,
+                                                      step_objects_oriented)
     from vlmimic_pipeline.execution.planner import JointSpacePlanner
     from vlmimic_pipeline.grounding.support import SUPPORT_LABEL, with_support
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
@@ -296,7 +297,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         def look(step=None) -> dict[str, ObjectProperties]:
             objects, instances = observed_objects(observe_scene(world, camera), labels, config.segmenter)
             # the plan's objects are found again by name and size: perception may name them otherwise here
-            binding = role_binding(skill, objects)
+            objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects))
+            instances.update({part: instances.get(whole, "") for part, whole in carved.items()})
             under.clear()
             under.update({role: instances.get(name, "") for role, name in binding.items()})
             seen = bind_objects(skill, objects, binding)

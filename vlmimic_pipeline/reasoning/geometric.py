@@ -107,7 +107,7 @@ def size_profile(extents) -> list[float]:
     return [round(max(x, y), 4), round(min(x, y), 4), round(z, 4)]
 
 
-def _size_match(a, b) -> float:
+def size_match(a, b) -> float:
     """1 for equal sizes, falling off with the rms log ratio of the two size profiles."""
     ratio = np.log(np.maximum(np.asarray(a, float), 1e-3) / np.maximum(np.asarray(b, float), 1e-3))
     return float(np.exp(-np.sqrt(np.mean(ratio ** 2)) / SIZE_SCALE))
@@ -148,7 +148,7 @@ def role_quality(role: str, name: str, role_size=None, name_size=None, across_sc
     object of another size is not the role's, whatever it looks like)."""
     if role_size is None or name_size is None:
         return _name_match(role, name, across_scenes)
-    size = _size_match(role_size, name_size)
+    size = size_match(role_size, name_size)
     role_look, name_look = look_name_parts(role), look_name_parts(name)
     if role_look and name_look:
         weight = LOOK_SHAPE_FLOOR + (1.0 - LOOK_SHAPE_FLOOR) * _same(role_look[1], name_look[1])
@@ -175,6 +175,31 @@ def match_roles(roles: list[str], scene: list[str], role_sizes: dict | None = No
             out[role] = (name, quality)
             taken.add(name)
     return out
+
+
+PAIR_MARGIN = 0.3             # seeing two roles in one object must fit this much better (sum of qualities)
+
+
+def match_roles_or_pairs(roles: list[str], scene: list[str], role_sizes: dict | None, scene_sizes: dict | None,
+                         pairs=(), across_scenes: bool = False) -> dict[str, tuple[str, float]]:
+    """`match_roles`, or, where it fits the scene clearly better (PAIR_MARGIN), the match in which one
+    scene object plays both roles of a pair ``[slave, master, size_profile of the two together]``: a
+    segmenter that parts by colour sees a door and its frame of one colour as one object, of the
+    pair's size. Both roles then map to that object (the planner cuts the slave out of it)."""
+    best = match_roles(roles, scene, role_sizes, scene_sizes, across_scenes)
+    best_total = sum(quality for _, quality in best.values())
+    for slave, master, size in pairs:
+        if slave not in roles or master not in roles or not role_sizes:
+            continue
+        together = match_roles([r for r in roles if r != slave], scene, {**role_sizes, master: size},
+                               scene_sizes, across_scenes)
+        if master not in together:
+            continue
+        together[slave] = together[master]
+        total = sum(quality for _, quality in together.values())
+        if total > best_total + PAIR_MARGIN:
+            best, best_total = together, total
+    return best
 
 
 @register_reasoner("geometric")
@@ -321,7 +346,8 @@ class GeometricReasoner:
             return [r for r in candidate.get("objects", []) if r not in (*HAND_LABELS, SUPPORT_LABEL)]
 
         def matched_roles(candidate) -> dict[str, tuple[str, float]]:
-            return match_roles(roles_of(candidate), scene, candidate.get("role_sizes"), scene_sizes, across_scenes=True)
+            return match_roles_or_pairs(roles_of(candidate), scene, candidate.get("role_sizes"), scene_sizes,
+                                        candidate.get("role_pairs", ()), across_scenes=True)
 
         def score(candidate) -> float:
             roles = roles_of(candidate)
