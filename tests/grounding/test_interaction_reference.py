@@ -18,16 +18,18 @@ def _observation(pixel_counts: list[int]) -> VideoObservation:
 
 
 @pytest.mark.parametrize("counts, start, end, expected", [
-    ([5, 9, 7, 0, 0], 0, 2, 1),          # least occluded in the window
-    ([5, 8, 0, 0, 0], 2, 4, 1),          # hidden in the window: the last earlier sighting
+    ([50, 90, 70, 0, 0], 0, 2, 1),       # least occluded in the window
+    ([50, 80, 0, 0, 0], 2, 4, 1),        # hidden in the window: the last earlier sighting
+    ([50, 80, 6, 3, 0], 2, 4, 1),        # a few points peeking between the fingers are too few for a box
 ])
 def test_reference_frame(counts, start, end, expected):
     assert _reference_frame(_observation(counts), "lid", start, end) == expected
 
 
-def test_an_object_never_seen_before_its_grasp_is_refused_with_its_name():
+@pytest.mark.parametrize("counts", [[0, 0, 0, 40], [0, 5, 0, 40]])
+def test_an_object_never_seen_before_its_grasp_is_refused_with_its_name(counts):
     with pytest.raises(ValueError, match="'lid'"):
-        _reference_frame(_observation([0, 0, 0, 4]), "lid", 1, 2)
+        _reference_frame(_observation(counts), "lid", 1, 2)
 
 
 def test_a_slave_first_seen_in_the_hand_is_tracked_from_then_and_moved_back_with_the_hand():

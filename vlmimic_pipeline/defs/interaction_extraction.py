@@ -12,7 +12,7 @@ RIGID_GRASP_M = 0.01
 
 
 @dg.asset(partitions_def=videos, group_name="interaction_extraction", kinds={"parquet", "open3d"},
-          code_version="interactions-3")
+          code_version="interactions-4")
 def interactions(raw_video, subtasks, config: InteractionsConfig, perception: PerceptionResource) -> dg.Output:
     """Grasp poses in the object frame and keypointed trajectories of the slave in the master's frame."""
     observation = observe_video(open_video(raw_video), perception.config())

@@ -15,7 +15,7 @@ from vlmimic_pipeline.grounding.subtasks import add_support
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.perception.object_model import ObjectView, make_object_model
 from vlmimic_pipeline.perception.objects import (
-    ObjectProperties, convex_hull_mesh, estimate_properties, model_points_in_object, relative_pose,
+    MIN_POINTS, ObjectProperties, convex_hull_mesh, estimate_properties, model_points_in_object, relative_pose,
     track_object)
 
 
@@ -57,14 +57,20 @@ class InteractionsResult:
     hand: str = "gripper"            # whose hand was tracked: the demonstrator's gripper or a human hand
 
 
+def _shown(observation: VideoObservation, label: str, frame: int) -> int:
+    """Points of the object in a frame, or 0 where too few to place a box on (MIN_POINTS)."""
+    count = len(observation.frames[frame].points.get(label, ()))
+    return count if count >= MIN_POINTS else 0
+
+
 def _reference_frame(observation: VideoObservation, label: str, start: int, end: int) -> int:
-    """The frame in [start, end] where the object shows the most pixels (least occluded); if it is
+    """The frame in [start, end] where the object shows the most points (least occluded); if it is
     hidden all that time (pixel tracks can be: the hand covers it), the nearest earlier frame that
-    shows it (untouched, it has not moved since)."""
-    counts = [observation.frames[i].pixels.get(label, 0) for i in range(start, end + 1)]
+    shows it (untouched, it has not moved since). A few pixels peeking between fingers do not show it."""
+    counts = [_shown(observation, label, i) for i in range(start, end + 1)]
     if max(counts, default=0) > 0:
         return start + int(np.argmax(counts))
-    earlier = [i for i in range(start) if observation.frames[i].pixels.get(label, 0) > 0]
+    earlier = [i for i in range(start) if _shown(observation, label, i)]
     if not earlier:
         raise ValueError(f"object {label!r} is not seen before frame {end}, so it has no model to track")
     return earlier[-1]
@@ -75,7 +81,7 @@ def _first_seen_held(observation: VideoObservation, label: str, start: int, end:
     by the fingers until lifted), if the hand's pose is known from ``start`` to it; None otherwise."""
     if any(observation.frames[i].pixels.get(label, 0) > 0 for i in range(start + 1)):
         return None
-    seen = next((i for i in range(start + 1, end + 1) if observation.frames[i].pixels.get(label, 0) > 0), None)
+    seen = next((i for i in range(start + 1, end + 1) if _shown(observation, label, i)), None)
     if seen is None or any(observation.hand_poses[i] is None for i in range(start, seen + 1)):
         return None
     return seen
