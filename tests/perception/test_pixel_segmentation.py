@@ -224,3 +224,13 @@ def test_flat_pieces_that_are_no_part_of_an_object_are_left_out(strip, why):
     masks = make_segmenter("pixels").masks(scene([(10, 20, 20, 40, 0.05, RED), strip]))
     assert len(masks) == 1, why
     assert next(iter(masks.values())).sum() == 10 * 20, why
+
+
+def test_a_flat_piece_beside_the_hand_is_left_out():
+    # the fingertips come down to the table beside the cup they grasp: what of them the hand's mask
+    # misses lies at the table's level, off its colour, touching the cup
+    frame = scene([(10, 20, 20, 40, 0.05, RED), (20, 26, 26, 34, 0.002, STEEL)])
+    hand = np.zeros((H, W), bool)
+    hand[24:36, 27:40] = True
+    masks = make_segmenter("pixels").masks(frame, exclude=hand)
+    assert len(masks) == 1 and next(iter(masks.values())).sum() == 10 * 20

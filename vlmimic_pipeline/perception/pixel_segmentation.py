@@ -183,11 +183,12 @@ def support_colours(classes: np.ndarray, on_support: np.ndarray) -> np.ndarray:
 
 
 def flat_pieces(classes: np.ndarray, depth: np.ndarray, height: np.ndarray, foreground: np.ndarray,
-                min_pixels: int) -> np.ndarray:
+                min_pixels: int, exclude: np.ndarray | None = None) -> np.ndarray:
     """Pixels of thin pieces lying on the support that touch what stands on it: a knife's blade (3 mm)
     beside its handle. They are too low for the height test, but not of the support's colours; a piece
     touching nothing standing is left out (a stain is no object), as is a fringe a pixel or two wide
-    (an object's edge blended into the support)."""
+    (an object's edge blended into the support), and so is one touching the ``exclude``d pixels (the
+    hand's fingertips come down to the support beside what they grasp)."""
     band = (depth > 0) & (height >= -FLAT_BELOW_M) & ~foreground
     off_colour = band & ~np.isin(classes, support_colours(classes, band))
     if not off_colour.any():
@@ -195,11 +196,13 @@ def flat_pieces(classes: np.ndarray, depth: np.ndarray, height: np.ndarray, fore
     core = cv2.erode(off_colour.astype(np.uint8), _KERNEL)
     count, labels = cv2.connectedComponents(off_colour.astype(np.uint8), connectivity=8)
     near_standing = cv2.dilate(foreground.astype(np.uint8), _KERNEL, iterations=2).astype(bool)
+    near_hand = (cv2.dilate(exclude.astype(np.uint8), _KERNEL, iterations=3).astype(bool)
+                 if exclude is not None else np.zeros_like(off_colour))
     out = np.zeros_like(off_colour)
     for k in range(1, count):
         piece = labels == k
         if (np.count_nonzero(piece) >= min_pixels and np.count_nonzero(core[piece]) >= min_pixels // 2
-                and (piece & near_standing).any()):
+                and (piece & near_standing).any() and not (piece & near_hand).any()):
             out |= piece
     return out
 
@@ -216,9 +219,7 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
         foreground &= ~exclude
     classes = colour_classes(color)
     height = plane.height(points.reshape(-1, 3)).reshape(depth.shape)
-    flat = flat_pieces(classes, depth, height, foreground, min_pixels)
-    if exclude is not None:
-        flat &= ~exclude
+    flat = flat_pieces(classes, depth, height, foreground, min_pixels, exclude)
     usable = foreground & ~depth_edges(depth)
     neutral = is_neutral(classes)
     # components: each chromatic colour on its own, all neutral shades together (shading turns white gray)
