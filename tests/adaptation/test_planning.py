@@ -199,6 +199,8 @@ def test_a_pair_is_cut_out_of_one_object_as_demonstrated_and_scaled_to_it():
     ({"blue_panel": FRAME, "red_box": BIG_CUBE}, {"door": "blue_panel part", "frame": "blue_panel"}),
     # both seen apart at their sizes: bound as they are, nothing cut
     ({"white_panel": DOOR, "brown_panel": FRAME}, {"door": "white_panel", "frame": "brown_panel"}),
+    # both seen apart, the door half hidden (by the arm): still the door, nothing cut
+    ({"door": [0.05, 0.2, 0.2], "frame": FRAME}, {"door": "door", "frame": "frame"}),
 ])
 def test_a_steps_pair_seen_as_one_object_is_cut_in_two_and_pairs_seen_apart_are_not(seen, expected):
     skill = door_skill()

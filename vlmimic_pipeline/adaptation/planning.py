@@ -166,7 +166,7 @@ def _split_roles(step: SkillStep, observed: dict[str, ObjectProperties]) -> Skil
     whole = observed[step.master]
     if pair is None or size_match(size_profile(pair.union_extents), size_profile(whole.extents)) < CARVE_MIN_QUALITY:
         return step
-    part = f"{step.master} part"
+    part = f"{step.master}{PART_SUFFIX}"
     observed[step.master], observed[part] = carve_pair(pair, whole, part)
     return replace(step, slave=part)
 
@@ -198,6 +198,7 @@ def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
 
 
 CARVE_MARGIN = 0.3        # a carve must beat the pair's current binding by this much (sum of two qualities)
+PART_SUFFIX = " part"     # a slave the plan cuts out of its master is named after it: "blue_panel part"
 CARVE_MIN_QUALITY = 0.6   # ... and the object must be the demonstrated pair's size this well
 
 
@@ -257,13 +258,16 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
     a ball and its post, as one object; the plan then has two roles and one candidate. The demos say
     where the slave stood in the master when the motion began, so the pair's box is known: an object
     of that box's size, while the step's roles are bound to objects of the wrong sizes (or to none), is
-    cut into the two as demonstrated (`carve_pair`). Objects seen apart bind as before: the carve must
-    beat their sizes' fit by CARVE_MARGIN, which parts seen apart at their demonstrated sizes leave it no
-    room to do.
+    cut into the two as demonstrated (`carve_pair`). Only a step the plan already cut (its slave is a
+    part, `_split_roles`) or one with a role nothing in view plays is cut: a drawer seen half hidden
+    by the arm still is the drawer. And the carve must beat the binding's size fit by CARVE_MARGIN,
+    which parts seen apart at their demonstrated sizes leave it no room to do.
     """
     objects, binding, carved = dict(seen), dict(binding), {}
     for step in skill.steps:
         slave, master = step.slave, step.master
+        if not (slave.endswith(PART_SUFFIX) or slave not in binding or master not in binding):
+            continue
         pair = DemonstratedPair.of(step.manipulation.demos) if SUPPORT_LABEL not in (slave, master) else None
         if pair is None:
             continue
@@ -280,7 +284,7 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
         whole = max(fits, key=fits.get)
         if fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
             continue
-        part = f"{whole} part"
+        part = f"{whole}{PART_SUFFIX}"
         objects[whole], objects[part] = carve_pair(pair, objects[whole], part)
         binding = {role: name for role, name in binding.items() if name not in (whole, part)}
         binding.update({master: whole, slave: part})
