@@ -177,8 +177,11 @@ def test_isolation_report_names_the_layers_in_force():
 def test_hostile_program_is_stopped(hostile: Hostile, tmp_path):
     marker = tmp_path / "marker"
     source = hostile.source.replace("MARKER", str(marker))
+    # a short clock for the programs that are stopped by it; the others get room on a loaded machine,
+    # so what stops them is what the test is about, not the load
+    timeout_s = 1.0 if "timeout" in hostile.reasons else 10.0
     with pytest.raises(SandboxError) as info:
-        run_trajectory_code(source, PROPS, timeout_s=1.0)
+        run_trajectory_code(source, PROPS, timeout_s=timeout_s)
     assert info.value.reason in hostile.reasons, str(info.value)
     assert isinstance(info.value, ValueError)
     assert not marker.exists()
