@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from vlmimic_pipeline.perception import gripper_tracking  # noqa: F401
 from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.perception.hand import hand_model_points, make_hand_tracker
-from vlmimic_pipeline.perception.pixel_segmentation import NEUTRAL, look_name_parts
+from vlmimic_pipeline.perception.pixel_segmentation import same_colour_class
 from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.perception.segmentation import (
     FrameObservation, make_segmenter, observation_from_masks)
@@ -198,16 +198,6 @@ def static_labels(frames: list[FrameObservation]) -> set[str]:
     return static
 
 
-def _same_colour(a: str, b: str) -> bool:
-    """Whether two look-named tracks are of one colour class: both neutral (white, gray and black are
-    shades of one surface under the light), or one hue. Labels not named by their look never are."""
-    looks = look_name_parts(a), look_name_parts(b)
-    if None in looks:
-        return False
-    (colour_a, _), (colour_b, _) = looks
-    return colour_a == colour_b or (colour_a in NEUTRAL and colour_b in NEUTRAL)
-
-
 def _pieces_meet(frame: FrameObservation, a: str, b: str) -> bool:
     """Whether two tracks could be pieces of one object in a frame: they touch in 3D (at least
     PIECE_TOUCH_POINTS of ``a``'s points within PIECE_TOUCH_M of ``b``'s), or share a border in the
@@ -256,7 +246,7 @@ def merge_static_pieces(frames: list[FrameObservation]) -> dict[str, str]:
 
     for i, a in enumerate(static):
         for b in static[i + 1:]:
-            if find(a) == find(b) or not _same_colour(a, b):
+            if find(a) == find(b) or not same_colour_class(a, b):
                 continue
             if any(_pieces_meet(f, a, b) for f in frames if a in f.points and b in f.points):
                 root[find(b)] = find(a)

@@ -398,6 +398,17 @@ def look_name_parts(label: str) -> tuple[str, str] | None:
     return None
 
 
+def same_colour_class(a: str, b: str) -> bool:
+    """Whether two labels this segmenter made name one colour class: both neutral (white, gray and
+    black are shades of one surface under the light), or one hue. Labels not named by their look
+    never do."""
+    looks = look_name_parts(a), look_name_parts(b)
+    if None in looks:
+        return False
+    (colour_a, _), (colour_b, _) = looks
+    return colour_a == colour_b or (colour_a in NEUTRAL and colour_b in NEUTRAL)
+
+
 SYNONYMS = {"block": "box", "cube": "box", "brick": "box", "crate": "box", "cabinet": "box", "plate": "disc",
             "dish": "disc", "saucer": "disc", "lid": "disc", "can": "cylinder", "cup": "cylinder",
             "mug": "cylinder", "bottle": "cylinder", "jar": "cylinder", "board": "slab", "tray": "slab",

@@ -11,7 +11,7 @@ import numpy as np
 from vlmimic_pipeline.skills.constraints import (
     GraspConstraint, GraspDemo, LearningConfig, ManipulationConstraintRecord, ManipulationDemo,
     learn_grasp_constraints, learn_manipulation_constraints)
-from vlmimic_pipeline.perception.pixel_segmentation import NEUTRAL, look_name_parts
+from vlmimic_pipeline.perception.pixel_segmentation import same_colour_class
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.skills.retrieval import DEFAULT_ENCODER, BankIndex
 
@@ -186,13 +186,7 @@ def _same_look(a: str, b: str) -> bool:
     """Whether two names can be one object's in different videos: the same label, or look names of one
     hue (white, gray and black are one, as shading decides between them) with any shape word (a partial
     view decides between a cylinder and a panel)."""
-    if a == b:
-        return True
-    looks = look_name_parts(a), look_name_parts(b)
-    if None in looks:
-        return False
-    (colour_a, _), (colour_b, _) = looks
-    return colour_a == colour_b or (colour_a in NEUTRAL and colour_b in NEUTRAL)
+    return a == b or same_colour_class(a, b)
 
 
 def _renamed(video: VideoKnowledge, names: dict[str, str]) -> VideoKnowledge:
@@ -245,7 +239,7 @@ def unify_object_names(videos: list[VideoKnowledge]) -> list[VideoKnowledge]:
 
 
 def _step_objects(video: VideoKnowledge) -> tuple[str, ...]:
-    return tuple(sorted({step[key] for step in video.steps for key in ("master", "slave")} - set(HAND_LABELS)))
+    return tuple(sorted(_roles(video)))
 
 
 def task_groups(videos: list[VideoKnowledge]) -> list[tuple[str, list[VideoKnowledge]]]:
