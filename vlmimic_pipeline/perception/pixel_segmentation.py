@@ -165,9 +165,16 @@ def camera_points(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=-1)
 
 
+def height_map(points: np.ndarray, plane: SupportPlane) -> np.ndarray:
+    """(H, W) height of each pixel's point above the support plane."""
+    return plane.height(points.reshape(-1, 3)).reshape(points.shape[:2])
+
+
 def foreground_mask(depth: np.ndarray, points: np.ndarray, plane: SupportPlane,
-                    min_height_m: float = 0.005) -> np.ndarray:
-    return (depth > 0) & (plane.height(points.reshape(-1, 3)).reshape(depth.shape) > min_height_m)
+                    min_height_m: float = 0.005, height: np.ndarray | None = None) -> np.ndarray:
+    """Pixels standing on the support; ``height`` is `height_map` where the caller has it already."""
+    height = height_map(points, plane) if height is None else height
+    return (depth > 0) & (height > min_height_m)
 
 
 SUPPORT_COLOUR_SHARE = 0.9   # the support's own colours: the commonest classes covering this share of it
@@ -183,8 +190,8 @@ def support_colours(classes: np.ndarray, on_support: np.ndarray) -> np.ndarray:
 
 
 def flat_pieces(classes: np.ndarray, depth: np.ndarray, height: np.ndarray, foreground: np.ndarray,
-                min_pixels: int, exclude: np.ndarray | None = None) -> np.ndarray:
-    """Pixels of thin pieces lying on the support that touch what stands on it: a knife's blade (3 mm)
+                min_pixels: int, exclude: np.ndarray | None = None) -> list[np.ndarray]:
+    """Masks of thin pieces lying on the support that touch what stands on it: a knife's blade (3 mm)
     beside its handle. They are too low for the height test, but not of the support's colours; a piece
     touching nothing standing is left out (a stain is no object), as is a fringe a pixel or two wide
     (an object's edge blended into the support), and so is one touching the ``exclude``d pixels (the
@@ -192,18 +199,21 @@ def flat_pieces(classes: np.ndarray, depth: np.ndarray, height: np.ndarray, fore
     band = (depth > 0) & (height >= -FLAT_BELOW_M) & ~foreground
     off_colour = band & ~np.isin(classes, support_colours(classes, band))
     if not off_colour.any():
-        return off_colour
+        return []
     core = cv2.erode(off_colour.astype(np.uint8), _KERNEL)
-    count, labels = cv2.connectedComponents(off_colour.astype(np.uint8), connectivity=8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(off_colour.astype(np.uint8), connectivity=8)
     near_standing = cv2.dilate(foreground.astype(np.uint8), _KERNEL, iterations=2).astype(bool)
     near_hand = (cv2.dilate(exclude.astype(np.uint8), _KERNEL, iterations=3).astype(bool)
-                 if exclude is not None else np.zeros_like(off_colour))
-    out = np.zeros_like(off_colour)
-    for k in range(1, count):
+                 if exclude is not None else None)
+    out = []
+    # most components are specks along object edges: the area test skips them before any mask is made
+    for k in np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= min_pixels):
+        if k == 0:
+            continue
         piece = labels == k
-        if (np.count_nonzero(piece) >= min_pixels and np.count_nonzero(core[piece]) >= min_pixels // 2
-                and (piece & near_standing).any() and not (piece & near_hand).any()):
-            out |= piece
+        if (np.count_nonzero(core[piece]) >= min_pixels // 2 and (piece & near_standing).any()
+                and not (near_hand is not None and (piece & near_hand).any())):
+            out.append(piece)
     return out
 
 
@@ -214,11 +224,11 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     (but not the neutral parts ``apart`` says are objects of their own: one put down on a coloured
     one; it is asked about all of the frame's candidates at once, so it can compare them)."""
     points = camera_points(depth, K)
-    foreground = foreground_mask(depth, points, plane, min_height_m)
+    height = height_map(points, plane)
+    foreground = foreground_mask(depth, points, plane, min_height_m, height)
     if exclude is not None:
         foreground &= ~exclude
     classes = colour_classes(color)
-    height = plane.height(points.reshape(-1, 3)).reshape(depth.shape)
     flat = flat_pieces(classes, depth, height, foreground, min_pixels, exclude)
     usable = foreground & ~depth_edges(depth)
     neutral = is_neutral(classes)
@@ -263,8 +273,8 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
             neutral_parts.append(mask)
         else:
             merged[best] |= mask
-    masks = merged + neutral_parts
-    foreground = foreground | _attach_flat_pieces(flat, masks)
+    for piece in _attach_flat_pieces(flat, merged + neutral_parts):
+        foreground |= piece
     parts = []
     for (g, _), mask in zip(chromatic, merged):
         parts.append(_part(g, mask, points))
@@ -273,19 +283,17 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     return FrameParts(parts, points, foreground)
 
 
-def _attach_flat_pieces(flat: np.ndarray, masks: list[np.ndarray]) -> np.ndarray:
+def _attach_flat_pieces(pieces: list[np.ndarray], masks: list[np.ndarray]) -> list[np.ndarray]:
     """Each flat piece joins (in place) the part sharing the longest border with it in the image: it
     lies on the support where that part stands, so touching in the image is touching (a blade is
-    thinner than its handle, a depth step apart from above). Returns the pixels that joined a part."""
-    joined = np.zeros_like(flat)
-    count, labels = cv2.connectedComponents(flat.astype(np.uint8), connectivity=8)
-    for k in range(1, count):
-        piece = labels == k
+    thinner than its handle, a depth step apart from above). Returns the pieces that joined a part."""
+    joined = []
+    for piece in pieces:
         ring = cv2.dilate(piece.astype(np.uint8), _KERNEL, iterations=2).astype(bool) & ~piece
         borders = [int(np.count_nonzero(ring & mask)) for mask in masks]
         if borders and max(borders) > 0:
             masks[int(np.argmax(borders))] |= piece
-            joined |= piece
+            joined.append(piece)
     return joined
 
 
