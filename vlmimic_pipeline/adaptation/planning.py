@@ -163,12 +163,9 @@ def _split_roles(step: SkillStep, observed: dict[str, ObjectProperties]) -> Skil
     the part `carve_pair` cuts out of it (added to ``observed``), where the object is the demonstrated
     pair's size (CARVE_MIN_QUALITY); else the step as it was."""
     pair = DemonstratedPair.of(step.manipulation.demos)
-    whole = observed[step.master]
-    if pair is None or size_match(size_profile(pair.union_extents), size_profile(whole.extents)) < CARVE_MIN_QUALITY:
+    if pair is None or pair.fit(observed[step.master]) < CARVE_MIN_QUALITY:
         return step
-    part = f"{step.master}{PART_SUFFIX}"
-    observed[step.master], observed[part] = carve_pair(pair, whole, part)
-    return replace(step, slave=part)
+    return replace(step, slave=cut_pair(pair, observed, step.master))
 
 
 def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties]) -> dict[str, str]:
@@ -197,9 +194,9 @@ def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
     return bound
 
 
-CARVE_MARGIN = 0.3        # a carve must beat the pair's current binding by this much (sum of two qualities)
-PART_SUFFIX = " part"     # a slave the plan cuts out of its master is named after it: "blue_panel part"
-CARVE_MIN_QUALITY = 0.6   # ... and the object must be the demonstrated pair's size this well
+CARVE_MIN_QUALITY = 0.6   # an object cut in two must be the demonstrated pair's size this well ...
+CARVE_MARGIN = 0.3        # ... and, at a look, beat the pair's binding by this much (sum of two qualities)
+PART_SUFFIX = " part"     # a slave cut out of its master is named after it: "blue_panel part"
 
 
 @dataclass(frozen=True)
@@ -233,6 +230,10 @@ class DemonstratedPair:
     def union_extents(self) -> np.ndarray:
         return self.union_hi - self.union_lo
 
+    def fit(self, whole: ObjectProperties) -> float:
+        """How well an object is the size of the box around both (`size_match`)."""
+        return size_match(size_profile(self.union_extents), size_profile(whole.extents))
+
 
 def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str
                ) -> tuple[ObjectProperties, ObjectProperties]:
@@ -247,6 +248,14 @@ def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str
     master = replace(whole, T_world_object=T_master, extents=pair.master_extents * scale)
     slave = replace(whole, label=part_label, T_world_object=T_slave, extents=pair.slave_extents * scale)
     return master, slave
+
+
+def cut_pair(pair: DemonstratedPair, objects: dict[str, ObjectProperties], whole: str) -> str:
+    """Cut the pair out of ``objects[whole]`` (in place: the master keeps the name, the slave is added
+    as a part named after it); the part's name."""
+    part = f"{whole}{PART_SUFFIX}"
+    objects[whole], objects[part] = carve_pair(pair, objects[whole], part)
+    return part
 
 
 def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectProperties], binding: dict[str, str]
@@ -275,8 +284,7 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
                       for role, extents in ((slave, pair.slave_extents), (master, pair.master_extents))
                       if role in binding and binding[role] in objects)
         others = {name for role, name in binding.items() if role not in (slave, master)}
-        wanted = size_profile(pair.union_extents)
-        fits = {name: size_match(wanted, size_profile(props.extents)) for name, props in objects.items()
+        fits = {name: pair.fit(props) for name, props in objects.items()
                 if name != SUPPORT_LABEL and name not in others and name not in carved.values()
                 and name not in carved}
         if not fits:
@@ -284,8 +292,7 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
         whole = max(fits, key=fits.get)
         if fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
             continue
-        part = f"{whole}{PART_SUFFIX}"
-        objects[whole], objects[part] = carve_pair(pair, objects[whole], part)
+        part = cut_pair(pair, objects, whole)
         binding = {role: name for role, name in binding.items() if name not in (whole, part)}
         binding.update({master: whole, slave: part})
         carved[part] = whole
