@@ -110,3 +110,42 @@ def test_a_label_is_renamed_whole_not_inside_a_longer_label():
     video = _pour_video("b", "white_panel", descriptors=["white_panel_2"])
     renamed = unify_object_names([_pour_video("a", "gray_cylinder"), video, _pour_video("c", "gray_cylinder")])[1]
     assert sorted(renamed.object_descriptors) == ["cyan_cylinder", "gray_cylinder", "white_panel_2"]
+
+
+def _drawer_video(key: str, instruction: str, block: str = "red_box", into: bool = False) -> VideoKnowledge:
+    """A drawer pulled open (pushed shut with ``into``), then ``block`` put in it: a sort's first steps."""
+    drawer = "pull the tan_panel out of the brown_box" if not into else "push the tan_panel into the brown_box"
+    steps = [{"description": "grasp the tan_panel", "phase": "grasp", "master": "tan_panel", "slave": "gripper"},
+             {"description": drawer, "phase": "manipulation", "master": "brown_box", "slave": "tan_panel"},
+             {"description": f"grasp the {block}", "phase": "grasp", "master": block, "slave": "gripper"},
+             {"description": f"put the {block} on the tan_panel", "phase": "manipulation", "master": "tan_panel",
+              "slave": block}]
+    return VideoKnowledge(key, instruction, steps, [], [])
+
+
+def test_videos_showing_the_same_steps_are_one_task_whatever_their_instructions():
+    videos = [_drawer_video("a", "put the red_box in the tan_panel"), _drawer_video("b", "pick up the red_box"),
+              _drawer_video("c", "put the red_box in the tan_panel")]
+    bank = build_knowledge_bank(videos, make_reasoner("geometric"))
+    assert [(e["task"], e["videos"], e["instructions"]) for e in bank.high_level] == [
+        ("put the red_box in the tan_panel", ["a", "b", "c"],
+         ["put the red_box in the tan_panel", "pick up the red_box"])]
+    # each instruction the videos were recognised with is retrieved, at its own similarity
+    assert bank.retrieve_tasks("pick up the red_box")[0]["similarity"] == pytest.approx(1.0, abs=1e-5)
+
+
+def test_names_that_drift_are_unified_where_the_steps_agree_and_the_instructions_do_not():
+    videos = [_drawer_video("a", "put the red_box in the tan_panel"),
+              _drawer_video("b", "pick up the red_cylinder", block="red_cylinder"),
+              _drawer_video("c", "put the red_box in the tan_panel")]
+    renamed = unify_object_names(videos)[1]
+    assert renamed.steps[2]["master"] == "red_box" and renamed.instruction == "pick up the red_box"
+    assert len(build_knowledge_bank(videos, make_reasoner("geometric")).high_level) == 1
+
+
+def test_an_open_and_a_close_of_one_drawer_stay_two_tasks():
+    videos = [_drawer_video("a", "open the tan_panel"), _drawer_video("b", "open the tan_panel"),
+              _drawer_video("c", "close the tan_panel", into=True)]
+    bank = build_knowledge_bank(videos, make_reasoner("geometric"))
+    assert sorted((e["task"], e["videos"]) for e in bank.high_level) == [
+        ("close the tan_panel", ["c"]), ("open the tan_panel", ["a", "b"])]

@@ -51,18 +51,22 @@ class KnowledgeBank:
     object_descriptors: dict[str, list[float]] = field(default_factory=dict)   # label -> mean image descriptor
 
     def build_index(self, encoder: str = DEFAULT_ENCODER) -> BankIndex:
-        rows = [{"key": e["task"], "level": "high", "kind": "task", "text": e["task"]} for e in self.high_level]
+        rows = [{"key": e["task"], "level": "high", "kind": "task", "text": text}
+                for e in self.high_level for text in dict.fromkeys([e["task"], *e.get("instructions", [])])]
         rows += [{"key": k, "level": "low", "kind": "grasp", "text": k} for k in self.grasp]
         rows += [{"key": k, "level": "low", "kind": m.family, "text": k} for k, m in self.manipulation.items()]
         self.index = BankIndex.build(rows, encoder)
         return self.index
 
     def retrieve_tasks(self, instruction: str) -> list[dict]:
-        """High-level entries ranked by similarity of their task description to ``instruction``."""
+        """High-level entries ranked by similarity to ``instruction`` of their task text or of any
+        instruction their videos were recognised with (the best of them)."""
         index = self.index or self.build_index()
         by_task = {e["task"]: e for e in self.high_level}
-        hits = index.search(instruction, k=len(by_task), level="high")
-        return [{**by_task[hit.key], "similarity": float(hit.score)} for hit in hits]
+        best: dict[str, float] = {}
+        for hit in index.search(instruction, k=len(index), level="high"):
+            best.setdefault(hit.key, float(hit.score))
+        return [{**by_task[key], "similarity": score} for key, score in best.items()]
 
     def entry_object(self, key: str) -> str | None:
         """The object a low-level entry is about: the grasped object, or the manipulated slave."""
@@ -142,7 +146,9 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: Learnin
             "task": instruction,
             "steps": [{"description": d, "phase": p, "master": m, "slave": s, "knowledge_key": d}
                       for d, p, m, s in steps],
-            "objects": objects, "videos": sorted(v.video for v in group), "support": support})
+            "objects": objects, "videos": sorted(v.video for v in group), "support": support,
+            # every instruction its videos were recognised with, most common first: each is retrieved
+            "instructions": [text for text, _ in Counter(v.instruction for v in group).most_common()]})
     grasps = [item for video in videos for item in video.grasps]
     for constraint, picture in learn_grasp_constraints(grasps, reasoner, config):
         bank.grasp[constraint.description] = constraint
@@ -171,15 +177,35 @@ def _label_pattern(name: str) -> re.Pattern:
     return re.compile(rf"(?<![\w]){re.escape(name)}(?![\w])")
 
 
-def _task_pattern(video: VideoKnowledge, roles: list[str]) -> tuple:
-    """The instruction with each role's name replaced by its place, and the steps' phases and roles:
-    what videos of one task share whatever their objects were called."""
+def _templates(video: VideoKnowledge, roles: list[str]) -> tuple[tuple, str, tuple]:
+    """A video with each role's name replaced by its place ("pour from the <0> into the <1>"): its steps'
+    phases and roles, its instruction, and what its steps do."""
     place = {name: f"<{i}>" for i, name in enumerate(roles)}
-    template = video.instruction
-    for name in sorted(roles, key=len, reverse=True):
-        template = _label_pattern(name).sub(place[name], template)
-    return template, tuple((s["phase"], place.get(s["slave"], s["slave"]), place.get(s["master"], s["master"]))
-                           for s in video.steps)
+
+    def template(text: str) -> str:
+        for name in sorted(roles, key=len, reverse=True):
+            text = _label_pattern(name).sub(place[name], text)
+        return text
+
+    return (tuple((s["phase"], place.get(s["slave"], s["slave"]), place.get(s["master"], s["master"]))
+                  for s in video.steps),
+            template(video.instruction), tuple(template(s["description"]) for s in video.steps))
+
+
+def _one_task(members: list[int], roles: list[list[str]], templates: list[tuple]) -> list[list[int]]:
+    """Videos of one step pattern parted into tasks. Two are one task where each role's names could be one
+    object's (`_same_look`) and their instructions agree, or what their steps do does: a sort of two
+    blocks is "put the red_box in the tan_panel" in one video and "pick up the red_box" in the next, as
+    recognition names the object that moved most; an open and a close of one drawer agree in neither."""
+    def linked(i: int, j: int) -> bool:
+        return (all(_same_look(a, b) for a, b in zip(roles[i], roles[j]))
+                and (templates[i][1] == templates[j][1] or templates[i][2] == templates[j][2]))
+
+    tasks: list[list[int]] = []
+    for i in members:
+        joined = [task for task in tasks if any(linked(i, j) for j in task)]
+        tasks = [task for task in tasks if task not in joined] + [sorted([i, *(j for task in joined for j in task)])]
+    return tasks
 
 
 def _same_look(a: str, b: str) -> bool:
@@ -210,19 +236,21 @@ def unify_object_names(videos: list[VideoKnowledge]) -> list[VideoKnowledge]:
     """Videos of one task given one name per object.
 
     Pixel perception names an object by its look in each video, and the look drifts: shading turns a
-    white cup gray, a partial view turns it from a cylinder to a panel. Videos whose instructions and
-    steps agree once each object is replaced by its role ("pour from the <0> into the <1>") are one
-    task; each role takes the name most of them gave it, where every video's name for it has that
-    name's hue (`_same_look`). A video whose names differ in hue, or that calls another of its objects
-    by a name it would take, keeps its own names. Names that already agree are left as they are.
+    white cup gray, a partial view turns it from a cylinder to a panel. Videos whose steps agree once
+    each object is replaced by its role, and whose instructions or step descriptions agree too
+    (`_one_task`), are one task; each role takes the name most of
+    them gave it, where every video's name for it has that name's hue (`_same_look`). A video whose names
+    differ in hue, or that calls another of its objects by a name it would take, keeps its own names.
+    Names that already agree are left as they are.
     """
-    by_pattern: dict[tuple, list[int]] = defaultdict(list)
     roles = [_roles(video) for video in videos]
-    for i, video in enumerate(videos):
+    templates = [_templates(video, found) for video, found in zip(videos, roles)]
+    by_pattern: dict[tuple, list[int]] = defaultdict(list)
+    for i in range(len(videos)):
         if roles[i]:
-            by_pattern[_task_pattern(video, roles[i])].append(i)
+            by_pattern[templates[i][0]].append(i)
     out = list(videos)
-    for members in by_pattern.values():
+    for members in (task for group in by_pattern.values() for task in _one_task(group, roles, templates)):
         if len(members) < 2:
             continue
         count = len(roles[members[0]])
@@ -242,23 +270,38 @@ def _step_objects(video: VideoKnowledge) -> tuple[str, ...]:
     return tuple(sorted(_roles(video)))
 
 
+def _steps(video: VideoKnowledge) -> tuple:
+    return tuple((s["description"], s["phase"], s["master"], s["slave"]) for s in video.steps)
+
+
+def _same_task(a: VideoKnowledge, b: VideoKnowledge) -> bool:
+    """Two videos of one task: recognised with one instruction about the same objects, or showing the
+    same steps on the same objects whatever their instructions (recognition names the object that moved
+    most, and between similar motions noise decides which; see `_one_task`)."""
+    return ((a.instruction == b.instruction and _step_objects(a) == _step_objects(b))
+            or _steps(a) == _steps(b))
+
+
 def task_groups(videos: list[VideoKnowledge]) -> list[tuple[str, list[VideoKnowledge]]]:
-    """Videos grouped into tasks by instruction and the objects their steps involve, as (task text, videos).
+    """Videos grouped into tasks (`_same_task`, transitively), as (task text, videos); the text is the
+    instruction most of a task's videos were recognised with.
 
     The same words may name different tasks ("open the door" of a microwave and of a room): such
     groups get the objects appended to their text, so each keeps an entry (and plan) of its own. A video
     with no kept interaction has no plan to offer (nor to be retrieved) and is left out.
     """
-    groups: dict[tuple[str, tuple[str, ...]], list[VideoKnowledge]] = defaultdict(list)
-    for video in videos:
-        if video.steps:
-            groups[(video.instruction, _step_objects(video))].append(video)
-    shared = Counter(instruction for instruction, _ in groups)
+    tasks: list[list[VideoKnowledge]] = []
+    for video in (v for v in videos if v.steps):
+        joined = [task for task in tasks if any(_same_task(video, other) for other in task)]
+        tasks = [task for task in tasks if task not in joined] + [[*(v for task in joined for v in task), video]]
+    named = [(Counter(v.instruction for v in task).most_common(1)[0][0], task) for task in tasks]
+    shared = Counter(instruction for instruction, _ in named)
     out = []
-    for (instruction, objects), group in sorted(groups.items()):
+    for instruction, group in named:
+        objects = sorted({name for video in group for name in _step_objects(video)})
         text = instruction if shared[instruction] == 1 else f"{instruction} ({', '.join(objects)})"
-        out.append((text, group))
-    return out
+        out.append((text, sorted(group, key=lambda v: v.video)))
+    return sorted(out, key=lambda item: item[0])
 
 
 def first_videos_per_task(videos: list[VideoKnowledge], count: int | None) -> list[VideoKnowledge]:
