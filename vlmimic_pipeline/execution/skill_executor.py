@@ -81,7 +81,7 @@ REST_TOLERANCE_M = 0.03     # a slave let go this close above a surface settles 
 EMPTY_GRASP_M = 0.002       # the fingers closed this far hold nothing
 SHORTER_APPROACHES = (0.6, 0.35)   # shares of pregrasp_offset_m tried when the pre-grasp has no IK
 RETREAT_STEPS = 8           # the retreat is checked in this many pieces; the valid prefix is taken
-END_POSITION_TOLERANCE_M = 0.005   # a carry that ends with the TCP this close to its end pose is done
+END_POSITION_TOLERANCE_M = 0.01    # a carry that ends with the TCP this close to its end pose is done
 END_ANGLE_TOLERANCE_RAD = 0.05
 
 
@@ -291,7 +291,9 @@ class SkillExecutor:
     def _at(self, q_end) -> bool:
         """Whether the TCP is where ``q_end`` puts it, though the arm did not settle into ``q_end``
         itself: a part held on its joint (a drawer pulled out 15 cm) loads the wrist, which then stays
-        a little beyond the controller's joint tolerance (0.012 rad for 0.01) with the hand in place."""
+        a little beyond the controller's joint tolerance (0.012 rad for 0.01) with the hand in place;
+        or the part met its stop just short of the end (a drawer whose travel is a few mm shorter than
+        the demonstrated pull: the hand stopped 6 mm short, the drawer fully out)."""
         here, end = pose_to_matrix(self.panda.tcp_pose()), pose_to_matrix(self.panda.tcp_pose_at(q_end))
         return bool(np.linalg.norm(here[:3, 3] - end[:3, 3]) <= END_POSITION_TOLERANCE_M
                     and rotation_angle(here, end) <= END_ANGLE_TOLERANCE_RAD)
