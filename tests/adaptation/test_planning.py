@@ -53,6 +53,32 @@ def test_a_plans_objects_are_found_by_size_and_shape_not_colour(seen, expected):
     assert role_binding(pixel_skill(), objects) == expected
 
 
+DRAWER_FRONT, DRAWER_OUT = [0.066, 0.32, 0.128], [0.28, 0.32, 0.126]
+
+
+def drawer_skill() -> AdaptedSkill:
+    """A pull of a drawer planned on a scene whose pixels showed only the closed drawer's front."""
+    step = dataclasses.replace(block_step(), slave="tan_panel", master="brown_box")
+    return AdaptedSkill("open the drawer", "open the tan_panel", 0.9, {"tan_panel": "tan_panel", "brown_box": "brown_box"},
+                        [step], "geometric", {"tan_panel": size_profile(DRAWER_FRONT), "brown_box": size_profile(CABINET)})
+
+
+@pytest.mark.parametrize("seen, expected", [
+    # pulled open, the drawer shows its whole tray where its front stood: the same object
+    ({"tan_cylinder": ([0.56, 0.03, 0.23], DRAWER_OUT)}, "tan_cylinder"),
+    # an object of the colour elsewhere, or one of another colour where it stood, is not it
+    ({"tan_cylinder": ([0.2, -0.3, 0.23], DRAWER_OUT)}, None),
+    ({"red_cylinder": ([0.56, 0.03, 0.23], DRAWER_OUT)}, None),
+])
+def test_a_step_object_seen_otherwise_after_a_step_is_found_where_it_stood(seen, expected):
+    before = {"tan_panel": observed("tan_panel", [0.6, 0.03, 0.23], DRAWER_FRONT),
+              "brown_box": observed("brown_box", [0.77, 0.01, 0.17], CABINET)}
+    objects = {"brown_box": before["brown_box"], **{name: observed(name, xyz, extents)
+                                                    for name, (xyz, extents) in seen.items()}}
+    assert role_binding(drawer_skill(), objects).get("tan_panel") is None      # by size alone: nothing
+    assert role_binding(drawer_skill(), objects, before).get("tan_panel") == expected
+
+
 def test_bound_objects_carry_the_plans_names_and_the_rest_keep_theirs():
     objects = {name: observed(name, [0.5, 0.0, 0.05], extents)
                for name, extents in {"purple_box": SMALL_BLOCK, "cyan_disc": PLATE, "red_box": BIG_CUBE}.items()}

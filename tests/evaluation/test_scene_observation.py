@@ -13,7 +13,7 @@ from vlmimic_pipeline.evaluation.episodes import (
 def test_the_robots_own_body_is_no_object_of_the_scene(segmenter):
     world, _, _, camera = build_episode_world("put_block_on_plate", "seen", 7)
     with world:
-        objects, under = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+        objects, under, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
     # the Panda stands in view; its links would read as gray cylinders and panels to the pixels
     assert len(objects) == 2
     # the simulator's names under each perceived object (read here by the test, and by the episode
@@ -21,7 +21,10 @@ def test_the_robots_own_body_is_no_object_of_the_scene(segmenter):
     assert sorted(under.values()) == ["block", "plate"]
 
 
-def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it():
+@pytest.mark.parametrize("segmenter", ["instances", "pixels"])
+def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it(segmenter):
+    """Whether perception sees the block apart (its box inside the drawer's) or as part of the drawer
+    (a colour segmenter takes a small block in a tray for a tab of it), it moves with the drawer."""
     import numpy as np
 
     from vlmimic_pipeline.evaluation.episodes import _moving_with
@@ -36,8 +39,11 @@ def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it():
         inside = T_drawer[:3, :3] @ np.array([-0.07, 0.0, 0.2]) + T_drawer[:3, 3]
         world.set_body_pose(scene.objects[first], [*inside, 0, 0, 0, 1])
         world.step(60)
-        objects, under = observed_objects(observe_scene(world, camera), world.instance_labels(), "instances")
-        moving = _moving_with(world, scene, "drawer", objects["drawer"], objects, under, exclude=("drawer", "cabinet"))
+        objects, under, within = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+        names = {instance: name for name, instance in under.items()}
+        drawer, outer = names["drawer"], names["cabinet"]
+        moving = _moving_with(world, scene, "drawer", objects[drawer], objects, under, exclude=(drawer, outer),
+                              seen_in_slave=within[drawer], exclude_instances=("cabinet",))
         links = {world.link_index(cabinet, "drawer"), world.link_index(cabinet, "drawer_handle")}
     assert moving == {(cabinet, link) for link in links} | {(scene.objects[first], None)}
     assert (scene.objects[second], None) not in moving

@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.geometry import yaw_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.perception.pixel_segmentation import same_colour_class
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning.geometric import match_roles, size_match, size_profile
 from vlmimic_pipeline.reasoning.protocol import describe_reasoner
@@ -168,14 +169,37 @@ def _split_roles(step: SkillStep, observed: dict[str, ObjectProperties]) -> Skil
     return replace(step, slave=cut_pair(pair, observed, step.master))
 
 
-def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties]) -> dict[str, str]:
+def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
+                 previous: Mapping[str, ObjectProperties] | None = None) -> dict[str, str]:
     """{step object: the name perception gave the object that plays it in ``seen``}, matched one to one by
-    name and size (the geometric reasoner's role match), as the plan was; a step object nothing in view
-    matches is left out."""
+    name and size (the geometric reasoner's role match), as the plan was. A step object that matches
+    nothing so, where ``previous`` (the object that played it at the last look) is given, goes to an
+    object left over of its colour class standing where it stood (`stands_where`): a step changes what
+    perception sees of what it moved (a drawer pulled open shows its whole tray, not its front). A step
+    object matching nothing is left out."""
     candidates = [name for name in seen if name != SUPPORT_LABEL]
     sizes = {name: size_profile(props.extents) for name, props in seen.items()}
     matched = match_roles(skill.step_objects(), candidates, skill.object_sizes, sizes)
-    return {role: name for role, (name, _) in matched.items()}
+    binding = {role: name for role, (name, _) in matched.items()}
+    for role, before in (previous or {}).items():
+        if role in binding or role not in skill.step_objects():
+            continue
+        left = [name for name in candidates if name not in binding.values()
+                and same_colour_class(before.label, name) and stands_where(seen[name], before)]
+        if left:
+            binding[role] = min(left, key=lambda name: _centre_distance(seen[name], before))
+    return binding
+
+
+def _centre_distance(a: ObjectProperties, b: ObjectProperties) -> float:
+    return float(np.linalg.norm(np.asarray(a.T_world_object)[:3, 3] - np.asarray(b.T_world_object)[:3, 3]))
+
+
+def stands_where(now: ObjectProperties, before: ObjectProperties) -> bool:
+    """Whether ``now`` stands where ``before`` did: their centres closer than half the larger object's
+    longest side (the two boxes overlap, whatever part of the object each view showed)."""
+    reach = 0.5 * max(float(np.max(now.extents)), float(np.max(before.extents)))
+    return _centre_distance(now, before) < reach
 
 
 def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],

@@ -63,23 +63,30 @@ def observe_scene(world, camera, index: int = 0) -> VideoFrame:
                       instances=instances)
 
 
+SHARED_PIXELS = 12     # an instance under this many of a seen object's pixels is seen as part of it
+
+
 def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: str
-                     ) -> tuple[dict[str, ObjectProperties], dict[str, str]]:
+                     ) -> tuple[dict[str, ObjectProperties], dict[str, str], dict[str, set[str]]]:
     """The objects perception finds in ``frame`` and, for the planner's collision model alone, the
-    simulator instance under most of each one's pixels (the model is the simulator's geometry; which
-    bodies the fingers may touch has to be said in its terms). The robot's own pixels are no object:
-    the robot knows where its body is from its joints, as grounding knows the recorded gripper."""
+    simulator instance under most of each one's pixels and every instance under some of them
+    (SHARED_PIXELS): the model is the simulator's geometry, and which bodies the fingers may touch, or
+    move with what they carry (a block perception saw as part of the drawer it lies in), has to be
+    said in its terms. The robot's own pixels are no object: the robot knows where its body is from
+    its joints, as grounding knows the recorded gripper."""
     robot = np.isin(frame.instances, [i for i, label in labels.items() if label in IGNORED_LABELS])
     observation = observe_frame(frame, make_segmenter(segmenter_name), labels, exclude=robot)
     objects = {label: estimate_properties(label, points)
                for label, points in observation.points.items() if label not in IGNORED_LABELS and len(points) >= 12}
-    under = {}
+    under, within = {}, {}
     for index, label in enumerate(observation.points, start=1):
         ids = frame.instances[observation.instances == index]
         ids = ids[(ids > 0) & ~np.isin(ids, [i for i, name in labels.items() if name in IGNORED_LABELS])]
         if label in objects and ids.size:
-            under[label] = labels.get(int(np.bincount(ids).argmax()), "")
-    return objects, under
+            counts = np.bincount(ids)
+            under[label] = labels.get(int(counts.argmax()), "")
+            within[label] = {labels.get(int(i), "") for i in np.flatnonzero(counts >= SHARED_PIXELS)} - {""}
+    return objects, under, within
 
 
 def scene_properties(frame: VideoFrame, labels: dict[int, str], segmenter_name: str) -> dict[str, ObjectProperties]:
@@ -188,10 +195,13 @@ MOVES_WITH_TOLERANCE_M = 0.02      # an object whose centre is this close inside
 
 
 def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, seen: dict[str, ObjectProperties],
-                 instance_of: dict[str, str], exclude) -> set[tuple[int, int | None]]:
+                 instance_of: dict[str, str], exclude, seen_in_slave: set[str] = frozenset(),
+                 exclude_instances=()) -> set[tuple[int, int | None]]:
     """(body, link) pairs of the collision model that move with the slave while it is carried: its own
     link and the links hanging from it when it is a part of a fixed body (a drawer and its handle), and
-    the bodies perception sees lying in or on it (a block in the drawer). Link None: the whole body."""
+    the bodies perception sees lying in or on it (a block in the drawer), or sees as part of it
+    (``seen_in_slave``: the instances under the slave's pixels, but ``exclude_instances``; a colour
+    segmenter takes a small block in a drawer for a part of the drawer). Link None: the whole body."""
     import pybullet as p
 
     moving: set[tuple[int, int | None]] = set()
@@ -215,6 +225,10 @@ def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, see
         centre = (T_slave_world @ np.append(props.T_world_object[:3, 3], 1.0))[:3]
         if np.all(np.abs(centre) <= half):
             moving.add((scene.objects[label], None))
+    # the slave's own body is no cargo (the cabinet a drawer slides in), nor what it moves against
+    own_body = scene.parts[slave_instance][0] if slave_instance in scene.parts else scene.objects.get(slave_instance)
+    moving |= {(scene.objects[label], None) for label in seen_in_slave - set(exclude_instances)
+               if label in scene.objects and scene.objects[label] != own_body}
     return moving
 
 
@@ -291,16 +305,21 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         labels = world.instance_labels()
 
         under: dict[str, str] = {}          # step object -> simulator instance label (collision model only)
+        last_seen: dict[str, ObjectProperties] = {}   # step object -> what played it at the last look
+        parts_of: dict[str, set[str]] = {}  # step object -> instances under its pixels (collision model only)
         instance_of: dict[str, str] = {}    # every seen object -> the same (collision model only)
         q_view = panda.q()                  # the scene is planned from what this pose shows
 
         def look(step=None) -> dict[str, ObjectProperties]:
-            objects, instances = observed_objects(observe_scene(world, camera), labels, config.segmenter)
+            objects, instances, within = observed_objects(observe_scene(world, camera), labels, config.segmenter)
             # the plan's objects are found again by name and size: perception may name them otherwise here
-            objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects))
+            objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects, last_seen))
+            last_seen.update({role: objects[name] for role, name in binding.items()})
             instances.update({part: instances.get(whole, "") for part, whole in carved.items()})
             under.clear()
             under.update({role: instances.get(name, "") for role, name in binding.items()})
+            parts_of.clear()
+            parts_of.update({role: within.get(name, set()) for role, name in binding.items()})
             seen = bind_objects(skill, objects, binding)
             instance_of.clear()
             instance_of.update({label: instances.get(props.label.removesuffix(" (unbound)"), "")
@@ -337,7 +356,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 executor.config, planner.timeout_s = execution, execution.planning_timeout_s
                 controller.trace = []
                 moving = _moving_with(world, scene, under.get(step.slave, ""), seen[step.slave], seen, instance_of,
-                                      exclude=(step.slave, step.master))
+                                      exclude=(step.slave, step.master), seen_in_slave=parts_of.get(step.slave, set()),
+                                      exclude_instances=(under.get(step.master, ""),))
                 report = executor.run_pair(step.description, current.grasp.region, current.manipulation.code,
                                            seen[step.slave], seen[step.master], ignore, moving,
                                            touch=current.grasp.touch)
