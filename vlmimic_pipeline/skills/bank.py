@@ -201,11 +201,16 @@ def _one_task(members: list[int], roles: list[list[str]], templates: list[tuple]
         return (all(_same_look(a, b) for a, b in zip(roles[i], roles[j]))
                 and (templates[i][1] == templates[j][1] or templates[i][2] == templates[j][2]))
 
-    tasks: list[list[int]] = []
-    for i in members:
-        joined = [task for task in tasks if any(linked(i, j) for j in task)]
-        tasks = [task for task in tasks if task not in joined] + [sorted([i, *(j for task in joined for j in task)])]
-    return tasks
+    return [sorted(task) for task in _linked_groups(members, linked)]
+
+
+def _linked_groups(items: list, linked) -> list[list]:
+    """``items`` parted into groups, each holding every item linked to one of its own (transitively)."""
+    groups: list[list] = []
+    for item in items:
+        joined = [group for group in groups if any(linked(item, other) for other in group)]
+        groups = [group for group in groups if group not in joined] + [[*(x for g in joined for x in g), item]]
+    return groups
 
 
 def _same_look(a: str, b: str) -> bool:
@@ -238,10 +243,10 @@ def unify_object_names(videos: list[VideoKnowledge]) -> list[VideoKnowledge]:
     Pixel perception names an object by its look in each video, and the look drifts: shading turns a
     white cup gray, a partial view turns it from a cylinder to a panel. Videos whose steps agree once
     each object is replaced by its role, and whose instructions or step descriptions agree too
-    (`_one_task`), are one task; each role takes the name most of
-    them gave it, where every video's name for it has that name's hue (`_same_look`). A video whose names
-    differ in hue, or that calls another of its objects by a name it would take, keeps its own names.
-    Names that already agree are left as they are.
+    (`_one_task`), are one task; each role takes the name most of them gave it, where every video's
+    name for it has that name's hue (`_same_look`). A video whose names differ in hue, or that calls
+    another of its objects by a name it would take, keeps its own names. Names that already agree are
+    left as they are.
     """
     roles = [_roles(video) for video in videos]
     templates = [_templates(video, found) for video, found in zip(videos, roles)]
@@ -290,10 +295,7 @@ def task_groups(videos: list[VideoKnowledge]) -> list[tuple[str, list[VideoKnowl
     groups get the objects appended to their text, so each keeps an entry (and plan) of its own. A video
     with no kept interaction has no plan to offer (nor to be retrieved) and is left out.
     """
-    tasks: list[list[VideoKnowledge]] = []
-    for video in (v for v in videos if v.steps):
-        joined = [task for task in tasks if any(_same_task(video, other) for other in task)]
-        tasks = [task for task in tasks if task not in joined] + [[*(v for task in joined for v in task), video]]
+    tasks = _linked_groups([v for v in videos if v.steps], _same_task)
     named = [(Counter(v.instruction for v in task).most_common(1)[0][0], task) for task in tasks]
     shared = Counter(instruction for instruction, _ in named)
     out = []
