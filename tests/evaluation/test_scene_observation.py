@@ -43,7 +43,7 @@ def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it(segmente
         names = {instance: name for name, instance in under.items()}
         drawer, outer = names["drawer"], names["cabinet"]
         moving = _moving_with(world, scene, "drawer", objects[drawer], objects, under, exclude=(drawer, outer),
-                              seen_in_slave=within[drawer], exclude_instances=("cabinet",))
+                              seen_in_slave=within[drawer])
         links = {world.link_index(cabinet, "drawer"), world.link_index(cabinet, "drawer_handle")}
     assert moving == {(cabinet, link) for link in links} | {(scene.objects[first], None)}
     assert (scene.objects[second], None) not in moving

@@ -179,10 +179,11 @@ def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
     object matching nothing is left out."""
     candidates = [name for name in seen if name != SUPPORT_LABEL]
     sizes = {name: size_profile(props.extents) for name, props in seen.items()}
-    matched = match_roles(skill.step_objects(), candidates, skill.object_sizes, sizes)
+    roles = skill.step_objects()
+    matched = match_roles(roles, candidates, skill.object_sizes, sizes)
     binding = {role: name for role, (name, _) in matched.items()}
     for role, before in (previous or {}).items():
-        if role in binding or role not in skill.step_objects():
+        if role in binding or role not in roles:
             continue
         left = [name for name in candidates if name not in binding.values()
                 and same_colour_class(before.label, name) and stands_where(seen[name], before)]

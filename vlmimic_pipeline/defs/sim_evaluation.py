@@ -25,9 +25,10 @@ from vlmimic_pipeline.io.records import VIDEO_FILE, bank_from_bundle
 
 SIM_EVALUATION_VERSION = "sim-evaluation-10"
 # 10: a carry stopped within 1 cm of its end is done, a step object found again where it stood, a block
-# seen as part of the drawer it lies in moves with it; 9: flat pieces (a blade) seen with what they stick out of, a pair seen as one cut in two;
-# 8: long-horizon checks as instructed, a carry ending in place is done; 7: the toilet and the box stand
-# within reach; 6: step frames turned as demonstrated, slips detected
+# seen as part of the drawer it lies in moves with it; 9: flat pieces (a blade) seen with what they stick
+# out of, a pair seen as one cut in two; 8: long-horizon checks as instructed, a carry ending in place
+# is done; 7: the toilet and the box stand within reach; 6: step frames turned as demonstrated, slips
+# detected
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", dg.BetaWarning)     # the mapping is what this graph needs; noted once here

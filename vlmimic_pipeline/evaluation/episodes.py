@@ -195,13 +195,13 @@ MOVES_WITH_TOLERANCE_M = 0.02      # an object whose centre is this close inside
 
 
 def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, seen: dict[str, ObjectProperties],
-                 instance_of: dict[str, str], exclude, seen_in_slave: set[str] = frozenset(),
-                 exclude_instances=()) -> set[tuple[int, int | None]]:
+                 instance_of: dict[str, str], exclude, seen_in_slave: set[str] = frozenset()
+                 ) -> set[tuple[int, int | None]]:
     """(body, link) pairs of the collision model that move with the slave while it is carried: its own
     link and the links hanging from it when it is a part of a fixed body (a drawer and its handle), and
     the bodies perception sees lying in or on it (a block in the drawer), or sees as part of it
-    (``seen_in_slave``: the instances under the slave's pixels, but ``exclude_instances``; a colour
-    segmenter takes a small block in a drawer for a part of the drawer). Link None: the whole body."""
+    (``seen_in_slave``: the instances under the slave's pixels, but those of the ``exclude``d objects; a
+    colour segmenter takes a small block in a drawer for a part of the drawer). Link None: the whole body."""
     import pybullet as p
 
     moving: set[tuple[int, int | None]] = set()
@@ -227,7 +227,8 @@ def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, see
             moving.add((scene.objects[label], None))
     # the slave's own body is no cargo (the cabinet a drawer slides in), nor what it moves against
     own_body = scene.parts[slave_instance][0] if slave_instance in scene.parts else scene.objects.get(slave_instance)
-    moving |= {(scene.objects[label], None) for label in seen_in_slave - set(exclude_instances)
+    excluded = {instance_of.get(name, "") for name in exclude}
+    moving |= {(scene.objects[label], None) for label in seen_in_slave - excluded
                if label in scene.objects and scene.objects[label] != own_body}
     return moving
 
@@ -356,8 +357,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 executor.config, planner.timeout_s = execution, execution.planning_timeout_s
                 controller.trace = []
                 moving = _moving_with(world, scene, under.get(step.slave, ""), seen[step.slave], seen, instance_of,
-                                      exclude=(step.slave, step.master), seen_in_slave=parts_of.get(step.slave, set()),
-                                      exclude_instances=(under.get(step.master, ""),))
+                                      exclude=(step.slave, step.master), seen_in_slave=parts_of.get(step.slave, set()))
                 report = executor.run_pair(step.description, current.grasp.region, current.manipulation.code,
                                            seen[step.slave], seen[step.master], ignore, moving,
                                            touch=current.grasp.touch)
