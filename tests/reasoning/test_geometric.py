@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.geometry import make_matrix
 from vlmimic_pipeline.reasoning import queries as q
-from vlmimic_pipeline.reasoning.geometric import GeometricReasoner
+from vlmimic_pipeline.reasoning.geometric import GeometricReasoner, actions_of
 from vlmimic_pipeline.reasoning.protocol import REASONERS, Reasoner, make_reasoner
 from vlmimic_pipeline.skills.families import motion_features
 from vlmimic_pipeline.skills.grasp import grasp_features
@@ -324,6 +324,44 @@ def test_high_level_plan_maps_blocks_of_other_colours_to_the_demonstrated_ones(r
     assert {answer.object_mapping["red_block"], answer.object_mapping["green_block"]} == set(blocks)
     if blocks[0] == "red_block":        # the demonstrated colours keep their own blocks
         assert answer.object_mapping["red_block"] == "red_block"
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("put the blocks in the drawer and close it", {"put", "close"}),
+    ("pull the tan_panel out of the brown_box", {"open"}),
+    ("take the gray_cylinder off the black_panel and put it down beside it", {"take_off", "put"}),
+    ("Pick up the cup", {"lift"}),
+    ("no object was moved", set()),
+])
+def test_actions_of_names_what_the_verbs_ask_for(text, expected):
+    assert actions_of(text) == expected
+
+
+# a look names objects by colour and shape: neither task's nouns are the instruction's
+OPENED = {"similarity": 0.3, "task": "open the tan_panel", "objects": ["brown_box", "tan_panel"],
+          "steps": [{"description": "pull the tan_panel out of the brown_box", "phase": "manipulation",
+                     "master": "brown_box", "slave": "tan_panel", "knowledge_key": "pull"}]}
+PUT_IN = {"similarity": 0.3, "task": "put the red_box in the tan_panel", "objects": ["red_box", "tan_panel"],
+          "steps": [{"description": "put the red_box on the tan_panel", "phase": "manipulation",
+                     "master": "tan_panel", "slave": "red_box", "knowledge_key": "put"}]}
+
+
+@pytest.mark.parametrize("instruction, expected", [("open the drawer", "pull"), ("put the toy in the drawer", "put")])
+@pytest.mark.parametrize("candidates", [[OPENED, PUT_IN], [PUT_IN, OPENED]], ids=["opened_first", "put_first"])
+def test_high_level_plan_prefers_the_task_showing_the_asked_action(reasoner, instruction, expected, candidates):
+    # as similar in text and as well matched in view: the verbs decide, whichever comes first
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": candidates}, instruction=instruction,
+                                             scene_objects=["brown_box", "tan_panel", "red_box"]))
+    assert [s.knowledge_key for s in answer.steps] == [expected]
+
+
+def test_high_level_plan_reads_actions_from_every_recognised_instruction(reasoner):
+    # a microwave door swung open was recognised as "move" in one video and "open" in another
+    moved = {**OPENED, "task": "move the tan_panel", "instructions": ["move the tan_panel", "open the tan_panel"],
+             "steps": [{**OPENED["steps"][0], "description": "lift the tan_panel off the brown_box"}]}
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": [PUT_IN, moved]}, instruction="open the door",
+                                             scene_objects=["brown_box", "tan_panel", "red_box"]))
+    assert [s.knowledge_key for s in answer.steps] == ["pull"]
 
 
 def test_high_level_plan_keeps_the_support_role(reasoner):

@@ -116,7 +116,8 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
         raise ValueError("the knowledge bank is empty: ground some demonstrations first")
     observed = dict(scene_objects) if isinstance(scene_objects, Mapping) else {}
     sizes_of = [role_sizes(bank, c["steps"]) for c in candidates]
-    numbers = {"candidates": [{**{k: c[k] for k in ("task", "steps", "objects", "similarity")},
+    numbers = {"candidates": [{**{k: c[k] for k in ("task", "steps", "objects", "similarity", "instructions")
+                                  if k in c},
                                "role_sizes": sizes, "role_pairs": role_pairs(bank, c["steps"])}
                               for c, sizes in zip(candidates, sizes_of)]}
     if observed:

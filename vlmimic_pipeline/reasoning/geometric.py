@@ -95,10 +95,23 @@ def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
 
 PLAN_OBJECT_WEIGHT = 1.0      # how much a candidate task's objects being in view counts against text similarity
 PLAN_COVERAGE_WEIGHT = 0.25   # ... and how much using the objects in view does
+PLAN_ACTION_WEIGHT = 0.3      # ... and how much its demonstrated actions being the ones the instruction asks for
+# What an instruction's verbs ask for, in the words this reasoner writes a demonstrated task's instruction and
+# step descriptions with (a drawer pulled out is opened, one pushed in closed): pixel names follow colours,
+# so "open the drawer" shares no noun with "open the tan_panel", but it shares the action
+ACTION_WORDS = {"put": "put", "place": "put", "set": "put", "stack": "stack", "pick": "lift", "lift": "lift",
+                "raise": "lift", "open": "open", "pull": "open", "swing": "open", "close": "close",
+                "shut": "close", "push": "close", "press": "press", "pour": "pour", "take": "take_off",
+                "remove": "take_off", "turn": "turn"}
 SIZE_SCALE = 0.35             # rms log size ratio at which two objects' sizes count as e^-1 alike
 LOOK_COLOUR_WEIGHT = 0.05     # a shared colour only breaks ties between look-named objects (colours change)
 LOOK_SHAPE_FLOOR = 0.6        # the share of a look-named match its size earns with another shape word
 MIN_ROLE_QUALITY = 0.2        # below this an object does not play a role at all
+
+
+def actions_of(text: str) -> set[str]:
+    """The actions (ACTION_WORDS) a sentence's words name."""
+    return {ACTION_WORDS[word] for word in re.findall(r"[a-z]+", text.lower()) if word in ACTION_WORDS}
 
 
 def size_profile(extents) -> list[float]:
@@ -335,9 +348,12 @@ class GeometricReasoner:
         """The candidate scoring highest on text similarity plus how well its object roles match the
         scene's objects one to one (role_quality: by name, and by size where the numbers carry both the
         candidate's ``role_sizes`` and the scene's ``scene_sizes``; weighted by PLAN_OBJECT_WEIGHT) plus
-        the fraction of the scene's objects it uses (PLAN_COVERAGE_WEIGHT): an instruction alone does not
-        tell "open the box" from "open the door", nor one block on a plate from a tower of three blocks
-        on it; the objects in view do. Roles are then mapped by that match."""
+        the fraction of the scene's objects it uses (PLAN_COVERAGE_WEIGHT) plus the share of the actions
+        the instruction asks for that the candidate's recognised instructions and steps show
+        (PLAN_ACTION_WEIGHT, ACTION_WORDS): an instruction alone does not tell "open the box" from "open
+        the door", nor one block on a plate from a tower of three blocks on it; the objects in view do.
+        Where look names share no noun with the instruction, its verbs still tell a drawer opened from
+        blocks stacked. Roles are then mapped by that match."""
         candidates = query.numbers["candidates"]
         scene = [s for s in query.scene_objects if s != SUPPORT_LABEL]
         scene_sizes = query.numbers.get("scene_sizes", {})
@@ -349,12 +365,18 @@ class GeometricReasoner:
             return match_roles_or_pairs(roles_of(candidate), scene, candidate.get("role_sizes"), scene_sizes,
                                         candidate.get("role_pairs", ()), across_scenes=True)
 
+        asked = actions_of(query.instruction)
+
         def score(candidate) -> float:
             roles = roles_of(candidate)
             matched = matched_roles(candidate)
             fit = sum(quality for _, quality in matched.values()) / len(roles) if roles else 0.0
             coverage = len({name for name, _ in matched.values()}) / len(scene) if scene else 0.0
-            return candidate["similarity"] + PLAN_OBJECT_WEIGHT * fit + PLAN_COVERAGE_WEIGHT * coverage
+            shown = set().union(*map(actions_of, [candidate.get("task", ""), *candidate.get("instructions", ()),
+                                                  *(step["description"] for step in candidate["steps"])]))
+            done = len(asked & shown) / len(asked) if asked else 0.0
+            return (candidate["similarity"] + PLAN_OBJECT_WEIGHT * fit + PLAN_COVERAGE_WEIGHT * coverage
+                    + PLAN_ACTION_WEIGHT * done)
 
         best = max(candidates, key=score)
         matched = matched_roles(best)
