@@ -234,3 +234,24 @@ def test_a_flat_piece_beside_the_hand_is_left_out():
     hand[24:36, 27:40] = True
     masks = make_segmenter("pixels").masks(frame, exclude=hand)
     assert len(masks) == 1 and next(iter(masks.values())).sum() == 10 * 20
+
+
+CHARCOAL_LIT, CHARCOAL_SHADED, GREEN = (64, 71, 86), (37, 41, 49), (40, 160, 60)
+
+
+def sloped_body_with_level_top(top_rgb):
+    """A body whose level top (30 cm up) reads as another colour class than its sloped, shaded side."""
+    frame = scene([(5, 10, 30, 50, 0.30, top_rgb), (30, 10, 60, 50, 0.30, CHARCOAL_SHADED)])
+    frame.depth_m[10:50, 30:60] = TABLE_Z - np.linspace(0.30, 0.10, 30, dtype=np.float32)[None, :]
+    return frame
+
+
+@pytest.mark.parametrize("top_rgb, objects", [
+    (CHARCOAL_LIT, 1),   # one charcoal cabinet: its lit top reads blue, its side black, one tint
+    (GREEN, 2),          # a green lid of its own on the charcoal body
+])
+def test_a_raised_level_face_of_the_same_tint_joins_the_body_it_borders(top_rgb, objects):
+    assert [COLOURS[i] for i in np.unique(colour_classes(np.array([[CHARCOAL_LIT, CHARCOAL_SHADED]], np.uint8)))] \
+        == ["black", "blue"]
+    masks = make_segmenter("pixels").masks(sloped_body_with_level_top(top_rgb))
+    assert len(masks) == objects, list(masks)

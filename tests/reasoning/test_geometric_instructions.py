@@ -69,3 +69,20 @@ LID = ([0.45, -0.10, 0.10], [0.65, 0.10, 0.11])
 ])
 def test_a_lid_that_stays_up_at_the_rim_was_opened_one_set_down_was_taken_off(lid_last, expected):
     assert instruction([boxed("lid", LID, lid_last), boxed("box", BOX)]) == expected
+
+
+CAP = ([0.527, 0.155, 0.030], [0.589, 0.225, 0.045])     # a button's cap on its base
+BASE = ([0.477, 0.103, 0.0], [0.614, 0.240, 0.033])
+
+
+@pytest.mark.parametrize("peak, expected", [
+    # pressed 15 mm: the box follows the cap down
+    (([0.527, 0.155, 0.015], [0.589, 0.225, 0.030]), "press the cap"),
+    # pressed under the fingers: only a corner stays in view, its top 10 mm lower; the box's centre
+    # shifts 18 mm, mostly sideways, yet stays within the cap's first footprint (a pixel demo's numbers)
+    (([0.527, 0.155, 0.033], [0.575, 0.193, 0.035]), "press the cap"),
+    # pushed 2 cm sideways: it leaves its footprint
+    (([0.547, 0.155, 0.030], [0.609, 0.225, 0.045]), "nudge the cap"),
+])
+def test_a_cap_whose_top_came_down_within_its_footprint_was_pressed(peak, expected):
+    assert instruction([boxed("cap", CAP, CAP, peak), boxed("base", BASE)]) == expected

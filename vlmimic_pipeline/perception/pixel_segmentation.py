@@ -275,12 +275,46 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
             merged[best] |= mask
     for piece in _attach_flat_pieces(flat, merged + neutral_parts):
         foreground |= piece
-    parts = []
-    for (g, _), mask in zip(chromatic, merged):
-        parts.append(_part(g, mask, points))
-    for mask in neutral_parts:
-        parts.append(_part(_neutral_shade(classes, mask), mask, points))
-    return FrameParts(parts, points, foreground)
+    masks = merged + neutral_parts
+    colours = [g for g, _ in chromatic] + [_neutral_shade(classes, mask) for mask in neutral_parts]
+    kept = _join_raised_faces(masks, color, points, height)
+    return FrameParts([_part(colours[i], masks[i], points) for i in kept], points, foreground)
+
+
+FACE_THICKNESS_M = 0.003     # a part this level (10-90 percentile of its height) ...
+FACE_RAISED_M = 0.02         # ... this far above the support is one face of a body, not an object
+SAME_TINT = 0.03             # chromaticity (r, g, b over their sum) this close: one surface, shaded otherwise
+
+
+def _chromaticity(color: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    mean = color[mask].reshape(-1, 3).astype(float).mean(axis=0)
+    return mean / max(float(mean.sum()), 1e-6)
+
+
+def _join_raised_faces(masks: list[np.ndarray], color: np.ndarray, points: np.ndarray, height: np.ndarray
+                       ) -> list[int]:
+    """Join (in place) each level face raised above the support into the part it borders longest,
+    continuous in depth, where the two are one tint shaded otherwise; the indices of the parts left.
+
+    A dark cabinet's lit top reads as another colour class than its shaded sides (charcoal turns blue
+    under the light), and the top alone is a sheet a millimetre thick floating at the cabinet's height:
+    nothing on a table is that. A lid of another colour on its box keeps its own part."""
+    faces = []
+    for i, mask in enumerate(masks):
+        level = np.percentile(height[mask], [10, 50, 90])
+        if level[2] - level[0] < FACE_THICKNESS_M and level[1] > FACE_RAISED_M:
+            faces.append(i)
+    joined = set()
+    for i in faces:
+        tint = _chromaticity(color, masks[i])
+        bodies = [mask if j not in faces and j not in joined
+                  and np.abs(_chromaticity(color, mask) - tint).max() < SAME_TINT else np.zeros_like(mask)
+                  for j, mask in enumerate(masks)]
+        best = _attached_to(masks[i], bodies, points, 1)
+        if best is not None:
+            masks[best] = masks[best] | masks[i]
+            joined.add(i)
+    return [i for i in range(len(masks)) if i not in joined]
 
 
 def _attach_flat_pieces(pieces: list[np.ndarray], masks: list[np.ndarray]) -> list[np.ndarray]:

@@ -93,6 +93,18 @@ def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
     return out
 
 
+def _pressed_in_place(o: dict) -> bool:
+    """Whether an object's top came down while its footprint stayed within where it stood (PRESSED_M):
+    a button under the fingers that press it. Pixels see only the part the fingers leave in view, so
+    its box's centre shifts sideways with them; an object pushed aside leaves its first footprint."""
+    if "peak_max" not in o:
+        return False
+    first_min, first_max = np.asarray(o["first_min"], float), np.asarray(o["first_max"], float)
+    peak_min, peak_max = np.asarray(o["peak_min"], float), np.asarray(o["peak_max"], float)
+    inside = np.all(peak_min[:2] >= first_min[:2] - PRESSED_M) and np.all(peak_max[:2] <= first_max[:2] + PRESSED_M)
+    return bool(inside and first_max[2] - peak_max[2] >= PRESSED_M)
+
+
 PLAN_OBJECT_WEIGHT = 1.0      # how much a candidate task's objects being in view counts against text similarity
 PLAN_COVERAGE_WEIGHT = 0.25   # ... and how much using the objects in view does
 PLAN_ACTION_WEIGHT = 0.3      # ... and how much its demonstrated actions being the ones the instruction asks for
@@ -250,7 +262,7 @@ class GeometricReasoner:
         label = main["label"]
         if peak(main) < MOVED_M:
             # a short stroke, mostly downwards, is a press (a button); anything else a nudge
-            down = -float(main.get("peak_dz_m", 0.0)) >= 0.5 * peak(main)
+            down = -float(main.get("peak_dz_m", 0.0)) >= 0.5 * peak(main) or _pressed_in_place(main)
             return {"instruction": f"{'press' if down else 'nudge'} the {label}", "objects": answer_objects}
 
         def targets(relations: list[str], kind: str) -> list[str]:
