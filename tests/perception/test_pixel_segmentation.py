@@ -255,3 +255,10 @@ def test_a_raised_level_face_of_the_same_tint_joins_the_body_it_borders(top_rgb,
         == ["black", "blue"]
     masks = make_segmenter("pixels").masks(sloped_body_with_level_top(top_rgb))
     assert len(masks) == objects, list(masks)
+
+
+def test_a_level_board_does_not_join_a_dark_piece_of_its_tint_held_above_it():
+    # a green board 3 cm up, and beside it a dark green piece (it reads black) rising from its edge
+    frame = scene([(5, 10, 40, 50, 0.03, (40, 120, 50)), (40, 20, 60, 40, 0.03, (15, 45, 19))])
+    frame.depth_m[20:40, 40:60] = TABLE_Z - np.linspace(0.03, 0.08, 20, dtype=np.float32)[None, :]
+    assert len(make_segmenter("pixels").masks(frame)) == 2

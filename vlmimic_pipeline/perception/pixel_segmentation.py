@@ -277,7 +277,7 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
         foreground |= piece
     masks = merged + neutral_parts
     colours = [g for g, _ in chromatic] + [_neutral_shade(classes, mask) for mask in neutral_parts]
-    kept = _join_raised_faces(masks, color, points, height)
+    kept = _join_raised_faces(masks, colours, color, points, height)
     return FrameParts([_part(colours[i], masks[i], points) for i in kept], points, foreground)
 
 
@@ -291,27 +291,33 @@ def _chromaticity(color: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return mean / max(float(mean.sum()), 1e-6)
 
 
-def _join_raised_faces(masks: list[np.ndarray], color: np.ndarray, points: np.ndarray, height: np.ndarray
-                       ) -> list[int]:
+def _join_raised_faces(masks: list[np.ndarray], colours: list[int], color: np.ndarray, points: np.ndarray,
+                       height: np.ndarray) -> list[int]:
     """Join (in place) each level face raised above the support into the part it borders longest,
     continuous in depth, where the two are one tint shaded otherwise; the indices of the parts left.
+    The joined part has the colour of the larger of the two (the one its track has followed).
 
     A dark cabinet's lit top reads as another colour class than its shaded sides (charcoal turns blue
     under the light), and the top alone is a sheet a millimetre thick floating at the cabinet's height:
     nothing on a table is that. A lid of another colour on its box keeps its own part."""
-    faces = []
-    for i, mask in enumerate(masks):
-        level = np.percentile(height[mask], [10, 50, 90])
-        if level[2] - level[0] < FACE_THICKNESS_M and level[1] > FACE_RAISED_M:
-            faces.append(i)
+    levels = [np.percentile(height[mask], [10, 50, 90]) for mask in masks]
+    faces = [i for i, (low, middle, high) in enumerate(levels) if high - low < FACE_THICKNESS_M and middle > FACE_RAISED_M]
     joined = set()
     for i in faces:
         tint = _chromaticity(color, masks[i])
-        bodies = [mask if j not in faces and j not in joined
-                  and np.abs(_chromaticity(color, mask) - tint).max() < SAME_TINT else np.zeros_like(mask)
-                  for j, mask in enumerate(masks)]
+
+        def body(j: int) -> bool:
+            # a body reaches down from its top face (the sides of a cabinet, not a handle held above a
+            # board); neutral shades all share one tint and were kept apart where they are (frame_parts)
+            return (j not in faces and j not in joined and levels[j][1] < levels[i][1] - FACE_THICKNESS_M
+                    and not (is_neutral(colours[i]) and is_neutral(colours[j]))
+                    and np.abs(_chromaticity(color, masks[j]) - tint).max() < SAME_TINT)
+
+        bodies = [mask if body(j) else np.zeros_like(mask) for j, mask in enumerate(masks)]
         best = _attached_to(masks[i], bodies, points, 1)
         if best is not None:
+            if np.count_nonzero(masks[i]) > np.count_nonzero(masks[best]):
+                colours[best] = colours[i]
             masks[best] = masks[best] | masks[i]
             joined.add(i)
     return [i for i in range(len(masks)) if i not in joined]
