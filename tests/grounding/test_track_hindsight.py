@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from vlmimic_pipeline.grounding.observation import (
-    _drop_labels, _transient_labels, merge_static_pieces, return_swallowed, static_labels)
+    _drop_labels, _transient_labels, merge_static_pieces, return_absorbed, return_swallowed, static_labels)
 from vlmimic_pipeline.perception.segmentation import FrameObservation
 
 W, H, F = 80, 60, 100.0
@@ -139,3 +139,33 @@ def test_a_track_hidden_behind_the_hand_in_its_best_view_still_counts_as_static(
     hand = [("gripper", 30, 15, 45, 35, 0.6)] if hand_over_it else []
     frames = [frame(0, [WALL]), frame(1, [("black_panel", 5, 20, 30, 30, 0.90)] + hand)]
     assert static_labels(frames) == static
+
+
+def test_an_object_absorbed_by_one_of_its_colour_is_given_back():
+    # a blue block carried in front of the blue plate (two tracks), then lowered onto a tower before
+    # it: the plate's part takes it over and the block's track ends; the plate did not grow
+    carried = [frame(i, [("blue_disc", 10, 30, 60, 50, 0.95), ("blue_box", 60, 10 + i, 70, 20 + i, 0.80)])
+               for i in range(3)]
+    absorbed = [frame(3 + i, [("blue_disc", 10, 30, 60, 50, 0.95), ("blue_disc", 30, 20, 40, 30, 0.85)])
+                for i in range(2)]
+    return_absorbed(carried + absorbed)
+    for later in absorbed:
+        assert len(later.points["blue_box"]) == 10 * 10 and len(later.points["blue_disc"]) == 50 * 20
+        assert (later.instances[20:30, 30:40] == 2).all()
+
+
+@pytest.mark.parametrize("other, why", [
+    ("blue_box", "the plate uncovered behind where the block stood, once it is out of view, is the plate's"),
+    ("red_box", "the plate does not give what it shows to a vanished object of another colour class"),
+])
+def test_what_a_track_shows_behind_a_vanished_object_or_of_another_colour_is_kept(other, why):
+    # the plate around a block standing on it; then the block is gone and the plate shows under it (or,
+    # for the red block, a patch of its own colour the plate's part took up elsewhere)
+    around = [("blue_disc", 10, 30, 60, 35), ("blue_disc", 10, 45, 60, 50), ("blue_disc", 10, 35, 30, 45),
+              ("blue_disc", 40, 35, 60, 45)]
+    standing = [frame(i, [(*patch, 0.95) for patch in around] + [(other, 30, 35, 40, 45, 0.90)]) for i in range(3)]
+    shown = (30, 20, 40, 30, 0.85) if other == "red_box" else (30, 35, 40, 45, 0.95)
+    later = frame(3, [(*patch, 0.95) for patch in around] + [("blue_disc", *shown)])
+    before = len(later.points["blue_disc"])
+    return_absorbed(standing + [later])
+    assert len(later.points["blue_disc"]) == before and other not in later.points, why

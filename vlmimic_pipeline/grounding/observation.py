@@ -175,6 +175,57 @@ def return_swallowed(frames: list[FrameObservation]) -> None:
                 _move_points(frame, a, b, theirs)
 
 
+ABSORBED_SHARE = 0.5      # a track showing at most this share of its points where it never was, grew by another's
+
+
+def _behind(frame: FrameObservation, label: str):
+    """A test of which points fall in ``label``'s pixels in ``frame`` (none without an instance image)."""
+    if frame.instances is None or frame.K is None or label not in frame.pixels:
+        return lambda points: np.zeros(len(points), bool)
+    own = 1 + list(frame.pixels).index(label)
+
+    def test(points: np.ndarray) -> np.ndarray:
+        uv, ok = _pixels(points, frame)
+        out = np.zeros(len(points), bool)
+        out[ok] = frame.instances[uv[ok, 1], uv[ok, 0]] == own
+        return out
+    return test
+
+
+def return_absorbed(frames: list[FrameObservation]) -> None:
+    """Give back, with hindsight, an object carried up to another of its colour class, which then
+    showed it as its own (in place).
+
+    A blue block lowered onto a tower borders, in the image, the blue plate behind the tower: one part
+    to a segmenter, and the plate's track takes it over; the block's track ends before it is let go.
+    After the last frame B is seen in, the points A shows where A was never seen before then are B's,
+    where there are at least SWALLOWED_POINTS of them and at most ABSORBED_SHARE of A's: objects do
+    not grow, and A still stands where it stood. What A shows behind where B first stood (in B's pixels
+    then) is A's, uncovered: B taken off it and out of view.
+    """
+    labels = [label for label in dict.fromkeys(l for f in frames for l in f.object_labels())]
+    for b in labels:
+        sightings = [i for i, f in enumerate(frames) if len(f.points.get(b, ())) >= PIECE_MIN_POINTS]
+        if not sightings or sightings[-1] == len(frames) - 1:
+            continue
+        last = sightings[-1]
+        behind_b = _behind(frames[sightings[0]], b)
+        for a in labels:
+            if a == b or not same_colour_class(a, b):
+                continue
+            before = [f.points[a] for f in frames[:last + 1] if len(f.points.get(a, ()))]
+            if not before:
+                continue
+            where_a = _near_cells(np.vstack(before))
+            for frame in frames[last + 1:]:
+                points = frame.points.get(a, np.zeros((0, 3)))
+                if len(points) < SWALLOWED_POINTS:
+                    continue
+                new = ~_inside(points, where_a) & ~behind_b(points)
+                if SWALLOWED_POINTS <= new.sum() <= ABSORBED_SHARE * len(points):
+                    _move_points(frame, a, b, new)
+
+
 PIECE_TOUCH_M = 0.01      # two pieces of one object meet: this many of their points this near each other
 PIECE_TOUCH_POINTS = 10
 PIECE_BORDER_PIXELS = 10  # ... or share this long a border in the image
@@ -419,6 +470,7 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
             _drop_labels(frame, transient)
         seen_labels = [label for label in seen_labels if label not in transient]
         return_swallowed(frames)
+        return_absorbed(frames)
         joined = merge_static_pieces(frames)
         seen_labels = [label for label in seen_labels if label not in joined]
         if hand_label not in seen_labels:
