@@ -203,7 +203,7 @@ def return_absorbed(frames: list[FrameObservation]) -> None:
     not grow, and A still stands where it stood. What A shows behind where B first stood (in B's pixels
     then) is A's, uncovered: B taken off it and out of view.
     """
-    labels = [label for label in dict.fromkeys(l for f in frames for l in f.object_labels())]
+    labels = list(dict.fromkeys(label for f in frames for label in f.object_labels()))
     for b in labels:
         sightings = [i for i, f in enumerate(frames) if len(f.points.get(b, ())) >= PIECE_MIN_POINTS]
         if not sightings or sightings[-1] == len(frames) - 1:
@@ -213,14 +213,14 @@ def return_absorbed(frames: list[FrameObservation]) -> None:
         for a in labels:
             if a == b or not same_colour_class(a, b):
                 continue
+            # where A stood is a voxel set over many frames: built only for an A seen after B's end
+            later = [f for f in frames[last + 1:] if len(f.points.get(a, ())) >= SWALLOWED_POINTS]
             before = [f.points[a] for f in frames[:last + 1] if len(f.points.get(a, ()))]
-            if not before:
+            if not later or not before:
                 continue
             where_a = _near_cells(np.vstack(before))
-            for frame in frames[last + 1:]:
-                points = frame.points.get(a, np.zeros((0, 3)))
-                if len(points) < SWALLOWED_POINTS:
-                    continue
+            for frame in later:
+                points = frame.points[a]
                 new = ~_inside(points, where_a) & ~behind_b(points)
                 if SWALLOWED_POINTS <= new.sum() <= ABSORBED_SHARE * len(points):
                     _move_points(frame, a, b, new)
