@@ -217,6 +217,21 @@ def flat_pieces(classes: np.ndarray, depth: np.ndarray, height: np.ndarray, fore
     return out
 
 
+LINE_REACH_PX = 4    # of a line a pixel or two wide, what lies this near a wider surface is that surface's
+
+
+def _without_long_lines(binary: np.ndarray) -> np.ndarray:
+    """``binary`` less its lines a pixel or two wide, but for their first few pixels off a wider area.
+    A long one is an edge blended with what lies behind it (a brown cabinet's outline over a tan table
+    reads tan), not a surface, and it must not chain far points to the part it touches (the tan drawer
+    front); a short one is a sliver of a surface between two others (a board beside a strip on it)."""
+    wide = cv2.morphologyEx(binary, cv2.MORPH_OPEN, _KERNEL)
+    if not wide.any():
+        return wide
+    reach = cv2.distanceTransform((wide == 0).astype(np.uint8), cv2.DIST_L2, 3)
+    return (binary.astype(bool) & (reach <= LINE_REACH_PX)).astype(np.uint8)
+
+
 def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: SupportPlane,
                 exclude: np.ndarray | None = None, min_pixels: int = 8, min_height_m: float = 0.005,
                 apart: Callable[[list[Part]], list[bool]] | None = None) -> FrameParts:
@@ -239,7 +254,10 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
         # a coloured object stays whole across its own depth steps (a drawer's front and inside);
         # neutral parts are split there, so a dark handle and the dark fingers on it come apart
         allowed = usable if g == 0 else foreground
-        count, labels = cv2.connectedComponents((allowed & (group == g)).astype(np.uint8), connectivity=8)
+        binary = (allowed & (group == g)).astype(np.uint8)
+        if g != 0:
+            binary = _without_long_lines(binary)
+        count, labels = cv2.connectedComponents(binary, connectivity=8)
         for k in range(1, count):
             mask = labels == k
             if np.count_nonzero(mask) < min_pixels:
