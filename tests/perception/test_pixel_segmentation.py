@@ -226,6 +226,24 @@ def test_flat_pieces_that_are_no_part_of_an_object_are_left_out(strip, why):
     assert next(iter(masks.values())).sum() == 10 * 20, why
 
 
+TAN, BROWN = (204, 168, 115), (140, 97, 56)
+
+
+@pytest.mark.parametrize("line, kept, why", [
+    ((30, 30, 31, 58, 0.04, TAN), 4, "a line 1 px wide running 28 px off the front is an edge blended into the "
+                                     "table (a cabinet's outline): only its first pixels stay the front's"),
+    ((30, 30, 32, 58, 0.04, TAN), 8, "2 px wide: the same"),
+    ((30, 30, 31, 33, 0.04, TAN), 3, "3 px long: a sliver of the front's own surface, kept whole"),
+])
+def test_a_long_coloured_line_off_a_part_is_not_that_part(line, kept, why):
+    # a tan drawer front (30 x 10 px) in a brown cabinet, a tan line hanging from its lower edge
+    frame = scene([(20, 10, 60, 58, 0.04, BROWN), (20, 20, 50, 30, 0.04, TAN), line])
+    masks = make_segmenter("pixels").masks(frame)
+    tan = next(mask for label, mask in masks.items() if label.startswith("tan"))
+    assert tan.sum() == 30 * 10 + kept, why
+    assert tan[30 + kept:, :].sum() == 0, why
+
+
 def test_a_flat_piece_beside_the_hand_is_left_out():
     # the fingertips come down to the table beside the cup they grasp: what of them the hand's mask
     # misses lies at the table's level, off its colour, touching the cup
