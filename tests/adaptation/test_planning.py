@@ -220,6 +220,28 @@ def test_a_pair_is_cut_out_of_one_object_as_demonstrated_and_scaled_to_it():
     assert slave.label == "blue_panel part" and master.label == "blue_panel"
 
 
+LID, PAN = [0.18, 0.18, 0.035], [0.15, 0.29, 0.08]
+LID_ON_PAN = [0.0, 0.055, 0.055]           # the lid's centre over the pan's, the handle along -y
+
+
+@pytest.mark.parametrize("slave_label, round_slave", [("gray_cylinder", True), ("gray_disc", True),
+                                                      ("gray_box", False), ("lid", False)])
+def test_a_round_slave_turned_in_its_master_does_not_widen_the_pair(slave_label, round_slave):
+    step = block_step()
+    lid_yaw = 0.6                           # a lid lies on its pan at any yaw
+    demo = dataclasses.replace(step.manipulation.demos[0],
+                               keypoints=[[*LID_ON_PAN, 0.0, 0.0, np.sin(lid_yaw / 2), np.cos(lid_yaw / 2)]] * 3,
+                               slave_extents=LID, master_extents=PAN)
+    record = dataclasses.replace(step.manipulation, slave=slave_label, demos=[demo])
+    pair = DemonstratedPair.of_constraint(record)
+    # the pan and its lid, as a view sees them together: the lid's disc and the pan's handle side
+    seen_as_one = [0.18, 0.29 / 2 + 0.055 + 0.09, 0.08 / 2 + 0.055 + 0.0175]
+    if round_slave:
+        np.testing.assert_allclose(pair.union_extents, seen_as_one, atol=1e-9)
+    else:                                   # a box turned by that yaw does reach past the disc
+        assert pair.union_extents[0] > 0.18 * (np.cos(lid_yaw) + np.sin(lid_yaw)) - 1e-9
+
+
 @pytest.mark.parametrize("seen, expected", [
     # door and frame of one colour: one object of the frame's size plays both
     ({"blue_panel": FRAME, "red_box": BIG_CUBE}, {"door": "blue_panel part", "frame": "blue_panel"}),

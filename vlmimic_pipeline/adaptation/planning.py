@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.geometry import yaw_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
-from vlmimic_pipeline.perception.pixel_segmentation import same_colour_class
+from vlmimic_pipeline.perception.pixel_segmentation import look_name_parts, same_colour_class
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning.geometric import match_roles, size_match, size_profile
 from vlmimic_pipeline.reasoning.protocol import describe_reasoner
@@ -98,7 +98,7 @@ def role_pairs(bank: KnowledgeBank, steps: list[dict]) -> list[list]:
         if (step["phase"] != "manipulation" or key not in bank.manipulation
                 or set(roles) & {*HAND_LABELS, SUPPORT_LABEL}):
             continue
-        pair = DemonstratedPair.of(bank.manipulation[key].demos)
+        pair = DemonstratedPair.of_constraint(bank.manipulation[key])
         if pair is not None:
             out.append([*roles, size_profile(pair.union_extents)])
     return out
@@ -164,7 +164,7 @@ def _split_roles(step: SkillStep, observed: dict[str, ObjectProperties]) -> Skil
     """A step whose slave and master were both mapped to one observed object, with the slave renamed to
     the part `carve_pair` cuts out of it (added to ``observed``), where the object is the demonstrated
     pair's size (CARVE_MIN_QUALITY); else the step as it was."""
-    pair = DemonstratedPair.of(step.manipulation.demos)
+    pair = DemonstratedPair.of_constraint(step.manipulation)
     if pair is None or pair.fit(observed[step.master]) < CARVE_MIN_QUALITY:
         return step
     return replace(step, slave=cut_pair(pair, observed, step.master))
@@ -238,8 +238,10 @@ class DemonstratedPair:
     union_hi: np.ndarray
 
     @classmethod
-    def of(cls, demos: list) -> "DemonstratedPair | None":
-        """From a manipulation constraint's demos (ManipulationDemo); None without any."""
+    def of(cls, demos: list, round_slave: bool = False) -> "DemonstratedPair | None":
+        """From a manipulation constraint's demos (ManipulationDemo); None without any. A round slave
+        (``round_slave``) reaches as far whatever its yaw: its box turned by that yaw would reach
+        past its rim at the corners, and make the pair look wider than any view of it."""
         if not demos:
             return None
         first = np.array([np.asarray(d.keypoints, float)[0] for d in demos])
@@ -248,9 +250,14 @@ class DemonstratedPair:
         start = first[:, :3].mean(axis=0)
         turns = Rotation.from_quat(first[:, 3:7]).as_matrix()
         yaw = float(np.angle(np.exp(1j * np.arctan2(turns[:, 1, 0], turns[:, 0, 0])).mean()))
-        half = np.abs(yaw_matrix(yaw)[:3, :3]) @ (slave / 2)
+        half = slave / 2 if round_slave else np.abs(yaw_matrix(yaw)[:3, :3]) @ (slave / 2)
         return cls(master, slave, start, yaw, np.minimum(-master / 2, start - half),
                    np.maximum(master / 2, start + half))
+
+    @classmethod
+    def of_constraint(cls, record: ManipulationConstraintRecord) -> "DemonstratedPair | None":
+        """From a manipulation constraint, its slave round where perception's name for it says so."""
+        return cls.of(record.demos, round_slave=_named_round(record.slave))
 
     @property
     def union_extents(self) -> np.ndarray:
@@ -259,6 +266,16 @@ class DemonstratedPair:
     def fit(self, whole: ObjectProperties) -> float:
         """How well an object is the size of the box around both (`size_match`)."""
         return size_match(size_profile(self.union_extents), size_profile(whole.extents))
+
+
+ROUND_SHAPES = ("disc", "cylinder")
+
+
+def _named_round(label: str) -> bool:
+    """Whether the pixel segmenter named ``label`` by a round footprint ("gray_cylinder"); a recording's
+    instance names ("lid") say nothing of the shape."""
+    look = look_name_parts(label)
+    return look is not None and look[1] in ROUND_SHAPES
 
 
 def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str
@@ -303,7 +320,7 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
         slave, master = step.slave, step.master
         if not (slave.endswith(PART_SUFFIX) or slave not in binding or master not in binding):
             continue
-        pair = DemonstratedPair.of(step.manipulation.demos) if SUPPORT_LABEL not in (slave, master) else None
+        pair = DemonstratedPair.of_constraint(step.manipulation) if SUPPORT_LABEL not in (slave, master) else None
         if pair is None:
             continue
         current = sum(size_match(size_profile(extents), size_profile(objects[binding[role]].extents))
