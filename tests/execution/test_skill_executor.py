@@ -209,6 +209,36 @@ def test_a_carry_that_ends_in_place_without_settling_is_done(monkeypatch, off_m,
     assert (report.ok, report.reason) == (not reason, reason)
 
 
+class _RailHand(_LoadedHand):
+    """A scripted arm pushing a drawer shut along +x from 0.43 to 0.58 m, stopped by the drawer's rail
+    ``offset`` (x, y, z) from the carry's end."""
+
+    def __init__(self, offset):
+        super().__init__(off_m=0.0)
+        self.offset = np.asarray(offset, float)
+
+    def tcp_pose_at(self, q):
+        return np.array([0.43 if q == "start" else 0.58, 0.0, 0.22, 0.0, 0.0, 0.0, 1.0])
+
+    def tcp_pose(self):
+        return self.tcp_pose_at("end") - np.concatenate([self.offset, np.zeros(4)])
+
+    def follow(self, path, speed=1.0):
+        return path != ["start", "end"]
+
+
+@pytest.mark.parametrize("offset, reason", [
+    ((0.005, 0.0, 0.012), ""),                               # drawn down to the handle, the drawer shut
+    ((0.03, 0.0, 0.0), "lost track of the trajectory"),      # stopped 3 cm short
+    ((0.005, 0.0, 0.03), "lost track of the trajectory"),    # 3 cm beside the end: not where it was sent
+])
+def test_a_carry_stopped_beside_its_end_but_as_far_along_is_done(monkeypatch, offset, reason):
+    executor = _one_candidate_executor(monkeypatch, _RailHand(offset))
+    executor.planner.cartesian_path = lambda q, trajectory, ignore=None, moving=frozenset(): (["start", "end"], 1.0)
+    report = executor.run_pair("push the drawer into the cabinet", None, "", None, None, set())
+    assert (report.ok, report.reason) == (not reason, reason)
+
+
 DRAWER, CABINET, SUPPORT = (0.067, 0.32, 0.128), (0.30, 0.36, 0.32), (0.3, 0.3, 0.001)
 
 

@@ -83,6 +83,10 @@ SHORTER_APPROACHES = (0.6, 0.35)   # shares of pregrasp_offset_m tried when the 
 RETREAT_STEPS = 8           # the retreat is checked in this many pieces; the valid prefix is taken
 END_POSITION_TOLERANCE_M = 0.01    # a carry that ends with the TCP this close to its end pose is done
 END_ANGLE_TOLERANCE_RAD = 0.05
+# ... or this close across its direction of travel (and no farther than the above along it), turned
+# this little: a part on its rail holds the hand where the rail is, not where the grasp put it
+END_ACROSS_TOLERANCE_M = 0.02
+END_ACROSS_ANGLE_RAD = 0.1
 
 
 def rests_at_end(slave_in_master: np.ndarray, slave_extents, master_extents,
@@ -275,7 +279,7 @@ class SkillExecutor:
             reachable = best.trajectory[:int(fraction * len(best.trajectory))]
             carry, _ = self.planner.cartesian_path(self.panda.q(), reachable, ignore=ignore, moving=moving)
             report.reason = f"trajectory only {fraction:.0%} feasible from the actual grasp"
-        if carry is None or not (self.controller.follow(carry, speed=0.5) or self._at(carry[-1])):
+        if carry is None or not (self.controller.follow(carry, speed=0.5) or self._at(carry[-1], carry[0])):
             report.reason = report.reason or "lost track of the trajectory"
             return report
         if not touch and self.panda.gripper_width() < EMPTY_GRASP_M:
@@ -288,15 +292,30 @@ class SkillExecutor:
         report.ok = not report.reason
         return report
 
-    def _at(self, q_end) -> bool:
+    def _at(self, q_end, q_start=None) -> bool:
         """Whether the TCP is where ``q_end`` puts it, though the arm did not settle into ``q_end``
         itself: a part held on its joint (a drawer pulled out 15 cm) loads the wrist, which then stays
         a little beyond the controller's joint tolerance (0.012 rad for 0.01) with the hand in place;
         or the part met its stop just short of the end (a drawer whose travel is a few mm shorter than
-        the demonstrated pull: the hand stopped 6 mm short, the drawer fully out)."""
+        the demonstrated pull: the hand stopped 6 mm short, the drawer fully out).
+
+        With the carry's start ``q_start``, a TCP that got as far along the carry's direction but stands
+        up to END_ACROSS_TOLERANCE_M beside its end is there too: a drawer pushed shut from a grasp 1.3 cm
+        above its handle's middle drew the hand down to the handle on the way, and it stopped 1.2 cm
+        below the planned end, the drawer closed."""
         here, end = pose_to_matrix(self.panda.tcp_pose()), pose_to_matrix(self.panda.tcp_pose_at(q_end))
-        return bool(np.linalg.norm(here[:3, 3] - end[:3, 3]) <= END_POSITION_TOLERANCE_M
-                    and rotation_angle(here, end) <= END_ANGLE_TOLERANCE_RAD)
+        offset, angle = end[:3, 3] - here[:3, 3], rotation_angle(here, end)
+        if np.linalg.norm(offset) <= END_POSITION_TOLERANCE_M and angle <= END_ANGLE_TOLERANCE_RAD:
+            return True
+        if q_start is None:
+            return False
+        travel = end[:3, 3] - pose_to_matrix(self.panda.tcp_pose_at(q_start))[:3, 3]
+        if np.linalg.norm(travel) < END_ACROSS_TOLERANCE_M:
+            return False
+        along = float(offset @ travel) / float(np.linalg.norm(travel))
+        across = float(np.linalg.norm(offset - along * travel / np.linalg.norm(travel)))
+        return bool(along <= END_POSITION_TOLERANCE_M and across <= END_ACROSS_TOLERANCE_M
+                    and angle <= END_ACROSS_ANGLE_RAD)
 
     def retreat(self, ignore: set[int]) -> None:
         """Back off along the approach by up to ``retreat_m``, as far as the planner finds the line
