@@ -242,6 +242,29 @@ def test_a_round_slave_turned_in_its_master_does_not_widen_the_pair(slave_label,
         assert pair.union_extents[0] > 0.18 * (np.cos(lid_yaw) + np.sin(lid_yaw)) - 1e-9
 
 
+@pytest.mark.parametrize("lid_side", [1.0, -1.0])
+def test_a_pair_cut_out_of_one_object_puts_the_slave_at_the_end_its_points_fill(lid_side):
+    step = block_step()
+    demo = dataclasses.replace(step.manipulation.demos[0], keypoints=[[*LID_ON_PAN, 0.0, 0.0, 0.0, 1.0]] * 3,
+                               slave_extents=LID, master_extents=PAN)
+    pair = DemonstratedPair.of([demo], round_slave=True)
+    centre = [0.6, 0.0, 0.06]
+    whole = yawed("gray_cylinder", centre, pair.union_extents, 0.0)
+    _, as_framed = carve_pair(pair, whole, "gray_cylinder part")
+    lid_y = as_framed.T_world_object[1, 3]
+    # the view: the lid's top where the demonstrations had it, or at the other end (the handle the other way)
+    u, v = np.meshgrid(np.linspace(-0.08, 0.08, 9), np.linspace(-0.08, 0.08, 9))
+    lid_top = np.stack([centre[0] + u.ravel(), lid_side * lid_y + v.ravel(),
+                        np.full(u.size, as_framed.T_world_object[2, 3] + 0.01)], axis=1)
+    handle = np.stack([np.full(9, centre[0]), -lid_side * np.linspace(0.06, 0.14, 9), np.full(9, 0.07)], axis=1)
+    master, slave = carve_pair(pair, whole, "gray_cylinder part", cloud=np.vstack([lid_top, handle]))
+    np.testing.assert_allclose(slave.T_world_object[:3, 3], [centre[0], lid_side * lid_y, as_framed.T_world_object[2, 3]],
+                               atol=1e-9)
+    # the master turned with it: the lid is where the demonstrations had it in the master's frame
+    np.testing.assert_allclose((np.linalg.inv(master.T_world_object) @ slave.T_world_object)[:3, 3],
+                               np.multiply(LID_ON_PAN, np.linalg.norm(slave.extents) / np.linalg.norm(LID)), atol=1e-9)
+
+
 @pytest.mark.parametrize("seen, expected", [
     # door and frame of one colour: one object of the frame's size plays both
     ({"blue_panel": FRAME, "red_box": BIG_CUBE}, {"door": "blue_panel part", "frame": "blue_panel"}),

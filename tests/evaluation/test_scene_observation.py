@@ -13,7 +13,7 @@ from vlmimic_pipeline.evaluation.episodes import (
 def test_the_robots_own_body_is_no_object_of_the_scene(segmenter):
     world, _, _, camera = build_episode_world("put_block_on_plate", "seen", 7)
     with world:
-        objects, under, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+        objects, under, _, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
     # the Panda stands in view; its links would read as gray cylinders and panels to the pixels
     assert len(objects) == 2
     # the simulator's names under each perceived object (read here by the test, and by the episode
@@ -39,7 +39,7 @@ def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it(segmente
         inside = T_drawer[:3, :3] @ np.array([-0.07, 0.0, 0.2]) + T_drawer[:3, 3]
         world.set_body_pose(scene.objects[first], [*inside, 0, 0, 0, 1])
         world.step(60)
-        objects, under, within = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+        objects, under, within, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
         names = {instance: name for name, instance in under.items()}
         drawer, outer = names["drawer"], names["cabinet"]
         moving = _moving_with(world, scene, "drawer", objects[drawer], objects, under, exclude=(drawer, outer),

@@ -1,5 +1,5 @@
 """Pixel tracks revised once the whole video is seen: transient tracks dropped, swallowed surfaces given
-back, pieces of one static object joined."""
+back, pieces of one static object joined; and at one look, a piece joined to what it goes on behind."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from vlmimic_pipeline.grounding.observation import (
-    _drop_labels, _transient_labels, merge_static_pieces, return_absorbed, return_swallowed, static_labels)
+    _drop_labels, _transient_labels, join_pieces_behind, merge_static_pieces, return_absorbed, return_swallowed,
+    static_labels)
 from vlmimic_pipeline.perception.segmentation import FrameObservation
 
 W, H, F = 80, 60, 100.0
@@ -169,3 +170,31 @@ def test_what_a_track_shows_behind_a_vanished_object_or_of_another_colour_is_kep
     before = len(later.points["blue_disc"])
     return_absorbed(standing + [later])
     assert len(later.points["blue_disc"]) == before and other not in later.points, why
+
+
+PAN_AND_LID = ("gray_cylinder", 10, 10, 30, 30, 0.90)
+
+
+@pytest.mark.parametrize("piece, joined", [
+    # a handle reaching back from behind the pan's rim: a 1 px gap in the image, 3 cm farther
+    (("black_panel", 31, 15, 37, 19, 0.93), {"black_panel": "gray_cylinder"}),
+    # the same piece in front of the pan: something standing before it, not a part going on behind it
+    (("black_panel", 31, 15, 37, 19, 0.87), {}),
+    # another colour class
+    (("red_bar", 31, 15, 37, 19, 0.93), {}),
+    # 5 px off the pan's outline: nothing joins them
+    (("black_panel", 35, 15, 41, 19, 0.93), {}),
+    # as big as a part never is (over PART_RATIO of the pan's pixels)
+    (("black_panel", 31, 10, 40, 30, 0.93), {}),
+    # a recording's instance names: never joined
+    (("handle", 31, 15, 37, 19, 0.93), {}),
+])
+def test_a_small_piece_going_on_behind_an_object_of_its_colour_is_joined_to_it_at_one_look(piece, joined):
+    whole = ("pan", *PAN_AND_LID[1:]) if piece[0] == "handle" else PAN_AND_LID
+    look = frame(0, [whole, piece])
+    assert join_pieces_behind(look) == joined
+    if joined:
+        assert list(look.pixels) == ["gray_cylinder"] and look.pixels["gray_cylinder"] == 20 * 20 + 6 * 4
+        assert len(look.points["gray_cylinder"]) == 20 * 20 + 6 * 4 and set(np.unique(look.instances)) == {0, 1}
+    else:
+        assert set(look.pixels) == {whole[0], piece[0]}

@@ -278,30 +278,51 @@ def _named_round(label: str) -> bool:
     return look is not None and look[1] in ROUND_SHAPES
 
 
-def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str
+def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str, cloud: np.ndarray | None = None
                ) -> tuple[ObjectProperties, ObjectProperties]:
     """(master, slave) boxes inside ``whole``, an object perception saw as one where the demonstrations
     had two: the pair as demonstrated, scaled to ``whole``'s size and placed in its frame (turned a
-    quarter first where that fits the pair's footprint better)."""
+    quarter first where that fits the pair's footprint better).
+
+    A box is the same box turned half round, and a frame that faces +x at the robot puts a pair's ends
+    either way round (a pan's handle to the left or the right of its lid). With the whole's points
+    (``cloud``), the slave goes to the end where more of them fill its box."""
     whole = oriented_as_demonstrated(whole, pair.union_extents)
     scale = float(np.exp(np.mean(np.log(np.maximum(whole.extents, 1e-3) / np.maximum(pair.union_extents, 1e-3)))))
     centre = (pair.union_lo + pair.union_hi) / 2
-    T_master = np.asarray(whole.T_world_object, float) @ yaw_matrix(0.0, -centre * scale)
-    T_slave = T_master @ yaw_matrix(pair.slave_yaw, pair.slave_start * scale)
+    slave_extents = pair.slave_extents * scale
+
+    def placed(T_whole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        T_master = T_whole @ yaw_matrix(0.0, -centre * scale)
+        return T_master, T_master @ yaw_matrix(pair.slave_yaw, pair.slave_start * scale)
+
+    T_whole = np.asarray(whole.T_world_object, float)
+    T_master, T_slave = placed(T_whole)
+    if cloud is not None and len(cloud):
+        turned = placed(T_whole @ yaw_matrix(np.pi))
+        if _points_in_box(cloud, turned[1], slave_extents) > _points_in_box(cloud, T_slave, slave_extents):
+            T_master, T_slave = turned
     master = replace(whole, T_world_object=T_master, extents=pair.master_extents * scale)
-    slave = replace(whole, label=part_label, T_world_object=T_slave, extents=pair.slave_extents * scale)
+    slave = replace(whole, label=part_label, T_world_object=T_slave, extents=slave_extents)
     return master, slave
 
 
-def cut_pair(pair: DemonstratedPair, objects: dict[str, ObjectProperties], whole: str) -> str:
+def _points_in_box(points: np.ndarray, T_world_box: np.ndarray, extents: np.ndarray) -> int:
+    local = (np.asarray(points, float) - T_world_box[:3, 3]) @ T_world_box[:3, :3]
+    return int(np.count_nonzero(np.all(np.abs(local) <= np.asarray(extents) / 2, axis=1)))
+
+
+def cut_pair(pair: DemonstratedPair, objects: dict[str, ObjectProperties], whole: str,
+             cloud: np.ndarray | None = None) -> str:
     """Cut the pair out of ``objects[whole]`` (in place: the master keeps the name, the slave is added
-    as a part named after it); the part's name."""
+    as a part named after it; ``cloud``: the whole's points, see carve_pair); the part's name."""
     part = f"{whole}{PART_SUFFIX}"
-    objects[whole], objects[part] = carve_pair(pair, objects[whole], part)
+    objects[whole], objects[part] = carve_pair(pair, objects[whole], part, cloud)
     return part
 
 
-def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectProperties], binding: dict[str, str]
+def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectProperties], binding: dict[str, str],
+                             clouds: Mapping[str, np.ndarray] | None = None
                              ) -> tuple[dict[str, ObjectProperties], dict[str, str], dict[str, str]]:
     """``seen`` and ``binding`` with a step's slave and master carved out of one object where that
     explains the view better than the binding does: (objects, binding, {part: the object it was cut from}).
@@ -313,7 +334,8 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
     cut into the two as demonstrated (`carve_pair`). Only a step the plan already cut (its slave is a
     part, `_split_roles`) or one with a role nothing in view plays is cut: a drawer seen half hidden
     by the arm still is the drawer. And the carve must beat the binding's size fit by CARVE_MARGIN,
-    which parts seen apart at their demonstrated sizes leave it no room to do.
+    which parts seen apart at their demonstrated sizes leave it no room to do. ``clouds``: the seen
+    objects' points, which say which end of the object the slave is at (carve_pair).
     """
     objects, binding, carved = dict(seen), dict(binding), {}
     for step in skill.steps:
@@ -335,7 +357,7 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
         whole = max(fits, key=fits.get)
         if fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
             continue
-        part = cut_pair(pair, objects, whole)
+        part = cut_pair(pair, objects, whole, (clouds or {}).get(whole))
         binding = {role: name for role, name in binding.items() if name not in (whole, part)}
         binding.update({master: whole, slave: part})
         carved[part] = whole

@@ -17,6 +17,7 @@ from pydantic import BaseModel, Field
 
 from vlmimic_pipeline.adaptation.planning import AdaptedSkill
 from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExecutor
+from vlmimic_pipeline.grounding.observation import join_pieces_behind
 from vlmimic_pipeline.io.mcap_video import VideoFrame
 from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties
 from vlmimic_pipeline.perception.segmentation import IGNORED_LABELS, make_segmenter, observe_frame
@@ -67,15 +68,17 @@ SHARED_PIXELS = 12     # an instance under this many of a seen object's pixels i
 
 
 def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: str
-                     ) -> tuple[dict[str, ObjectProperties], dict[str, str], dict[str, set[str]]]:
-    """The objects perception finds in ``frame`` and, for the planner's collision model alone, the
+                     ) -> tuple[dict[str, ObjectProperties], dict[str, str], dict[str, set[str]], dict[str, np.ndarray]]:
+    """The objects perception finds in ``frame`` (pieces that go on behind an object of their colour
+    joined to it, `join_pieces_behind`), their points, and, for the planner's collision model alone, the
     simulator instance under most of each one's pixels and every instance under some of them
     (SHARED_PIXELS): the model is the simulator's geometry, and which bodies the fingers may touch, or
     move with what they carry (a block perception saw as part of the drawer it lies in), has to be
     said in its terms. The robot's own pixels are no object: the robot knows where its body is from
-    its joints, as grounding knows the recorded gripper."""
+    its joints, as grounding knows the recorded gripper. Returns (objects, under, within, points)."""
     robot = np.isin(frame.instances, [i for i, label in labels.items() if label in IGNORED_LABELS])
     observation = observe_frame(frame, make_segmenter(segmenter_name), labels, exclude=robot)
+    join_pieces_behind(observation)
     objects = {label: estimate_properties(label, points)
                for label, points in observation.points.items() if label not in IGNORED_LABELS and len(points) >= 12}
     under, within = {}, {}
@@ -86,7 +89,7 @@ def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: 
             counts = np.bincount(ids)
             under[label] = labels.get(int(counts.argmax()), "")
             within[label] = {labels.get(int(i), "") for i in np.flatnonzero(counts >= SHARED_PIXELS)} - {""}
-    return objects, under, within
+    return objects, under, within, {label: observation.points[label] for label in objects}
 
 
 def scene_properties(frame: VideoFrame, labels: dict[int, str], segmenter_name: str) -> dict[str, ObjectProperties]:
@@ -312,9 +315,11 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         q_view = panda.q()                  # the scene is planned from what this pose shows
 
         def look(step=None) -> dict[str, ObjectProperties]:
-            objects, instances, within = observed_objects(observe_scene(world, camera), labels, config.segmenter)
+            objects, instances, within, clouds = observed_objects(observe_scene(world, camera), labels,
+                                                                  config.segmenter)
             # the plan's objects are found again by name and size: perception may name them otherwise here
-            objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects, last_seen))
+            objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects, last_seen),
+                                                                clouds)
             last_seen.update({role: objects[name] for role, name in binding.items()})
             instances.update({part: instances.get(whole, "") for part, whole in carved.items()})
             under.clear()

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from vlmimic_pipeline.perception import gripper_tracking  # noqa: F401
 from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.perception.hand import hand_model_points, make_hand_tracker
-from vlmimic_pipeline.perception.pixel_segmentation import same_colour_class
+from vlmimic_pipeline.perception.pixel_segmentation import PART_MAX_M, PART_RATIO, same_colour_class
 from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.perception.segmentation import (
     FrameObservation, make_segmenter, observation_from_masks)
@@ -307,6 +307,66 @@ def merge_static_pieces(frames: list[FrameObservation]) -> dict[str, str]:
             if piece in frame.pixels:
                 _join_label(frame, piece, whole)
     return joined
+
+
+BEHIND_GAP_PX = 3         # a piece ending this near another's pixels in the image ...
+BEHIND_M = 0.005          # ... and this much farther from the camera there goes on behind it
+BEHIND_BORDER_PIXELS = 3
+
+
+def join_pieces_behind(frame: FrameObservation) -> dict[str, str]:
+    """Join, at a single look, a small piece to the object of its colour class it goes on behind (in
+    place); returns {piece: the label it joined}.
+
+    A saucepan's handle reaching back past the pan's lid: its near end is hidden behind the pan, so the
+    view shows it as a piece of its own, centimetres from anything seen of the pan. A video shows the
+    two meet once the lid is off (merge_static_pieces); one look has only this: the piece ends, in the
+    image, at the object's outline and farther from the camera than the object there, and it is the
+    size of a part (a handle, a tab: at most PART_RATIO of the object's pixels, no side longer than
+    PART_MAX_M). Labels not made from the look (a recording's instances) are never joined.
+    """
+    if frame.instances is None or frame.K is None:
+        return {}
+    joined: dict[str, str] = {}
+    kernel = np.ones((3, 3), np.uint8)
+    for piece in sorted((l for l in frame.pixels if frame.pixels[l] > 0), key=lambda l: frame.pixels[l]):
+        if piece not in frame.pixels or _length(frame.points[piece]) > PART_MAX_M:
+            continue
+        labels = list(frame.pixels)
+        mask = frame.instances == 1 + labels.index(piece)
+        near_piece = cv2.dilate(mask.astype(np.uint8), kernel, iterations=BEHIND_GAP_PX).astype(bool)
+        best, best_border = None, 0
+        for whole in labels:
+            if (whole == piece or not same_colour_class(piece, whole)
+                    or frame.pixels[piece] > PART_RATIO * frame.pixels[whole]):
+                continue
+            other = frame.instances == 1 + labels.index(whole)
+            border = near_piece & other
+            ends = cv2.dilate(other.astype(np.uint8), kernel, iterations=BEHIND_GAP_PX).astype(bool) & mask
+            n = int(np.count_nonzero(border))
+            if n < BEHIND_BORDER_PIXELS or np.count_nonzero(ends) < BEHIND_BORDER_PIXELS or n <= best_border:
+                continue
+            behind = _depth_at(frame, piece, ends) - _depth_at(frame, whole, border)
+            if np.isfinite(behind) and behind >= BEHIND_M:
+                best, best_border = whole, n
+        if best is not None:
+            _join_label(frame, piece, best)
+            joined[piece] = best
+    return {piece: _root(joined, whole) for piece, whole in joined.items()}
+
+
+def _root(joined: dict[str, str], label: str) -> str:
+    while label in joined:
+        label = joined[label]
+    return label
+
+
+def _depth_at(frame: FrameObservation, label: str, where: np.ndarray) -> float:
+    """Median camera depth of ``label``'s points that fall in the ``where`` pixels (nan if none)."""
+    points = frame.points[label]
+    uv, ok = _pixels(points, frame)
+    ok[ok] = where[uv[ok, 1], uv[ok, 0]]
+    return float(np.median(_depth(points[ok], frame))) if ok.any() else float("nan")
 
 
 def _join_label(frame: FrameObservation, piece: str, whole: str) -> None:
