@@ -173,6 +173,15 @@ def test_what_a_track_shows_behind_a_vanished_object_or_of_another_colour_is_kep
 
 
 PAN_AND_LID = ("gray_cylinder", 10, 10, 30, 30, 0.90)
+# a camera looking along the world's +x, level: image right is world -y, image down is world -z
+LEVEL_CAMERA = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0]])
+
+
+def world_look(patches) -> FrameObservation:
+    look = frame(0, patches)
+    look.points = {label: points @ LEVEL_CAMERA[:3, :3].T + LEVEL_CAMERA[:3, 3] for label, points in look.points.items()}
+    look.T_world_camera = LEVEL_CAMERA
+    return look
 
 
 @pytest.mark.parametrize("piece, joined", [
@@ -188,13 +197,20 @@ PAN_AND_LID = ("gray_cylinder", 10, 10, 30, 30, 0.90)
     (("black_panel", 31, 10, 40, 30, 0.93), {}),
     # a recording's instance names: never joined
     (("handle", 31, 15, 37, 19, 0.93), {}),
+    # standing where the pan stands (its bottom as low): a block behind the pan, not a part of it
+    (("black_panel", 31, 24, 37, 30, 0.93), {}),
 ])
 def test_a_small_piece_going_on_behind_an_object_of_its_colour_is_joined_to_it_at_one_look(piece, joined):
     whole = ("pan", *PAN_AND_LID[1:]) if piece[0] == "handle" else PAN_AND_LID
-    look = frame(0, [whole, piece])
+    look = world_look([whole, piece])
     assert join_pieces_behind(look) == joined
     if joined:
         assert list(look.pixels) == ["gray_cylinder"] and look.pixels["gray_cylinder"] == 20 * 20 + 6 * 4
         assert len(look.points["gray_cylinder"]) == 20 * 20 + 6 * 4 and set(np.unique(look.instances)) == {0, 1}
     else:
         assert set(look.pixels) == {whole[0], piece[0]}
+
+
+def test_nothing_is_joined_in_a_frame_without_a_camera_pose():
+    look = frame(0, [PAN_AND_LID, ("black_panel", 31, 15, 37, 19, 0.93)])
+    assert join_pieces_behind(look) == {} and set(look.pixels) == {"gray_cylinder", "black_panel"}

@@ -312,6 +312,7 @@ def merge_static_pieces(frames: list[FrameObservation]) -> dict[str, str]:
 BEHIND_GAP_PX = 3         # a piece ending this near another's pixels in the image ...
 BEHIND_M = 0.005          # ... and this much farther from the camera there goes on behind it
 BEHIND_BORDER_PIXELS = 3
+HANGING_M = 0.02          # a piece whose bottom is this far above the object's hangs from something
 
 
 def join_pieces_behind(frame: FrameObservation) -> dict[str, str]:
@@ -321,11 +322,13 @@ def join_pieces_behind(frame: FrameObservation) -> dict[str, str]:
     A saucepan's handle reaching back past the pan's lid: its near end is hidden behind the pan, so the
     view shows it as a piece of its own, centimetres from anything seen of the pan. A video shows the
     two meet once the lid is off (merge_static_pieces); one look has only this: the piece ends, in the
-    image, at the object's outline and farther from the camera than the object there, and it is the
-    size of a part (a handle, a tab: at most PART_RATIO of the object's pixels, no side longer than
-    PART_MAX_M). Labels not made from the look (a recording's instances) are never joined.
+    image, at the object's outline and farther from the camera than the object there; it is the size
+    of a part (a handle, a tab: at most PART_RATIO of the object's pixels, no side longer than
+    PART_MAX_M); and it hangs, its bottom HANGING_M above the object's: a block standing on the table
+    behind a plate of its colour is an object of its own. Labels not made from the look (a recording's
+    instances) are never joined; nor is anything in a frame without a camera pose (no "up").
     """
-    if frame.instances is None or frame.K is None:
+    if frame.instances is None or frame.K is None or frame.T_world_camera is None:
         return {}
     joined: dict[str, str] = {}
     kernel = np.ones((3, 3), np.uint8)
@@ -338,7 +341,8 @@ def join_pieces_behind(frame: FrameObservation) -> dict[str, str]:
         best, best_border = None, 0
         for whole in labels:
             if (whole == piece or not same_colour_class(piece, whole)
-                    or frame.pixels[piece] > PART_RATIO * frame.pixels[whole]):
+                    or frame.pixels[piece] > PART_RATIO * frame.pixels[whole]
+                    or _bottom(frame.points[piece]) < _bottom(frame.points[whole]) + HANGING_M):
                 continue
             other = frame.instances == 1 + labels.index(whole)
             border = near_piece & other
@@ -353,6 +357,10 @@ def join_pieces_behind(frame: FrameObservation) -> dict[str, str]:
             _join_label(frame, piece, best)
             joined[piece] = best
     return {piece: _root(joined, whole) for piece, whole in joined.items()}
+
+
+def _bottom(points: np.ndarray) -> float:
+    return float(np.percentile(points[:, 2], 10)) if len(points) else float("nan")
 
 
 def _root(joined: dict[str, str], label: str) -> str:
