@@ -310,10 +310,11 @@ class SkillExecutor:
         if q_start is None:
             return False
         travel = end[:3, 3] - pose_to_matrix(self.panda.tcp_pose_at(q_start))[:3, 3]
-        if np.linalg.norm(travel) < END_ACROSS_TOLERANCE_M:
+        length = float(np.linalg.norm(travel))
+        if length < END_ACROSS_TOLERANCE_M:
             return False
-        along = float(offset @ travel) / float(np.linalg.norm(travel))
-        across = float(np.linalg.norm(offset - along * travel / np.linalg.norm(travel)))
+        along = float(offset @ travel) / length
+        across = float(np.linalg.norm(offset - along * travel / length))
         return bool(along <= END_POSITION_TOLERANCE_M and across <= END_ACROSS_TOLERANCE_M
                     and angle <= END_ACROSS_ANGLE_RAD)
 
