@@ -326,6 +326,27 @@ def test_high_level_plan_maps_blocks_of_other_colours_to_the_demonstrated_ones(r
         assert answer.object_mapping["red_block"] == "red_block"
 
 
+STACK = {"similarity": 0.7, "task": "stack the red_box on the green_box", "objects": ["green_box", "red_box"],
+         "role_sizes": {"red_box": [0.045, 0.045, 0.045], "green_box": [0.056, 0.056, 0.056]},
+         "steps": [_place("red_box", "green_box")]}
+
+
+@pytest.mark.parametrize("others, expected", [
+    ({"white_cylinder": [0.064, 0.056, 0.095], "white_panel": [0.3, 0.02, 0.3]}, "white_cylinder"),
+    ({"white_panel": [0.3, 0.02, 0.3], "white_cylinder": [0.064, 0.056, 0.095]}, "white_cylinder"),
+    ({}, "red_box"),                       # nothing else in view: the named one, as before
+])
+def test_high_level_plan_gives_an_unmatched_role_an_object_left_over(reasoner, others, expected):
+    # a pool object replaced the demonstrated top block: no object is its size; the base, recoloured red,
+    # plays the green_box, and the red_box's role goes to the best of what is left, not to the base
+    scene_sizes = {"red_box": [0.056, 0.056, 0.056], **others}
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": [STACK], "scene_sizes": scene_sizes},
+                                             instruction="stack the red block on the green block",
+                                             scene_objects=list(scene_sizes)))
+    assert answer.object_mapping["green_box"] == "red_box"
+    assert answer.object_mapping["red_box"] == expected
+
+
 @pytest.mark.parametrize("text, expected", [
     ("put the blocks in the drawer and close it", {"put", "close"}),
     ("pull the tan_panel out of the brown_box", {"open"}),

@@ -393,6 +393,8 @@ class GeometricReasoner:
         best = max(candidates, key=score)
         matched = matched_roles(best)
         mapping = {}
+        taken = {name for name, _ in matched.values()}
+        role_sizes = best.get("role_sizes") or {}
         for role in best["objects"]:
             # the demonstrator's hand becomes the robot's gripper; the support is wherever the slave stands
             if role in HAND_LABELS or role == SUPPORT_LABEL:
@@ -400,9 +402,15 @@ class GeometricReasoner:
             elif role in matched:
                 mapping[role] = matched[role][0]
             else:
+                # a role nothing plays well enough goes to the object left over that plays it best: one
+                # another role has would put two roles on one object while the scene offers others
                 words = set(role.split("_"))
-                ranked = sorted(scene, key=lambda s: -len(words & set(s.split("_"))))
+                left = [name for name in scene if name not in taken] or scene
+                ranked = sorted(left, key=lambda name: (
+                    -role_quality(role, name, role_sizes.get(role), scene_sizes.get(name), across_scenes=True),
+                    -len(words & set(name.split("_")))))
                 mapping[role] = ranked[0] if ranked else role
+                taken.add(mapping[role])
         steps = [{**step, "master": mapping.get(step["master"], step["master"]),
                   "slave": mapping.get(step["slave"], step["slave"])} for step in best["steps"]]
         return {"steps": steps, "object_mapping": mapping}
