@@ -308,3 +308,23 @@ def test_a_touch_keeps_the_fingers_at_the_demonstrated_opening_and_stays(client,
     tcp = panda.tcp_pose()[:3]
     assert abs(tcp[0] - 0.5) < 0.01 and abs(tcp[1]) < 0.01
     assert tcp[2] < 2 * CUBE_HALF_M + 0.02              # still at the cube's top: no retreat after a touch
+
+
+@pytest.mark.parametrize("fractions, expected", [
+    ((0.6, 0.97), "0.97"),                     # none wholly feasible: the best, feasible enough, runs
+    ((0.6, 0.9), "no feasible candidate (best fraction 0.90)"),
+    ((1.0, 0.97), "1.0"),                      # a wholly feasible one wins at once
+])
+def test_select_runs_the_best_candidate_where_it_is_feasible_enough(fractions, expected):
+    from types import SimpleNamespace
+
+    from vlmimic_pipeline.execution.skill_executor import Candidate
+
+    planner = SimpleNamespace(plan=lambda q_from, q_to: SimpleNamespace(ok=True, reason="", path=["pre"]))
+    panda = SimpleNamespace(q=lambda: np.zeros(7))
+    executor = SkillExecutor(panda, planner, None, ExecutionConfig(), np.random.default_rng(0))
+    candidates = [Candidate(np.eye(4), np.zeros(7), np.zeros(7), [np.zeros(7)], fraction, np.zeros(7), ["approach"])
+                  for fraction in fractions]
+    executor.score = lambda candidate, ignore, moving=frozenset(): None     # the fractions are given
+    best, plan, reason = executor._select(candidates, set())
+    assert (reason if best is None else str(best.fraction)) == expected

@@ -26,7 +26,9 @@ class ExecutionConfig(BaseModel):
     grasp_samples: int = 12            # K grasp candidates drawn from the region
     pregrasp_offset_m: float = 0.10
     retreat_m: float = 0.08
-    min_feasible_fraction: float = 1.0
+    # where no candidate is wholly feasible, the best is executed (the paper's rule) if at least this much
+    # is: a hinge swung 96 % of its demonstrated arc is open; half a carry leaves the object mid-air
+    min_feasible_fraction: float = 0.95
     planning_timeout_s: float = 3.0
     pregrasp_solutions: int = 4        # IK branches of the pre-grasp scored per candidate
     pregrasp_ik_attempts: int = 12     # IK seeds (current joints, then random) tried to find them
