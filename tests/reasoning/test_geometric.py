@@ -334,6 +334,7 @@ STACK = {"similarity": 0.7, "task": "stack the red_box on the green_box", "objec
 @pytest.mark.parametrize("others, expected", [
     ({"white_cylinder": [0.064, 0.056, 0.095], "white_panel": [0.3, 0.02, 0.3]}, "white_cylinder"),
     ({"white_panel": [0.3, 0.02, 0.3], "white_cylinder": [0.064, 0.056, 0.095]}, "white_cylinder"),
+    ({"white_cylinder": [0.064, 0.056, 0.095], "pink_box": [0.12, 0.1, 0.09]}, "pink_box"),   # a shared word first
     ({}, "red_box"),                       # nothing else in view: the named one, as before
 ])
 def test_high_level_plan_gives_an_unmatched_role_an_object_left_over(reasoner, others, expected):

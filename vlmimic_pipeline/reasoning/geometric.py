@@ -402,13 +402,14 @@ class GeometricReasoner:
             elif role in matched:
                 mapping[role] = matched[role][0]
             else:
-                # a role nothing plays well enough goes to the object left over that plays it best: one
-                # another role has would put two roles on one object while the scene offers others
+                # a role nothing plays well enough goes to an object left over, by the words their names
+                # share, then size: one another role has would put two roles on one object while the
+                # scene offers others
                 words = set(role.split("_"))
                 left = [name for name in scene if name not in taken] or scene
                 ranked = sorted(left, key=lambda name: (
-                    -role_quality(role, name, role_sizes.get(role), scene_sizes.get(name), across_scenes=True),
-                    -len(words & set(name.split("_")))))
+                    -len(words & set(name.split("_"))),
+                    -role_quality(role, name, role_sizes.get(role), scene_sizes.get(name), across_scenes=True)))
                 mapping[role] = ranked[0] if ranked else role
                 taken.add(mapping[role])
         steps = [{**step, "master": mapping.get(step["master"], step["master"]),
