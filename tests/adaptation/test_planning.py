@@ -291,3 +291,46 @@ def test_the_planner_maps_both_roles_of_a_pair_to_one_object_only_where_that_fit
     matched = match_roles_or_pairs(["door", "frame"], sorted(scene), door_skill().object_sizes, sizes,
                                    [["door", "frame", size_profile(FRAME)]], across_scenes=True)
     assert {role: name for role, (name, _) in matched.items()} == expected
+
+
+# ---- a role cut out of an object stays that part ----------------------------------------------
+RIM_START = [[0.08, 0.0, 0.032, 0.0, 0.0, 0.0, 1.0]] * 3     # the first block began at the plate's rim
+
+
+def test_a_role_cut_out_of_an_object_is_that_part_at_the_later_steps():
+    # the tower's first block stood against the plate of its colour: one object, both roles of the first
+    # step mapped to it; the second block then goes on the part cut out for the first, not on the plate
+    from types import SimpleNamespace
+
+    from vlmimic_pipeline.adaptation.planning import adapt_skill
+
+    base = block_step()
+    first = dataclasses.replace(base.manipulation, slave="red_box", master="blue_disc",
+                                description="put the red_box on the blue_disc",
+                                demos=[dataclasses.replace(d, keypoints=RIM_START) for d in base.manipulation.demos])
+    second = dataclasses.replace(base.manipulation, slave="green_box", master="red_box",
+                                 description="put the green_box on the red_box")
+    bank = KnowledgeBank(grasp={base.grasp.description: base.grasp},
+                         manipulation={record.description: record for record in (first, second)})
+
+    def steps(names: dict) -> list[dict]:
+        out = []
+        for record in (first, second):
+            slave, master = names.get(record.slave, record.slave), names.get(record.master, record.master)
+            out += [{"description": base.grasp.description, "phase": "grasp", "master": slave, "slave": "gripper",
+                     "knowledge_key": base.grasp.description},
+                    {"description": record.description, "phase": "manipulation", "master": master, "slave": slave,
+                     "knowledge_key": record.description}]
+        return out
+
+    mapping = {"red_box": "blue_disc", "blue_disc": "blue_disc", "green_box": "yellow_box", "gripper": "gripper"}
+    bank.retrieve_tasks = lambda instruction: [{"task": "stack the tower", "steps": steps({}), "similarity": 0.9,
+                                                "objects": ["blue_disc", "green_box", "gripper", "red_box"]}]
+    reasoner = SimpleNamespace(name="scripted", answer=lambda query: q.HighLevelPlanAnswer(
+        steps=steps(mapping), object_mapping=mapping))
+    pair = DemonstratedPair.of(first.demos)
+    seen = {"blue_disc": observed("blue_disc", [0.6, 0.0, 0.03], pair.union_extents),
+            "yellow_box": observed("yellow_box", [0.4, 0.2, 0.025], SMALL_BLOCK)}
+    skill = adapt_skill(bank, "stack the blocks on the plate", seen, reasoner)
+    assert [(s.slave, s.master) for s in skill.steps] == [("blue_disc part", "blue_disc"),
+                                                          ("yellow_box", "blue_disc part")]

@@ -134,6 +134,7 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
     best = next((c for c in candidates if [s["knowledge_key"] for s in c["steps"]] == keys),
                 next(c for c in candidates if c["steps"] and c["steps"][0]["knowledge_key"] == keys[0]))
     steps, pending = [], None
+    cut_for = {}            # a demonstrated role -> the part cut out of an object for it
     for step in plan.steps:
         if step.phase == "grasp":
             pending = step
@@ -143,11 +144,16 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
         missing = [name for name in (step.slave, step.master) if name not in scene_objects]
         if missing:
             raise ValueError(f"plan step {step.description!r} needs {missing}, not seen in the scene {scene_objects}")
-        skill_step = SkillStep(pending.description, step.description, step.slave, step.master,
-                               bank.grasp[pending.knowledge_key], bank.manipulation[step.knowledge_key])
-        if step.slave == step.master and step.master in observed:
+        record = bank.manipulation[step.knowledge_key]
+        # a role cut out of an object at an earlier step is that part here too (the tower's first block,
+        # seen as one with the plate, is what the second block goes on, not the plate)
+        skill_step = SkillStep(pending.description, step.description, cut_for.get(record.slave, step.slave),
+                               cut_for.get(record.master, step.master), bank.grasp[pending.knowledge_key], record)
+        if skill_step.slave == skill_step.master and skill_step.master in observed:
             # both roles mapped to one object: the pair seen as one (a door and its frame of one colour)
             skill_step = _split_roles(skill_step, observed)
+            if skill_step.slave != skill_step.master:
+                cut_for[record.slave] = skill_step.slave
         steps.append(skill_step)
         pending = None
     skill = AdaptedSkill(instruction, best["task"], float(best["similarity"]), plan.object_mapping, steps,
