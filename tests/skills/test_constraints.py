@@ -163,3 +163,19 @@ def test_grasp_demos_carry_the_touch_column_and_default_to_a_grasp():
     touched = grasp_demos(pd.DataFrame([{**row, "touch": True}]), subtasks, "v")
     older = grasp_demos(pd.DataFrame([row]), subtasks, "v")        # tables written before the column
     assert touched[0][2].touch is True and older[0][2].touch is False
+
+
+SLIVER = [0.013, 0.041, 0.015]     # a strip of the board the knife hid, grounded as the master
+
+
+@pytest.mark.parametrize("outliers", [0, 1, 2])
+def test_a_manipulation_is_learned_from_the_demos_that_moved_one_pair(reasoner, outliers):
+    # plates of two sizes are one pair demonstrated twice; a master 20 times smaller is another object
+    board = [carry_demo([0.32, 0.18, 0.014], [0.25, 0.035, 0.02], (0.0, 0.3), goal_normalised=(0.0, 0.0),
+                        source=f"video_{i}") for i in range(3)]
+    wrong = [carry_demo(SLIVER, [0.25, 0.035, 0.02], (0.0, 0.3), goal_normalised=(-26.0, 0.0), source=f"sliver_{i}")
+             for i in range(outliers)]
+    record, _ = learn_manipulation_constraint("knife", "board", "put the knife on the board", [*wrong, *board],
+                                              reasoner)
+    assert record.demos == board
+    assert record.parameters["goal_xy_normalised"] == pytest.approx([0.0, 0.0], abs=1e-3)

@@ -178,12 +178,32 @@ def semantic_only_parameters(family: str, fitted: dict) -> dict:
     return dict(SEMANTIC_DEFAULTS.get(family, fitted))
 
 
+SAME_OBJECTS_SIZE = 0.1   # slaves and masters this alike in size (size_match: within about 2x) are the same pair
+
+
+def demos_of_one_pair(demos: list[ManipulationDemo]) -> list[ManipulationDemo]:
+    """The demos that moved the same slave relative to the same master, judged by size: the largest group
+    agreeing in both sizes with one of them (the first such demo where groups tie). A video whose
+    grounding took another object for a role (a sliver of the board the knife hid, 1 cm wide, for the
+    board) would otherwise pull the fitted goal, which is normalised by the master's size, far off."""
+    from vlmimic_pipeline.reasoning.geometric import size_match, size_profile
+
+    def same_pair(a: ManipulationDemo, b: ManipulationDemo) -> bool:
+        return all(size_match(size_profile(x), size_profile(y)) >= SAME_OBJECTS_SIZE
+                   for x, y in ((a.slave_extents, b.slave_extents), (a.master_extents, b.master_extents)))
+
+    groups = [[other for other in demos if same_pair(demo, other)] for demo in demos]
+    return max(groups, key=len) if groups else demos
+
+
 def learn_manipulation_constraint(slave: str, master: str, description: str, demos: list[ManipulationDemo],
                                   reasoner, representation: str = "hierarchical"
                                   ) -> tuple[ManipulationConstraintRecord, bytes]:
-    """Semantic constraint and trajectory code from the keypoints of all demos of a subtask."""
+    """Semantic constraint and trajectory code from the keypoints of the demos of a subtask that moved
+    one pair of objects (`demos_of_one_pair`)."""
     if representation not in REPRESENTATIONS:
         raise ValueError(f"unknown representation {representation!r}; known: {', '.join(REPRESENTATIONS)}")
+    demos = demos_of_one_pair(demos)
     master_extents = np.mean([d.master_extents for d in demos], axis=0)
     picture = render_trajectory(master_extents, [np.asarray(d.keypoints) for d in demos], f"{slave} in {master}")
     numbers = {"demos": [{"keypoints": d.keypoints, "slave_extents": d.slave_extents,
