@@ -334,38 +334,3 @@ def test_a_role_cut_out_of_an_object_is_that_part_at_the_later_steps():
     skill = adapt_skill(bank, "stack the blocks on the plate", seen, reasoner)
     assert [(s.slave, s.master) for s in skill.steps] == [("blue_disc part", "blue_disc"),
                                                           ("yellow_box", "blue_disc part")]
-
-
-BALL, POST_FOOT = [0.03, 0.03, 0.03], [0.06, 0.06, 0.02]
-
-
-@pytest.mark.parametrize("starts, slave_extents, master_extents, touching", [
-    # a block picked up from either side of the plate: the mean start is on the plate, no start was
-    ([[-0.18, -0.25, 0.032], [0.18, 0.25, 0.032]], SMALL_BLOCK, PLATE, False),
-    # a block picked up 2 cm from the plate's rim, in both demos: the two met in the view
-    ([[-0.135, 0.0, 0.032], [0.0, 0.135, 0.032]], SMALL_BLOCK, PLATE, True),
-    # a ball on a post too thin to see, 14 cm over the post's foot: one object in the view
-    ([[0.0, 0.0, 0.14], [0.0, 0.0, 0.14]], BALL, POST_FOOT, True),
-])
-def test_a_pair_is_one_object_in_view_only_where_the_two_met_when_the_motion_began(
-        starts, slave_extents, master_extents, touching):
-    step = block_step()
-    demos = [dataclasses.replace(step.manipulation.demos[0], keypoints=[[*start, 0.0, 0.0, 0.0, 1.0]] * 3,
-                                 slave_extents=slave_extents, master_extents=master_extents) for start in starts]
-    record = dataclasses.replace(step.manipulation, demos=demos)
-    assert DemonstratedPair.of(demos).touching is touching
-    assert (DemonstratedPair.of_constraint(record) is not None) is touching
-
-
-def test_a_block_picked_from_beside_the_plate_is_never_cut_out_of_a_plate_it_touches_in_view():
-    step = block_step()
-    demos = [dataclasses.replace(step.manipulation.demos[0], keypoints=[[*start, 0.0, 0.0, 0.0, 1.0]] * 3)
-             for start in ([-0.2, -0.2, 0.032], [0.2, 0.2, 0.032])]
-    step = dataclasses.replace(step, slave="red_box", master="blue_disc",
-                               manipulation=dataclasses.replace(step.manipulation, demos=demos))
-    skill = AdaptedSkill("put the block on the plate", "put the red_box on the blue_disc", 0.9, {}, [step],
-                         "geometric", {"red_box": size_profile(SMALL_BLOCK), "blue_disc": size_profile(PLATE)})
-    # the plate seen as one with a block of its colour beside it; the planned block is not in view
-    seen = {"blue_disc": observed("blue_disc", [0.5, 0.0, 0.03], [0.18, 0.2, 0.064])}
-    objects, binding, carved = carve_demonstrated_parts(skill, seen, {"blue_disc": "blue_disc"})
-    assert carved == {} and binding == {"blue_disc": "blue_disc"}

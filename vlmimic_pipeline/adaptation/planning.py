@@ -229,7 +229,6 @@ def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
 CARVE_MIN_QUALITY = 0.6   # an object cut in two must be the demonstrated pair's size this well ...
 CARVE_MARGIN = 0.3        # ... and, at a look, beat the pair's binding by this much (sum of two qualities)
 PART_SUFFIX = " part"     # a slave cut out of its master is named after it: "blue_panel part"
-PAIR_TOUCH_M = 0.03       # a slave this far from its master's box when the motion began was apart from it
 
 
 @dataclass(frozen=True)
@@ -243,7 +242,6 @@ class DemonstratedPair:
     slave_yaw: float               # slave yaw in the master frame
     union_lo: np.ndarray
     union_hi: np.ndarray
-    start_gap_m: float             # median over the demos of the two boxes' gap in x-y (<= 0: overlapping)
 
     @classmethod
     def of(cls, demos: list, round_slave: bool = False) -> "DemonstratedPair | None":
@@ -253,37 +251,19 @@ class DemonstratedPair:
         if not demos:
             return None
         first = np.array([np.asarray(d.keypoints, float)[0] for d in demos])
-        turns = Rotation.from_quat(first[:, 3:7]).as_matrix()
-        yaws = np.arctan2(turns[:, 1, 0], turns[:, 0, 0])
-
-        def half_of(extents, yaw: float) -> np.ndarray:
-            extents = np.asarray(extents, float)
-            return extents / 2 if round_slave else np.abs(yaw_matrix(yaw)[:3, :3]) @ (extents / 2)
-
-        # apart in the horizontal only: a ball on a post too thin to see stands over the post's foot
-        gaps = [float(np.max((np.abs(k[:3]) - np.asarray(d.master_extents) / 2 - half_of(d.slave_extents, yaw))[:2]))
-                for d, k, yaw in zip(demos, first, yaws)]
         master = np.mean([d.master_extents for d in demos], axis=0)
         slave = np.mean([d.slave_extents for d in demos], axis=0)
         start = first[:, :3].mean(axis=0)
-        yaw = float(np.angle(np.exp(1j * yaws).mean()))
-        half = half_of(slave, yaw)
+        turns = Rotation.from_quat(first[:, 3:7]).as_matrix()
+        yaw = float(np.angle(np.exp(1j * np.arctan2(turns[:, 1, 0], turns[:, 0, 0])).mean()))
+        half = slave / 2 if round_slave else np.abs(yaw_matrix(yaw)[:3, :3]) @ (slave / 2)
         return cls(master, slave, start, yaw, np.minimum(-master / 2, start - half),
-                   np.maximum(master / 2, start + half), float(np.median(gaps)))
+                   np.maximum(master / 2, start + half))
 
     @classmethod
     def of_constraint(cls, record: ManipulationConstraintRecord) -> "DemonstratedPair | None":
-        """From a manipulation constraint, its slave round where perception's name for it says so; None
-        where the two stood apart when the motion began (`touching`): no view saw them as one then."""
-        pair = cls.of(record.demos, round_slave=_named_round(record.slave))
-        return pair if pair is not None and pair.touching else None
-
-    @property
-    def touching(self) -> bool:
-        """Whether the two footprints met when the motion began, in most demos (PAIR_TOUCH_M): a door in its
-        frame, a lid on its pan. A block picked up from beside the plate never was one object with it,
-        and the mean of where it started, from either side of the plate, would put it on the plate."""
-        return self.start_gap_m <= PAIR_TOUCH_M
+        """From a manipulation constraint, its slave round where perception's name for it says so."""
+        return cls.of(record.demos, round_slave=_named_round(record.slave))
 
     @property
     def union_extents(self) -> np.ndarray:
