@@ -16,6 +16,7 @@ from vlmimic_pipeline.adaptation.failure import (
 from vlmimic_pipeline.adaptation.iterative import (
     adapt_manipulation_once,
     adapt_step,
+    clear_place_spot,
     adapted_keypoints,
     keypoints_as_drawn,
 )
@@ -329,3 +330,46 @@ def test_an_unknown_comparison_is_refused(resized_scene):
     with pytest.raises(ValueError, match="unknown comparison 'smell'"):
         adapt_manipulation_once(step.manipulation, step.manipulation.demos[0], *resized_scene,
                                 make_reasoner("geometric"), "smell")
+
+
+def _put_down_end(step: SkillStep, slave: ObjectProperties, master: ObjectProperties) -> np.ndarray:
+    """Where the step lets the slave go, in the world (x, y)."""
+    from vlmimic_pipeline.execution.skill_executor import slave_trajectory
+
+    return (master.T_world_object @ slave_trajectory(step.manipulation.code, slave, master)[-1])[:2, 3]
+
+
+PUT_BESIDE = (2.0, 0.0)          # the goal a plate's diameter from its centre: beside it, not on it
+
+
+@pytest.mark.parametrize("goal_shift, in_the_way, stays_on_plate", [
+    (PUT_BESIDE, {"yellow_bar": ([0.78, 0.05, 0.016], [0.1, 0.025, 0.032])}, False),
+    ((0.0, 0.0), {"purple_box": ([0.6, 0.05, 0.034], [0.04, 0.04, 0.04])}, True),
+])
+def test_a_put_down_spot_something_else_stands_on_is_moved_clear_of_it_keeping_its_relation_to_the_master(
+        resized_scene, goal_shift, in_the_way, stays_on_plate):
+    slave, master = resized_scene
+    step = block_step(goal_shift=goal_shift)
+    others = {name: observed(name, xyz, extents) for name, (xyz, extents) in in_the_way.items()}
+    moved, note = clear_place_spot(step, slave, master, others)
+    end = _put_down_end(moved, slave, master)
+    radius = np.max(slave.extents[:2]) / 2
+    for props in others.values():
+        gap = np.abs(end - props.T_world_object[:2, 3]) - props.extents[:2] / 2
+        assert np.max(gap) >= radius           # the slave's disc clear of the object's box
+    on_plate = bool(np.all(np.abs(end - master.T_world_object[:2, 3]) <= master.extents[:2] / 2))
+    assert on_plate is stays_on_plate
+    assert note.startswith("put-down spot moved") and next(iter(others)) in note
+
+
+@pytest.mark.parametrize("in_the_way", [
+    {},                                                                   # nothing else seen
+    {"cyan_box": ([0.3, -0.3, 0.02], [0.04, 0.04, 0.04])},                # far from the spot
+    {"lamp": ([0.6, 0.05, 0.5], [0.1, 0.1, 0.1])},                        # over the spot, above the slave
+])
+def test_a_clear_put_down_spot_stays_where_it_was_planned(resized_scene, in_the_way):
+    slave, master = resized_scene
+    step = block_step()
+    others = {name: observed(name, xyz, extents) for name, (xyz, extents) in in_the_way.items()}
+    moved, note = clear_place_spot(step, slave, master, others)
+    assert moved is step and note == ""

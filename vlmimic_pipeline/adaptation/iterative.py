@@ -216,9 +216,11 @@ def adapt_manipulation_once(record: ManipulationConstraintRecord, demo: Manipula
 
 def adapt_step(step: SkillStep, slave: ObjectProperties, master: ObjectProperties, reasoner, *,
                iterations: int = 4, grid: tuple[int, int] = DEFAULT_GRID, samples: int = 12,
-               rng: np.random.Generator | None = None, comparison: str = "both") -> tuple[SkillStep, StepAdaptation]:
+               rng: np.random.Generator | None = None, comparison: str = "both",
+               others: dict[str, ObjectProperties] | None = None) -> tuple[SkillStep, StepAdaptation]:
     """Adapt ``step`` to the observed ``slave`` and ``master`` by at most ``iterations`` comparison rounds,
-    the manipulation compared by ``comparison`` ("both", "keypoint" or "visual").
+    the manipulation compared by ``comparison`` ("both", "keypoint" or "visual"); then, with the other
+    objects seen (``others``), keep its put-down spot clear of them (`clear_place_spot`).
 
     With 0 iterations the step is returned unchanged.
     """
@@ -259,6 +261,83 @@ def adapt_step(step: SkillStep, slave: ObjectProperties, master: ObjectPropertie
                 trace.manipulation_converged = answer.converged
         if trace.converged:
             break
-    return dataclasses.replace(step, grasp=grasp, manipulation=manipulation), trace
+    adapted = dataclasses.replace(step, grasp=grasp, manipulation=manipulation)
+    if others and trace.manipulation_converged is not None:
+        adapted, moved = clear_place_spot(adapted, slave, master, others)
+        trace.note = "; ".join(filter(None, (trace.note, moved)))
+    return adapted, trace
 
 
+
+
+PLACE_MARGIN_M = 0.01        # a put-down spot keeps this clear of every other object seen ...
+PLACE_SHIFT_MAX_M = 0.15     # ... and is looked for this near the planned one (else the plan stays)
+PLACE_SHIFT_STEP_M = 0.01
+PLACE_SHIFT_DIRECTIONS = 24
+
+
+def _footprint_gap(centre_xy: np.ndarray, radius: float, other: ObjectProperties) -> float:
+    """How far a disc on the table is from an object's box in x-y (< 0: they overlap)."""
+    T = np.asarray(other.T_world_object, float)
+    local = T[:2, :2].T @ (np.asarray(centre_xy, float) - T[:2, 3])
+    half = np.asarray(other.extents, float)[:2] / 2
+    outside = np.maximum(np.abs(local) - half, 0.0)
+    if np.any(outside > 0):
+        return float(np.linalg.norm(outside)) - radius
+    return -float(np.min(half - np.abs(local))) - radius      # inside: how deep, as a negative gap
+
+
+def _heights_meet(bottom: float, top: float, other: ObjectProperties) -> bool:
+    centre, half = float(np.asarray(other.T_world_object)[2, 3]), float(np.asarray(other.extents)[2]) / 2
+    return bottom < centre + half and top > centre - half
+
+
+def clear_place_spot(step: SkillStep, slave: ObjectProperties, master: ObjectProperties,
+                     others: dict[str, ObjectProperties]) -> tuple[SkillStep, str]:
+    """The step with its put-down spot moved to the nearest spot clear of ``others`` (the objects seen
+    beside the step's own), and a note of the move; the step as it was where the planned spot is clear,
+    or where nothing within PLACE_SHIFT_MAX_M is (then the motion runs as planned).
+
+    A lid put down "beside the pan" where the demos put it lands on whatever the new scene has there (a
+    bar left 1.7 cm of it up on the bar's edge). The spot keeps the plan's relation to the master: inside
+    the master's footprint (a block on a plate, in a drawer) it stays inside, beside it it stays clear
+    of it. Only the lift-carry-place family has a spot to move (its goal); other motions run as planned.
+    """
+    record = step.manipulation
+    if record.family != "lift_carry_place" or "goal_xy_normalised" not in record.parameters:
+        return step, ""
+    T_master = np.asarray(master.T_world_object, float)
+    end = T_master @ slave_trajectory(record.code, slave, master)[-1]
+    radius = float(np.max(np.asarray(slave.extents, float)[:2])) / 2 + PLACE_MARGIN_M
+    bottom, top = end[2, 3] - slave.extents[2] / 2, end[2, 3] + slave.extents[2] / 2
+    near = {name: o for name, o in others.items() if _heights_meet(bottom, top, o)}
+    inside_master = _footprint_gap(end[:2, 3], 0.0, master) < 0
+
+    def clear(xy: np.ndarray) -> bool:
+        if (_footprint_gap(xy, 0.0, master) < 0) != inside_master:
+            return False
+        if not inside_master and _footprint_gap(xy, radius, master) < 0:
+            return False
+        return all(_footprint_gap(xy, radius, o) >= 0 for o in near.values())
+
+    planned = end[:2, 3]
+    blocking = sorted(name for name, o in near.items() if _footprint_gap(planned, radius, o) < 0)
+    if not blocking:
+        return step, ""
+    angles = np.linspace(0.0, 2 * np.pi, PLACE_SHIFT_DIRECTIONS, endpoint=False)
+    for distance in np.arange(PLACE_SHIFT_STEP_M, PLACE_SHIFT_MAX_M + 1e-9, PLACE_SHIFT_STEP_M):
+        shifts = [distance * np.array([np.cos(a), np.sin(a)]) for a in angles]
+        free = [d for d in shifts if clear(planned + d)]
+        if not free:
+            continue
+        # of the free spots this far, the one farthest from the objects in the way
+        shift = max(free, key=lambda d: min(_footprint_gap(planned + d, radius, o) for o in near.values()))
+        local = T_master[:2, :2].T @ shift / (np.asarray(master.extents, float)[:2] / 2)
+        parameters = {**record.parameters,
+                      "goal_xy_normalised": (np.asarray(record.parameters["goal_xy_normalised"]) + local)
+                      .round(4).tolist()}
+        moved = dataclasses.replace(record, parameters=parameters,
+                                    code=families.trajectory_code(record.family, parameters))
+        return (dataclasses.replace(step, manipulation=moved),
+                f"put-down spot moved {distance * 100:.0f} cm clear of {', '.join(blocking)}")
+    return step, ""

@@ -20,7 +20,7 @@ from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExec
 from vlmimic_pipeline.grounding.observation import join_pieces_behind
 from vlmimic_pipeline.io.mcap_video import VideoFrame
 from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties
-from vlmimic_pipeline.perception.segmentation import IGNORED_LABELS, make_segmenter, observe_frame
+from vlmimic_pipeline.perception.segmentation import HAND_LABELS, IGNORED_LABELS, make_segmenter, observe_frame
 
 SETTLE_STEPS = 120
 EPISODE_COLUMNS = ["task", "env", "variant", "seed", "success", "failure_reason", "planning_time_s", "steps",
@@ -350,10 +350,12 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             ignore = {scene.objects[name] for name in touched if name in scene.objects}
             ignore |= {body for label, (body, _) in scene.parts.items() if label in touched}
             started = time.perf_counter()
+            others = {name: props for name, props in seen.items()
+                      if name not in (step.slave, step.master, SUPPORT_LABEL, *HAND_LABELS)}
             current, trace = adapt_step(step, seen[step.slave], seen[step.master], reasoner,
                                         iterations=config.adapt_iterations, grid=config.grasp_grid,
                                         samples=config.execution.grasp_samples, rng=adapter_rng,
-                                        comparison=config.comparison)
+                                        comparison=config.comparison, others=others)
             planning += time.perf_counter() - started
             adaptation.append(trace.as_dict())
             execution, history = config.execution, []
