@@ -268,8 +268,6 @@ def adapt_step(step: SkillStep, slave: ObjectProperties, master: ObjectPropertie
     return adapted, trace
 
 
-
-
 PLACE_MARGIN_M = 0.01        # a put-down spot keeps this clear of every other object seen ...
 PLACE_SHIFT_MAX_M = 0.15     # ... and is looked for this near the planned one (else the plan stays)
 PLACE_SHIFT_STEP_M = 0.01
@@ -307,7 +305,10 @@ def clear_place_spot(step: SkillStep, slave: ObjectProperties, master: ObjectPro
     if record.family != "lift_carry_place" or "goal_xy_normalised" not in record.parameters:
         return step, ""
     T_master = np.asarray(master.T_world_object, float)
-    end = T_master @ slave_trajectory(record.code, slave, master)[-1]
+    try:
+        end = T_master @ slave_trajectory(record.code, slave, master)[-1]
+    except SandboxError:        # the executor runs the same code and reports why it cannot
+        return step, ""
     radius = float(np.max(np.asarray(slave.extents, float)[:2])) / 2 + PLACE_MARGIN_M
     bottom, top = end[2, 3] - slave.extents[2] / 2, end[2, 3] + slave.extents[2] / 2
     near = {name: o for name, o in others.items() if _heights_meet(bottom, top, o)}
