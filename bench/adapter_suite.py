@@ -305,15 +305,16 @@ def main() -> None:
         except KeyboardInterrupt:
             interrupted = True          # summarise the episodes that finished
             pool.terminate()
-    joined = []
+    planned = len(jobs) + sum(1 for r in rows if r.get("wall_s") == 0.0)
     if args.join is not None:
         ran = {(r["task"], r["env"], r["pool"], r["setting"]) for r in rows}
         joined = [r for r in json.loads(args.join.read_text())
                   if r["task"] in tasks and (r["task"], r["env"], r["pool"], r["setting"]) not in ran]
         rows += joined
+        planned += len(joined)
     summary = summarise(rows, tasks, horizons)
     summary.update(segmenter=args.segmenter, bank_tasks=args.bank, interrupted=interrupted,
-                   episodes_planned=len(jobs) + len(joined) + sum(1 for r in rows if r.get("wall_s") == 0.0 and r not in joined), hand_pose="recorded", reasoner="geometric (offline, not a VLM)",
+                   episodes_planned=planned, hand_pose="recorded", reasoner="geometric (offline, not a VLM)",
                    trials=args.trials, ablation_trials=args.ablation_trials or args.trials, demos_per_task=args.demos, learning=learning,
                    retrieved={f"{t}@{e}/{p}": plan.get("retrieved", plan.get("error")) for (t, e, p), plan in plans.items()},
                    wall_s=round(time.perf_counter() - started, 1), learn_wall_s=round(learn_s, 1),

@@ -21,7 +21,7 @@ from vlmimic_pipeline.adaptation.iterative import (
     keypoints_as_drawn,
 )
 from vlmimic_pipeline.adaptation.planning import AdaptedSkill, SkillStep
-from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
+from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, slave_trajectory
 from vlmimic_pipeline.geometry import make_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.reasoning import queries as q
@@ -334,8 +334,6 @@ def test_an_unknown_comparison_is_refused(resized_scene):
 
 def _put_down_end(step: SkillStep, slave: ObjectProperties, master: ObjectProperties) -> np.ndarray:
     """Where the step lets the slave go, in the world (x, y)."""
-    from vlmimic_pipeline.execution.skill_executor import slave_trajectory
-
     return (master.T_world_object @ slave_trajectory(step.manipulation.code, slave, master)[-1])[:2, 3]
 
 
