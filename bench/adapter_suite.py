@@ -103,12 +103,11 @@ def plan_scenario(bank, task_id: str, env: str, trials: int, segmenter: str, poo
     from vlmimic_pipeline.adaptation.planning import adapt_skill
     from vlmimic_pipeline.evaluation.episodes import evaluation_seeds, observe_scenario
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
-    from vlmimic_pipeline.sim.tasks import get_task
 
     probe = evaluation_seeds(task_id, env, trials)[0]
-    _, objects = observe_scenario(task_id, env, probe, segmenter, object_pool=pool)
+    _, objects, instruction = observe_scenario(task_id, env, probe, segmenter, object_pool=pool)
     try:
-        skill = adapt_skill(bank, get_task(task_id).description, dict(sorted(objects.items())), make_reasoner("geometric"))
+        skill = adapt_skill(bank, instruction, dict(sorted(objects.items())), make_reasoner("geometric"))
     except (ValueError, StopIteration) as error:
         return {"error": f"adaptation: {type(error).__name__}: {error}"}
     return {"skill": skill.as_dict(), "retrieved": skill.retrieved_task}

@@ -29,7 +29,6 @@ def skill_for_env(task_id: str, env: str, demos: int):
     from vlmimic_pipeline.grounding.pipeline import ground, video_knowledge_of
     from vlmimic_pipeline.io.mcap_video import DemoVideo
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
-    from vlmimic_pipeline.sim.tasks import get_task
     from vlmimic_pipeline.skills.bank import build_knowledge_bank
 
     reasoner = make_reasoner("geometric")
@@ -38,8 +37,8 @@ def skill_for_env(task_id: str, env: str, demos: int):
         path = demo(task_id, seed, width=160, height=120)
         knowledge.append(video_knowledge_of(ground(DemoVideo(path), PerceptionConfig(), reasoner), path.stem))
     bank = build_knowledge_bank(knowledge, reasoner)
-    _, objects = observe_scenario(task_id, env, evaluation_seeds(task_id, env, 1)[0])
-    return adapt_skill(bank, get_task(task_id).description, dict(sorted(objects.items())), reasoner)
+    _, objects, instruction = observe_scenario(task_id, env, evaluation_seeds(task_id, env, 1)[0])
+    return adapt_skill(bank, instruction, dict(sorted(objects.items())), reasoner)
 
 
 def true_discrepancies(task: str, env: str, trials: int, skill, comparison: str) -> list[float]:
@@ -58,7 +57,7 @@ def true_discrepancies(task: str, env: str, trials: int, skill, comparison: str)
 
     reasoner, found = make_reasoner("geometric"), []
     for seed in evaluation_seeds(task, env, trials):
-        _, seen = observe_scenario(task, env, seed)
+        _, seen, _ = observe_scenario(task, env, seed)
         for step in skill.steps:
             if step.manipulation.family not in ADAPTABLE_FAMILIES or not {step.slave, step.master} <= set(seen):
                 continue

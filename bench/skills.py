@@ -20,7 +20,6 @@ def skill_for(task_id: str, demos: int = 2, *, fps: float = 15.0, width: int = 1
     from vlmimic_pipeline.grounding.pipeline import ground, video_knowledge_of
     from vlmimic_pipeline.io.mcap_video import DemoVideo
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
-    from vlmimic_pipeline.sim.tasks import get_task
     from vlmimic_pipeline.skills.bank import build_knowledge_bank
 
     cached = CACHE / "skills" / f"{task_id}-{demos}-{width}x{height}@{fps:g}.json"
@@ -32,8 +31,8 @@ def skill_for(task_id: str, demos: int = 2, *, fps: float = 15.0, width: int = 1
         path = demo(task_id, seed, fps=fps, width=width, height=height)
         knowledge.append(video_knowledge_of(ground(DemoVideo(path), PerceptionConfig(), reasoner), path.stem))
     bank = build_knowledge_bank(knowledge, reasoner)
-    _, objects = observe_scenario(task_id, "seen", evaluation_seeds(task_id, "seen", 1)[0])
-    skill = adapt_skill(bank, get_task(task_id).description, dict(sorted(objects.items())), reasoner)
+    _, objects, instruction = observe_scenario(task_id, "seen", evaluation_seeds(task_id, "seen", 1)[0])
+    skill = adapt_skill(bank, instruction, dict(sorted(objects.items())), reasoner)
     cached.parent.mkdir(parents=True, exist_ok=True)
     cached.write_text(json.dumps(skill.as_dict()))
     return skill

@@ -252,7 +252,6 @@ def cmd_evaluate(args) -> None:
     from vlmimic_pipeline.execution.skill_executor import ExecutionConfig
     from vlmimic_pipeline.io.artifacts import atomic_write_parquet
     from vlmimic_pipeline.reasoning.protocol import describe_reasoner
-    from vlmimic_pipeline.sim.tasks import get_task
 
     try:
         variant = get_variant(args.variant)
@@ -276,12 +275,11 @@ def cmd_evaluate(args) -> None:
                                            work_dir=DATASETS / "baselines", progress=progress)
         else:
             probe = evaluation_seeds(task_id, args.env, 1, args.seed)[0]
-            _, objects = observe_scenario(task_id, args.env, probe, object_pool=args.object_pool)
+            _, objects, instruction = observe_scenario(task_id, args.env, probe, object_pool=args.object_pool)
             if variant.relearns:
-                skill, _ = variant_skill(bank_bundle, variant, get_task(task_id).description, dict(sorted(objects.items())),
-                                         reasoner)
+                skill, _ = variant_skill(bank_bundle, variant, instruction, dict(sorted(objects.items())), reasoner)
             else:
-                skill = adapt_skill(bank, get_task(task_id).description, dict(sorted(objects.items())), reasoner)
+                skill = adapt_skill(bank, instruction, dict(sorted(objects.items())), reasoner)
             episodes = run_trials(task_id, args.env, skill, config, trials=args.trials, seed=args.seed,
                                   variant=variant.name, object_pool=args.object_pool, progress=progress,
                                   reasoner=reasoner)

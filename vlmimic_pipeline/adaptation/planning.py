@@ -15,6 +15,7 @@ from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.perception.pixel_segmentation import look_name_parts, same_colour_class
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning.geometric import match_roles, size_match, size_profile
+from vlmimic_pipeline.reasoning.mentions import Mention, asked_roles, mentions
 from vlmimic_pipeline.reasoning.protocol import describe_reasoner
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.skills.bank import KnowledgeBank
@@ -54,17 +55,29 @@ class AdaptedSkill:
     # size_profile of each object the steps name, as planned: what finds the object again in another
     # view of a scene, where perception may name it otherwise (pixel names follow the look)
     object_sizes: dict[str, list[float]] = field(default_factory=dict)
+    # {step object: the index, into mentions(instruction), of the object the instruction says plays it}:
+    # another scene's instruction (same words, other colours) says what to look for there (`asked_in`)
+    mention_of: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"instruction": self.instruction, "retrieved_task": self.retrieved_task,
                 "similarity": self.similarity, "object_mapping": self.object_mapping,
                 "steps": [s.as_dict() for s in self.steps], "reasoner": self.reasoner,
-                "object_sizes": self.object_sizes}
+                "object_sizes": self.object_sizes, "mention_of": self.mention_of}
 
     @classmethod
     def from_dict(cls, doc: dict) -> "AdaptedSkill":
         return cls(doc["instruction"], doc["retrieved_task"], doc["similarity"], doc["object_mapping"],
-                   [SkillStep.from_dict(s) for s in doc["steps"]], doc["reasoner"], doc.get("object_sizes", {}))
+                   [SkillStep.from_dict(s) for s in doc["steps"]], doc["reasoner"], doc.get("object_sizes", {}),
+                   doc.get("mention_of", {}))
+
+    def asked_in(self, instruction: str | None) -> dict[str, Mention]:
+        """{step object: what ``instruction`` (this scene's; default the planned one) says of it}, where it
+        mentions as many objects as the planned instruction did; else {}."""
+        said, planned = mentions(instruction or self.instruction), mentions(self.instruction)
+        if len(said) != len(planned):
+            return {}
+        return {name: said[i] for name, i in self.mention_of.items() if i < len(said)}
 
     def step_objects(self) -> list[str]:
         """The scene objects the steps name, in order of first use (the support excepted)."""
@@ -158,6 +171,10 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
         pending = None
     skill = AdaptedSkill(instruction, best["task"], float(best["similarity"]), plan.object_mapping, steps,
                          describe_reasoner(reasoner))
+    # which object of the instruction each step object is, by the order the demonstrations name them
+    mention_of = {plan.object_mapping.get(role, role): i
+                  for role, i in asked_roles(instruction, best.get("instructions", ())).items()}
+    skill.mention_of = {name: i for name, i in mention_of.items() if name in skill.step_objects()}
     # sizes as observed where the scene's objects were given, else as demonstrated for the role mapped there
     demonstrated = {plan.object_mapping.get(role, role): size
                     for role, size in sizes_of[candidates.index(best)].items()}
@@ -177,9 +194,11 @@ def _split_roles(step: SkillStep, observed: dict[str, ObjectProperties]) -> Skil
 
 
 def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
-                 previous: Mapping[str, ObjectProperties] | None = None) -> dict[str, str]:
+                 previous: Mapping[str, ObjectProperties] | None = None, instruction: str | None = None
+                 ) -> dict[str, str]:
     """{step object: the name perception gave the object that plays it in ``seen``}, matched one to one by
-    name and size (the geometric reasoner's role match), as the plan was. A step object that matches
+    name and size (the geometric reasoner's role match), as the plan was, and by the look ``instruction``
+    (this scene's; default the planned one) asks for (`AdaptedSkill.asked_in`). A step object that matches
     nothing so, where ``previous`` (the object that played it at the last look) is given, goes to an
     object left over of its colour class standing where it stood (`stands_where`): a step changes what
     perception sees of what it moved (a drawer pulled open shows its whole tray, not its front). A step
@@ -187,7 +206,7 @@ def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
     candidates = [name for name in seen if name != SUPPORT_LABEL]
     sizes = {name: size_profile(props.extents) for name, props in seen.items()}
     roles = skill.step_objects()
-    matched = match_roles(roles, candidates, skill.object_sizes, sizes)
+    matched = match_roles(roles, candidates, skill.object_sizes, sizes, asked=skill.asked_in(instruction))
     binding = {role: name for role, (name, _) in matched.items()}
     for role, before in (previous or {}).items():
         if role in binding or role not in roles:

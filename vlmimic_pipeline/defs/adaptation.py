@@ -11,21 +11,20 @@ from vlmimic_pipeline.evaluation.episodes import evaluation_seeds, observe_scena
 from vlmimic_pipeline.io.artifacts import ArtifactBundle
 from vlmimic_pipeline.io.records import bank_from_bundle
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
-from vlmimic_pipeline.sim.tasks import get_task
 
 
 @dg.asset(partitions_def=scenarios, group_name="adaptation", kinds={"json", "pybullet"},
           automation_condition=dg.AutomationCondition.eager(),
-          code_version=f"adapted-skills-5+{HighLevelPlan.template_version()}")
+          code_version=f"adapted-skills-6+{HighLevelPlan.template_version()}")
 def adapted_skills(context: dg.AssetExecutionContext, knowledge_bank, reasoner: ReasonerResource,
                    perception: PerceptionResource, evaluation: EvaluationSettings) -> dg.Output:
     """The retrieved plan with its grasp and manipulation constraints, mapped onto the scenario's objects."""
     task_id, env = parse_scenario(context.partition_key)
     probe_seed = evaluation_seeds(task_id, env, 1, evaluation.seed)[0]
-    frame, objects = observe_scenario(task_id, env, probe_seed, perception.segmenter, evaluation.object_pool)
+    frame, objects, instruction = observe_scenario(task_id, env, probe_seed, perception.segmenter,
+                                                   evaluation.object_pool)
     # the observed objects, not only their names: roles are matched by size too (pixel names follow colours)
-    skill = adapt_skill(bank_from_bundle(knowledge_bank), get_task(task_id).description,
-                        dict(sorted(objects.items())), reasoner.get())
+    skill = adapt_skill(bank_from_bundle(knowledge_bank), instruction, dict(sorted(objects.items())), reasoner.get())
     _, png = cv2.imencode(".png", cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
     doc = {**skill.as_dict(), "task": task_id, "env": env, "scene_objects": sorted(objects),
            "probe_seed": probe_seed}

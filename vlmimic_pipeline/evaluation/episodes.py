@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -113,13 +113,26 @@ def build_episode_world(task_id: str, env: str, seed: int, object_pool=None):
     return world, scene, panda, Camera()
 
 
+class ScenarioView(NamedTuple):
+    """One scene of a scenario as the adapter gets it: the camera's frame, the objects perception finds
+    in it, and what the user asks for there."""
+
+    frame: VideoFrame
+    objects: dict[str, ObjectProperties]
+    instruction: str
+
+
 def observe_scenario(task_id: str, env: str, seed: int, segmenter: str = "instances",
-                     object_pool=None) -> tuple[VideoFrame, dict[str, ObjectProperties]]:
-    """What the camera shows of one scene of a scenario, and the objects perception finds in it."""
-    world, _, _, camera = build_episode_world(task_id, env, seed, object_pool)
+                     object_pool=None) -> ScenarioView:
+    """What the camera shows of one scene of a scenario, the objects perception finds in it, and its
+    instruction (`Task.instruction`)."""
+    from vlmimic_pipeline.sim.tasks import get_task
+
+    world, scene, _, camera = build_episode_world(task_id, env, seed, object_pool)
     with world:
         frame = observe_scene(world, camera)
-        return frame, scene_properties(frame, world.instance_labels(), segmenter)
+        return ScenarioView(frame, scene_properties(frame, world.instance_labels(), segmenter),
+                            get_task(task_id).instruction(scene))
 
 
 def variant_skill(knowledge_bank, variant, instruction: str, scene_objects, reasoner):
@@ -300,6 +313,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     # executor's grasp samples as they were (a fair ablation)
     adapter_rng = np.random.default_rng([seed, 2])
     world, scene, panda, camera = build_episode_world(task_id, env, seed, object_pool)
+    instruction = task.instruction(scene)      # what is asked here: its objects' colours, not the demos'
     with world:
         obstacles = sorted({world.table, *scene.objects.values()})
         planner = JointSpacePlanner(world.client, panda, obstacles, timeout_s=config.execution.planning_timeout_s,
@@ -318,8 +332,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             objects, instances, within, clouds = observed_objects(observe_scene(world, camera), labels,
                                                                   config.segmenter)
             # the plan's objects are found again by name and size: perception may name them otherwise here
-            objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects, last_seen),
-                                                                clouds)
+            binding = role_binding(skill, objects, last_seen, instruction)
+            objects, binding, carved = carve_demonstrated_parts(skill, objects, binding, clouds)
             last_seen.update({role: objects[name] for role, name in binding.items()})
             instances.update({part: instances.get(whole, "") for part, whole in carved.items()})
             under.clear()

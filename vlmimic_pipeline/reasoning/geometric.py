@@ -16,6 +16,7 @@ from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.perception.pixel_segmentation import COLOURS, look_name_parts
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning import queries as q
+from vlmimic_pipeline.reasoning.mentions import Mention, asked_roles, colour_likeness, mentions
 from vlmimic_pipeline.reasoning.protocol import register_reasoner
 from vlmimic_pipeline.reasoning.render import (
     GRID_VIEWS,
@@ -117,6 +118,7 @@ ACTION_WORDS = {"put": "put", "place": "put", "set": "put", "stack": "stack", "p
                 "remove": "take_off", "turn": "turn"}
 SIZE_SCALE = 0.35             # rms log size ratio at which two objects' sizes count as e^-1 alike
 LOOK_COLOUR_WEIGHT = 0.05     # a shared colour only breaks ties between look-named objects (colours change)
+INSTRUCTED_COLOUR_WEIGHT = 1.0  # ... but the colour an instruction asks for outweighs any size change (unseen scales +-25 %)
 LOOK_SHAPE_FLOOR = 0.6        # the share of a look-named match its size earns with another shape word
 MIN_ROLE_QUALITY = 0.2        # below this an object does not play a role at all
 
@@ -165,33 +167,50 @@ def _same(a: str, b: str) -> float:
     return 1.0 if a == b else 0.0
 
 
-def role_quality(role: str, name: str, role_size=None, name_size=None, across_scenes: bool = False) -> float:
+def role_quality(role: str, name: str, role_size=None, name_size=None, across_scenes: bool = False,
+                 asked: Mention | None = None) -> float:
     """How well scene object ``name`` plays ``role``: by name alone, or, with both size profiles known,
     by name and size. An instance name counts twice as much as the size (a recording's names are the
     objects' own, so the one so named plays the role whatever its size); between look-based names the
     size decides and the shape word only weighs it (looks change between scenes, sizes transfer: an
-    object of another size is not the role's, whatever it looks like)."""
+    object of another size is not the role's, whatever it looks like). ``asked``: what the instruction
+    says of the object that plays the role: its colour counts (INSTRUCTED_COLOUR_WEIGHT) where the
+    demonstrated colour only broke ties, and its noun's shape stands for the demonstrated one."""
+    role_look, name_look = look_name_parts(role), look_name_parts(name)
     if role_size is None or name_size is None:
+        if role_look and name_look and asked is not None:
+            return _look_match(role_look, name_look, asked, 1.0)
         return _name_match(role, name, across_scenes)
     size = size_match(role_size, name_size)
-    role_look, name_look = look_name_parts(role), look_name_parts(name)
     if role_look and name_look:
-        weight = LOOK_SHAPE_FLOOR + (1.0 - LOOK_SHAPE_FLOOR) * _same(role_look[1], name_look[1])
-        return size * weight + LOOK_COLOUR_WEIGHT * _same(role_look[0], name_look[0])
+        return _look_match(role_look, name_look, asked, size)
     return (2 * _name_match(role, name, across_scenes) + size) / 3
 
 
+def _look_match(role_look: tuple[str, str], name_look: tuple[str, str], asked: Mention | None,
+                size: float) -> float:
+    # the shape the instruction's noun names, where it names one, is this scene's; else the demonstrated one
+    shape = _same(asked.shape if asked and asked.shape else role_look[1], name_look[1])
+    quality = size * (LOOK_SHAPE_FLOOR + (1.0 - LOOK_SHAPE_FLOOR) * shape)
+    if asked is not None and asked.colour:
+        return quality + INSTRUCTED_COLOUR_WEIGHT * colour_likeness(asked.colour, name_look[0])
+    return quality + LOOK_COLOUR_WEIGHT * _same(role_look[0], name_look[0])
+
+
 def match_roles(roles: list[str], scene: list[str], role_sizes: dict | None = None,
-                scene_sizes: dict | None = None, across_scenes: bool = False) -> dict[str, tuple[str, float]]:
+                scene_sizes: dict | None = None, across_scenes: bool = False,
+                asked: dict[str, Mention] | None = None) -> dict[str, tuple[str, float]]:
     """Each role to a distinct scene object, best matches first (greedy): {role: (object, quality)}.
     ``role_sizes`` / ``scene_sizes`` (size_profile by name) add size to the match where known;
-    ``across_scenes``: see `_name_match`."""
-    role_sizes, scene_sizes = role_sizes or {}, scene_sizes or {}
+    ``across_scenes``: see `_name_match`; ``asked``: what the instruction says of a role's object
+    (`role_quality`)."""
+    role_sizes, scene_sizes, asked = role_sizes or {}, scene_sizes or {}, asked or {}
     pairs = []
     for i, role in enumerate(roles):
         for name in scene:
             sized = role in role_sizes and name in scene_sizes
-            quality = role_quality(role, name, role_sizes.get(role), scene_sizes.get(name), across_scenes)
+            quality = role_quality(role, name, role_sizes.get(role), scene_sizes.get(name), across_scenes,
+                                   asked.get(role))
             if quality > 0 and (not sized or quality >= MIN_ROLE_QUALITY):
                 pairs.append((quality, i, role, name))
     out, taken = {}, set()
@@ -206,18 +225,20 @@ PAIR_MARGIN = 0.3             # seeing two roles in one object must fit this muc
 
 
 def match_roles_or_pairs(roles: list[str], scene: list[str], role_sizes: dict | None, scene_sizes: dict | None,
-                         pairs=(), across_scenes: bool = False) -> dict[str, tuple[str, float]]:
+                         pairs=(), across_scenes: bool = False, asked: dict[str, Mention] | None = None
+                         ) -> dict[str, tuple[str, float]]:
     """`match_roles`, or, where it fits the scene clearly better (PAIR_MARGIN), the match in which one
     scene object plays both roles of a pair ``[slave, master, size_profile of the two together]``: a
     segmenter that parts by colour sees a door and its frame of one colour as one object, of the
     pair's size. Both roles then map to that object (the planner cuts the slave out of it)."""
-    best = match_roles(roles, scene, role_sizes, scene_sizes, across_scenes)
+    best = match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, asked)
     best_total = sum(quality for _, quality in best.values())
     for slave, master, size in pairs:
-        if slave not in roles or master not in roles or not role_sizes:
+        # an instruction that mentions the two apart means two objects
+        if slave not in roles or master not in roles or not role_sizes or {slave, master} <= set(asked or {}):
             continue
         together = match_roles([r for r in roles if r != slave], scene, {**role_sizes, master: size},
-                               scene_sizes, across_scenes)
+                               scene_sizes, across_scenes, asked)
         if master not in together:
             continue
         together[slave] = together[master]
@@ -373,9 +394,12 @@ class GeometricReasoner:
         def roles_of(candidate) -> list[str]:
             return [r for r in candidate.get("objects", []) if r not in (*HAND_LABELS, SUPPORT_LABEL)]
 
+        said = mentions(query.instruction)
+
         def matched_roles(candidate) -> dict[str, tuple[str, float]]:
+            asked = {role: said[i] for role, i in asked_roles(query.instruction, candidate.get("instructions", ())).items()}
             return match_roles_or_pairs(roles_of(candidate), scene, candidate.get("role_sizes"), scene_sizes,
-                                        candidate.get("role_pairs", ()), across_scenes=True)
+                                        candidate.get("role_pairs", ()), across_scenes=True, asked=asked)
 
         asked = actions_of(query.instruction)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,6 +69,14 @@ class PoolObject:
     urdf: Path
     extents: tuple[float, float, float]
     bounds_min: tuple[float, float, float]
+
+    @property
+    def phrase(self) -> str:
+        """What an instruction calls it: its name's words, less a leading one naming its pool's folder
+        ("YcbTomatoSoupCan" of pool "ycb" -> "tomato soup can")."""
+        words = [w.lower() for w in re.findall(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+", self.name)]
+        folder = self.urdf.parent.parent if self.urdf.parent.name == self.name else self.urdf.parent
+        return " ".join(words[1:] if len(words) > 1 and words[0] == folder.name.lower() else words)
 
 
 def _urdf_mesh_bounds(urdf: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -32,6 +32,11 @@ PALETTE = {
 }
 
 
+def colour_of(rgba) -> str:
+    """The PALETTE name of a colour a task painted an object with (what its instruction calls it)."""
+    return next(name for name, value in PALETTE.items() if tuple(value) == tuple(rgba))
+
+
 def yaw_quat(yaw: float) -> np.ndarray:
     return Rotation.from_euler("z", yaw).as_quat()
 

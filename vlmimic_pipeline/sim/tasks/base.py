@@ -27,6 +27,9 @@ class Scene:
     params: dict[str, Any] = field(default_factory=dict)
     dynamic: bool = False   # physics runs from the first demo frame (particles, objects pushed while held)
     build_log: list[dict] = field(default_factory=list)  # the World calls that built it (see World.replay)
+    # the instruction true of this scene where it is not the task's description (an unseen scene
+    # recolours or replaces the objects the description names: "put the purple block on the plate")
+    instruction: str = ""
 
     def description(self) -> dict:
         """The scene as JSON-able data (objects, poses, joints, seed) that `replay_scene` rebuilds exactly."""
@@ -34,7 +37,8 @@ class Scene:
                 "objects": dict(self.objects), "urdfs": dict(self.urdfs),
                 "parts": {k: list(v) for k, v in self.parts.items()},
                 "joints": {k: list(v) for k, v in self.joints.items()},
-                "params": _jsonable(self.params), "dynamic": self.dynamic, "build_log": list(self.build_log)}
+                "params": _jsonable(self.params), "dynamic": self.dynamic, "build_log": list(self.build_log),
+                "instruction": self.instruction}
 
 
 def _jsonable(value):
@@ -70,6 +74,7 @@ def replay_scene(world: World, description: dict) -> Scene:
         joints={k: (bodies[int(v[0])], v[1]) for k, v in description["joints"].items()},
         params=dict(description["params"]), dynamic=bool(description.get("dynamic", False)),
         build_log=[dict(op, body=bodies[op["body"]]) for op in description["build_log"]],
+        instruction=description.get("instruction", ""),
     )
 
 
@@ -134,6 +139,10 @@ class Task:
 
     def demonstration(self, scene: Scene, world: World, rng: np.random.Generator) -> list[Waypoint]:
         raise NotImplementedError
+
+    def instruction(self, scene: Scene) -> str:
+        """What a user would ask for in this scene: the description, unless the scene says otherwise."""
+        return scene.instruction or self.description
 
     def failure_reason(self, world: World, scene: Scene) -> str:
         """Why `success` is false, in words (tasks say which condition failed, with the numbers)."""

@@ -109,6 +109,8 @@ class PourCupToCup(Task):
             urdfs.update(distractors.urdfs)
         return Scene(
             task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs, dynamic=True,
+            instruction=(f"pour the beads from the {tt.colour_of(source_rgba)} cup into the "
+                         f"{tt.colour_of(target_rgba)} cup") if unseen else "",
             params={"particles": particles, "source_scale": source_scale, "target_scale": target_scale,
                     "success_fraction": SUCCESS_FRACTION,
                     "distractors": sorted(set(objects) - {"cup", "target_cup"} - set(particles))},

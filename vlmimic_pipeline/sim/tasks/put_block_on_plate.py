@@ -84,8 +84,12 @@ class PutBlockOnPlate(Task):
             distractors = tt.add_distractors(world, rng, keepout, object_pool, taken_labels=set(objects))
             objects.update(distractors.objects)
             urdfs.update(distractors.urdfs)
+        instruction = ""
+        if unseen:
+            block_words = pool_block.phrase if pool_block is not None else f"{tt.colour_of(block_rgba)} block"
+            instruction = f"put the {block_words} on the plate"
         return Scene(
-            task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
+            task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs, instruction=instruction,
             params={"block_size": float(grasped.width), "block_corners": grasped.corners.tolist(),
                     "block_closing_axis": grasped.closing_axis,
                     "plate_radius": plate_radius, "plate_height": plate_height,

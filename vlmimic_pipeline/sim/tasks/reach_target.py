@@ -56,6 +56,7 @@ class ReachTarget(Task):
             urdfs.update(distractors.urdfs)
         return Scene(
             task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
+            instruction=f"reach the {tt.colour_of(rgba)} target" if unseen else "",
             parts={"marker": (target, "marker")},
             params={"marker_radius": MARKER_RADIUS_M * scale, "marker_height": MARKER_HEIGHT_M * scale,
                     "touch_distance": TOUCH_DISTANCE_M, "distractors": sorted(set(objects) - {"target"})},

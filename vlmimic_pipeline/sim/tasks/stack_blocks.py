@@ -79,8 +79,10 @@ class StackBlocks(Task):
             distractors = tt.add_distractors(world, rng, keepout, object_pool, taken_labels=set(objects))
             objects.update(distractors.objects)
             urdfs.update(distractors.urdfs)
+        top_words = pool_top.phrase if pool_top is not None else f"{top_colour} block" if unseen else ""
         return Scene(
             task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
+            instruction=f"stack the {top_words} on the {base_colour} block" if unseen else "",
             params={"block_size": top.width, "block_corners": top.corners.tolist(),
                     "block_closing_axis": top.closing_axis, "target_size": base_size,
                     "distractors": sorted(set(objects) - {"block", "target_block"})},
