@@ -175,7 +175,7 @@ def role_quality(role: str, name: str, role_size=None, name_size=None, across_sc
     size decides and the shape word only weighs it (looks change between scenes, sizes transfer: an
     object of another size is not the role's, whatever it looks like). ``asked``: what the instruction
     says of the object that plays the role: its colour counts (INSTRUCTED_COLOUR_WEIGHT) where the
-    demonstrated colour only broke ties, and its noun's shape stands for the demonstrated one."""
+    demonstrated colour only broke ties, and its noun's shape counts as the demonstrated one does."""
     role_look, name_look = look_name_parts(role), look_name_parts(name)
     if role_size is None or name_size is None:
         if role_look and name_look and asked is not None:
@@ -189,8 +189,9 @@ def role_quality(role: str, name: str, role_size=None, name_size=None, across_sc
 
 def _look_match(role_look: tuple[str, str], name_look: tuple[str, str], asked: Mention | None,
                 size: float) -> float:
-    # the shape the instruction's noun names, where it names one, is this scene's; else the demonstrated one
-    shape = _same(asked.shape if asked and asked.shape else role_look[1], name_look[1])
+    # the demonstrated shape or the one the instruction's noun names (a drawer a cabinet's box holds is
+    # "in the drawer": the noun may name another part than the role's)
+    shape = max(_same(role_look[1], name_look[1]), _same(asked.shape, name_look[1]) if asked else 0.0)
     quality = size * (LOOK_SHAPE_FLOOR + (1.0 - LOOK_SHAPE_FLOOR) * shape)
     if asked is not None and asked.colour:
         return quality + INSTRUCTED_COLOUR_WEIGHT * colour_likeness(asked.colour, name_look[0])
