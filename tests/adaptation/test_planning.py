@@ -334,3 +334,60 @@ def test_a_role_cut_out_of_an_object_is_that_part_at_the_later_steps():
     skill = adapt_skill(bank, "stack the blocks on the plate", seen, reasoner)
     assert [(s.slave, s.master) for s in skill.steps] == [("blue_disc part", "blue_disc"),
                                                           ("yellow_box", "blue_disc part")]
+
+
+def colour_asked_skill() -> AdaptedSkill:
+    """`pixel_skill` planned for "put the purple block on the plate": the block is the first object the
+    instruction mentions, the plate the second."""
+    skill = pixel_skill()
+    skill.instruction = "put the purple block on the plate"
+    skill.mention_of = {"red_box": 0, "blue_disc": 1}
+    return skill
+
+
+@pytest.mark.parametrize("instruction, expected", [
+    # this scene's instruction asks for the black block: the scaled-down one, not the cube of the plan's size
+    ("put the black block on the plate", "black_box"),
+    ("put the cyan block on the plate", "cyan_box"),
+    # an instruction of other words tells nothing by order: size alone decides
+    ("put the black block on the plate next to the cup", "cyan_box"),
+])
+def test_a_scenes_instruction_says_which_object_plays_a_role(instruction, expected):
+    objects = {"black_box": observed("black_box", [0.5, 0.1, 0.02], [0.034, 0.034, 0.034]),
+               "cyan_box": observed("cyan_box", [0.4, -0.1, 0.02], SMALL_BLOCK),
+               "white_disc": observed("white_disc", [0.6, 0.0, 0.005], PLATE)}
+    binding = role_binding(colour_asked_skill(), objects, instruction=instruction)
+    assert binding == {"red_box": expected, "blue_disc": "white_disc"}
+
+
+def test_which_mention_plays_a_role_survives_the_round_trip():
+    skill = colour_asked_skill()
+    again = AdaptedSkill.from_dict(skill.as_dict())
+    assert again.mention_of == {"red_box": 0, "blue_disc": 1}
+    assert again.asked_in("put the green block on the plate")["red_box"].colour == "green"
+    assert again.asked_in("pick up the green block") == {}
+
+
+def test_the_plan_maps_the_role_to_the_object_the_instruction_names():
+    """The geometric reasoner reads "the purple block" as the demonstration's red_box: the purple block
+    plays it, though a red cube of the demonstrated size stands beside it."""
+    from vlmimic_pipeline.adaptation.planning import adapt_skill
+
+    base = block_step()
+    record = dataclasses.replace(base.manipulation, slave="red_box", master="blue_disc",
+                                 description="put the red_box on the blue_disc")
+    grasp = dataclasses.replace(base.grasp, object="red_box", description="grasp the red_box")
+    bank = KnowledgeBank(grasp={grasp.description: grasp}, manipulation={record.description: record})
+    steps = [{"description": grasp.description, "phase": "grasp", "master": "red_box", "slave": "gripper",
+              "knowledge_key": grasp.description},
+             {"description": record.description, "phase": "manipulation", "master": "blue_disc",
+              "slave": "red_box", "knowledge_key": record.description}]
+    bank.retrieve_tasks = lambda instruction: [
+        {"task": "put the red_box on the blue_disc", "steps": steps, "similarity": 0.5,
+         "objects": ["blue_disc", "gripper", "red_box"], "instructions": ["put the red_box on the blue_disc"]}]
+    seen = {"purple_box": observed("purple_box", [0.5, 0.1, 0.02], [0.036, 0.036, 0.036]),
+            "red_box": observed("red_box", [0.4, -0.1, 0.02], SMALL_BLOCK),
+            "cyan_disc": observed("cyan_disc", [0.6, 0.0, 0.005], PLATE)}
+    skill = adapt_skill(bank, "put the purple block on the plate", seen, make_reasoner("geometric"))
+    assert [(s.slave, s.master) for s in skill.steps] == [("purple_box", "cyan_disc")]
+    assert skill.mention_of == {"purple_box": 0, "cyan_disc": 1}

@@ -1,5 +1,6 @@
 """The free-space, pick-and-place and pouring tasks: scenes, success checks and the scripted demonstrator."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -73,8 +74,44 @@ def test_unseen_with_the_ycb_pool(task_id):
         distractors = scene.params["distractors"]
         assert distractors and all(d.startswith("ycb") for d in distractors)
         manipulated = {"reach_target": None, "pick_up_cup": "cup"}.get(task_id, "block")
-        if manipulated is not None:           # the manipulated object itself came from the pool
+        if manipulated is not None:           # the manipulated object itself came from the pool ...
             assert "/ycb/" in scene.urdfs[manipulated]
+            # ... and the instruction calls it by its name ("YcbGelatinBox" -> "the gelatin box")
+            model = Path(scene.urdfs[manipulated]).parent.name
+            words = " ".join(w.lower() for w in re.findall(r"[A-Z][a-z]+", model)[1:])
+            assert f"the {words}" in task.instruction(scene), (model, task.instruction(scene))
+
+
+# the colour words of each instruction, and the objects they name
+COLOURED = {"put_block_on_plate": ("block",), "stack_blocks": ("block", "target_block"),
+            "reach_target": ("target",), "pour_cup_to_cup": ("cup", "target_cup")}
+
+
+def _painted(world, body) -> str:
+    """The PALETTE colour nearest to what the simulator shows of a body's base link."""
+    import pybullet as p
+
+    rgba = np.asarray(p.getVisualShapeData(body, physicsClientId=world.client)[0][7])
+    return min(tt.PALETTE, key=lambda name: float(np.linalg.norm(np.asarray(tt.PALETTE[name]) - rgba)))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("task_id", sorted(COLOURED))
+def test_an_unseen_instruction_names_the_colours_its_objects_were_painted(task_id, seed):
+    task = get_task(task_id)
+    with World() as world:
+        scene = build_scene(task, world, np.random.default_rng(seed), "unseen", seed=seed)
+        painted = [_painted(world, scene.objects[label]) for label in COLOURED[task_id]]
+        words = [w for w in re.findall(r"[a-z]+", task.instruction(scene)) if w in tt.PALETTE]
+    assert words == painted
+
+
+@pytest.mark.parametrize("task_id", ALL)
+def test_a_seen_instruction_is_the_tasks_description(task_id):
+    task = get_task(task_id)
+    with World() as world:
+        scene = build_scene(task, world, np.random.default_rng(0), "seen", seed=0)
+    assert task.instruction(scene) == task.description
 
 
 @pytest.mark.parametrize("env", ["seen", "unseen"])

@@ -80,7 +80,7 @@ def record(task_id: str, env: str, seed: int, out_path, *, fps: float = 15.0, wi
                                  hand_pose=frame.tcp_pose, hand_aperture_m=frame.opening, instances=instances)
                 frames.append(frame)
             document = {
-                "task": task_id, "env": env, "seed": int(seed), "instruction": task.description,
+                "task": task_id, "env": env, "seed": int(seed), "instruction": task.instruction(scene),
                 "segments": ground_truth_segments(frames, waypoints),
                 "scene": scene.description(),
                 "objects": [{"name": label, "urdf": scene.urdfs[label],

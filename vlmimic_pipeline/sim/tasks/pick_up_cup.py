@@ -27,6 +27,7 @@ class PickUpCup(Task):
         and recoloured; 1-3 distractors (cube / bar / cylinder) clear of the cup. With an object pool
         the cup is replaced by a graspable pool object (one horizontal extent <= 0.07 m, e.g. a YCB soup
         can; still labelled "cup") and the distractors come from the pool.
+    Instruction (unseen, with an object pool): the pool object's name ("pick up the tomato soup can").
     Success Conditions: the cup's bottom is at least 10 cm above where it started, and the cup is held:
         some body labelled "gripper" (demonstrator) or "robot" (evaluation Panda) is within 1 cm of it.
     """

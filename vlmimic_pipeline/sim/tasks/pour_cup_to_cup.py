@@ -52,6 +52,7 @@ class PourCupToCup(Task):
         the target cup scaled 1.25..1.5 and recoloured, 0.13..0.17 m away within -30..60 deg of world x;
         16..24 beads; 1-3 distractors (primitives, or pool objects with an object pool) clear of both
         cups and the path between them. Physics runs from the first frame (Scene.dynamic).
+    Instruction (unseen): both cups' colours ("pour the beads from the green cup into the black cup").
     Success Conditions: at least 60 % of the beads have their centres inside the target cup's inner
         volume (within its inner radius of its axis, between its inner bottom and its rim) and the
         target cup is upright (tilt < 10 deg).

@@ -30,6 +30,8 @@ class PutBlockOnPlate(Task):
         1-3 distractors (cube / bar / cylinder primitives) clear of both objects and of the carry path.
         With an object pool, the block is replaced by a graspable pool object (one horizontal extent
         <= 0.07 m, e.g. a YCB soup can; still labelled "block") and the distractors come from the pool.
+    Instruction (unseen): the block's colour ("put the purple block on the plate"), or the pool object's name
+        ("put the gelatin box on the plate").
     Success Conditions: the block's footprint centre lies within the plate radius (xy) of the plate
         centre, the block's bottom is at most 1.5 cm above the plate top (and not sunk more than 5 mm
         into it), and the block is nearly still (|v| < 0.03 m/s, |w| < 0.3 rad/s).

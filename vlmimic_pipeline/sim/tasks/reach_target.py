@@ -27,6 +27,7 @@ class ReachTarget(Task):
     Randomizations (unseen): x 0.34..0.74 m, y -0.30..0.30 m; the target scaled 0.8..1.3 (ball 11..18 cm
         up, 2.4..3.9 cm across) and recoloured; 1-3 distractors (primitives, or pool objects with an
         object pool) at least 12 cm from the target.
+    Instruction (unseen): the target's colour ("reach the pink target").
     Success Conditions: at the end some body labelled "gripper" (demonstrator) or "robot" (evaluation
         Panda) is within 1 cm of the ball (PyBullet closest points between the ball link and that body).
     """

@@ -29,6 +29,8 @@ class StackBlocks(Task):
         (cube / bar / cylinder) clear of both blocks and of the carry path. With an object pool the top
         block is replaced by a graspable pool object (one horizontal extent <= 0.07 m, at most 0.12 m
         tall, e.g. a YCB gelatin box; still labelled "block") and the distractors come from the pool.
+    Instruction (unseen): both blocks' colours ("stack the yellow block on the pink block"), or the pool
+        object's name for the top one ("stack the gelatin box on the pink block").
     Success Conditions: the top object's footprint centre is within the bottom block's half size (xy)
         of its centre, its bottom is -0.5..1.5 cm from the bottom block's top face, both are nearly
         still (|v| < 0.03 m/s, |w| < 0.3 rad/s) and the bottom block is still upright (tilt < 10 deg).
