@@ -70,3 +70,9 @@ def test_two_roles_the_instruction_mentions_apart_are_not_seen_as_one_object():
     matched = match_roles_or_pairs(list(roles), list(scene), roles, scene, pairs, across_scenes=True, asked=asked)
     assert matched["green_box"][0] == "red_box"
     assert matched["red_box"][0] == "white_cylinder"
+
+
+def test_reaching_asks_for_what_a_nudge_shows():
+    from vlmimic_pipeline.reasoning.geometric import actions_of
+
+    assert actions_of("reach the pink target") == actions_of("nudge the orange_cylinder") == {"touch"}

@@ -8,6 +8,7 @@ paper's non-VLM ablation rows.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import numpy as np
 from pydantic import BaseModel
@@ -111,11 +112,12 @@ PLAN_COVERAGE_WEIGHT = 0.25   # ... and how much using the objects in view does
 PLAN_ACTION_WEIGHT = 0.3      # ... and how much its demonstrated actions being the ones the instruction asks for
 # What an instruction's verbs ask for, in the words this reasoner writes a demonstrated task's instruction and
 # step descriptions with (a drawer pulled out is opened, one pushed in closed): pixel names follow colours,
-# so "open the drawer" shares no noun with "open the tan_panel", but it shares the action
+# so "open the drawer" shares no noun with "open the tan_panel", but it shares the action (an object
+# touched and barely moved is written "nudged": what reaching it does)
 ACTION_WORDS = {"put": "put", "place": "put", "set": "put", "stack": "stack", "pick": "lift", "lift": "lift",
                 "raise": "lift", "open": "open", "pull": "open", "swing": "open", "close": "close",
                 "shut": "close", "push": "close", "press": "press", "pour": "pour", "take": "take_off",
-                "remove": "take_off", "turn": "turn"}
+                "remove": "take_off", "turn": "turn", "reach": "touch", "touch": "touch", "nudge": "touch"}
 SIZE_SCALE = 0.35             # rms log size ratio at which two objects' sizes count as e^-1 alike
 LOOK_COLOUR_WEIGHT = 0.05     # a shared colour only breaks ties between look-named objects (colours change)
 INSTRUCTED_COLOUR_WEIGHT = 1.0  # ... but the colour an instruction asks for outweighs any size change (unseen scales +-25 %)
@@ -231,22 +233,36 @@ def match_roles_or_pairs(roles: list[str], scene: list[str], role_sizes: dict | 
     """`match_roles`, or, where it fits the scene clearly better (PAIR_MARGIN), the match in which one
     scene object plays both roles of a pair ``[slave, master, size_profile of the two together]``: a
     segmenter that parts by colour sees a door and its frame of one colour as one object, of the
-    pair's size. Both roles then map to that object (the planner cuts the slave out of it)."""
-    best = match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, asked)
-    best_total = sum(quality for _, quality in best.values())
-    for slave, master, size in pairs:
+    pair's size. Both roles then map to that object (the planner cuts the slave out of it). The
+    colours ``asked`` for pick the objects once that is decided, not the decision: the pair's match
+    drops a role, and with it the colour bonus that role would earn."""
+    asked = asked or {}
+    colourless = {role: replace(mention, colour=None) for role, mention in asked.items()}
+
+    def together(pair, asked_now) -> dict[str, tuple[str, float]] | None:
+        slave, master, size = pair
+        matched = match_roles([r for r in roles if r != slave], scene, {**role_sizes, master: size},
+                              scene_sizes, across_scenes, asked_now)
+        if master not in matched:
+            return None
+        matched[slave] = matched[master]
+        return matched
+
+    best_total = sum(q for _, q in match_roles(roles, scene, role_sizes, scene_sizes, across_scenes,
+                                               colourless).values())
+    chosen = None
+    for pair in pairs:
+        slave, master, _ = pair
         # an instruction that mentions the two apart means two objects
-        if slave not in roles or master not in roles or not role_sizes or {slave, master} <= set(asked or {}):
+        if slave not in roles or master not in roles or not role_sizes or {slave, master} <= set(asked):
             continue
-        together = match_roles([r for r in roles if r != slave], scene, {**role_sizes, master: size},
-                               scene_sizes, across_scenes, asked)
-        if master not in together:
-            continue
-        together[slave] = together[master]
-        total = sum(quality for _, quality in together.values())
+        matched = together(pair, colourless)
+        total = -np.inf if matched is None else sum(q for _, q in matched.values())
         if total > best_total + PAIR_MARGIN:
-            best, best_total = together, total
-    return best
+            chosen, best_total = pair, total
+    if chosen is None:
+        return match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, asked)
+    return together(chosen, asked) or match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, asked)
 
 
 @register_reasoner("geometric")
@@ -397,16 +413,19 @@ class GeometricReasoner:
 
         said = mentions(query.instruction)
 
-        def matched_roles(candidate) -> dict[str, tuple[str, float]]:
-            asked = {role: said[i] for role, i in asked_roles(query.instruction, candidate.get("instructions", ())).items()}
+        def matched_roles(candidate, colours: bool = True) -> dict[str, tuple[str, float]]:
+            asked = {role: said[i] if colours else replace(said[i], colour=None)
+                     for role, i in asked_roles(query.instruction, candidate.get("instructions", ())).items()}
             return match_roles_or_pairs(roles_of(candidate), scene, candidate.get("role_sizes"), scene_sizes,
                                         candidate.get("role_pairs", ()), across_scenes=True, asked=asked)
 
         asked = actions_of(query.instruction)
 
         def score(candidate) -> float:
+            # the colours an instruction asks for say which objects play the roles, not which task to
+            # plan with: scored with them, a task of one role would gain the whole bonus, one of two half
             roles = roles_of(candidate)
-            matched = matched_roles(candidate)
+            matched = matched_roles(candidate, colours=False)
             fit = sum(quality for _, quality in matched.values()) / len(roles) if roles else 0.0
             coverage = len({name for name, _ in matched.values()}) / len(scene) if scene else 0.0
             shown = set().union(*map(actions_of, [candidate.get("task", ""), *candidate.get("instructions", ()),
