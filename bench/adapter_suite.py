@@ -2,7 +2,7 @@
 
     nice .venv/bin/python bench/adapter_suite.py [--tasks all|ID,ID] [--trials 10]
         [--segmenter instances|pixels] [--demos 5] [--no-ablations] [--no-ycb] [--workers 2]
-        [--bank all|evaluated] [--no-merge] [--ablations-only --join EPISODES.json]
+        [--bank all|evaluated] [--no-merge] [--ablations-only | --ycb-only] [--join EPISODES.json]
 
 Learning: ``--demos`` recorded demonstrations per task (seen environment, cached next to the other
 benchmarks' demos; a seed whose demo fails is replaced by the next one), grounded with the chosen
@@ -19,9 +19,10 @@ merges the figures into bench/results.json under "adapter_suite" (for the instan
 "adapter_suite_pixels" for pixels), writes docs/adapter.md (instances) or docs/adapter-pixels.md (pixels) and the episode table as JSON
 next to the cache. Ctrl-C stops early and summarises the episodes that finished (marked "interrupted").
 Episodes run on ``--workers`` spawned processes (the machine is shared: a full run is ~500 episodes).
-``--ablations-only`` runs the ablation settings alone; ``--join`` adds the episode table of an earlier
-run of the same code (its default settings, say) before the figures are made, so the two halves of a
-run can be made apart.
+``--ablations-only`` runs the ablation settings alone, ``--ycb-only`` the unseen YCB cells alone;
+``--join`` adds the episode table of an earlier run (its default settings, say), but for the cells
+this run ran, before the figures are made, so the parts of a run can be made apart (say which code
+each part ran).
 """
 
 from __future__ import annotations
@@ -247,6 +248,7 @@ def main() -> None:
     parser.add_argument("--ablation-trials", type=int, default=None,
                         help="trials per task of each ablation (default: --trials); their seeds are the first of the default's")
     parser.add_argument("--no-ycb", action="store_true")
+    parser.add_argument("--ycb-only", action="store_true", help="run the unseen YCB pick-and-place cells alone")
     parser.add_argument("--ablations-only", action="store_true", help="run the ablation settings alone")
     parser.add_argument("--join", type=Path, default=None,
                         help="episode table (JSON) of an earlier run of the same code to summarise with this one")
@@ -270,11 +272,11 @@ def main() -> None:
                   + (f"; {len(item['errors'])} not grounded: {item['errors'][0]}" if item["errors"] else ""),
                   file=sys.stderr)
         bank = build_knowledge_bank(videos, make_reasoner("geometric"))
-        scenarios = [] if args.ablations_only else [(t, env, "builtin", "default") for env in ("seen", "unseen")
-                                                    for t in tasks]
+        scenarios = [] if args.ablations_only or args.ycb_only else [
+            (t, env, "builtin", "default") for env in ("seen", "unseen") for t in tasks]
         if not args.no_ycb and not args.ablations_only:
             scenarios += [(t, "unseen", "ycb", "default") for t in tasks if t in PICK_AND_PLACE]
-        if not args.no_ablations:
+        if not args.no_ablations and not args.ycb_only:
             scenarios += [(t, "unseen", "builtin", name) for name in ABLATIONS for t in tasks]
         plans, jobs, rows = {}, [], []
         for task_id, env, pool_name, setting in scenarios:

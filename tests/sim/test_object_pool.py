@@ -45,3 +45,21 @@ def test_pick_is_reproducible(ycb_pool):
     first = pick_pool_objects(ycb_pool, np.random.default_rng(3), 3)
     again = pick_pool_objects(ycb_pool, np.random.default_rng(3), 3)
     assert [o.name for o in first] == [o.name for o in again] and len({o.name for o in first}) == 3
+
+
+def test_models_whose_texture_is_missing_are_tinted_their_objects_colour(ycb_pool):
+    by_name = {obj.name: obj for obj in ycb_pool}
+    assert by_name["YcbBanana"].colour is None              # it keeps its texture
+    assert by_name["YcbMustardBottle"].colour == "yellow"
+    assert by_name["YcbTomatoSoupCan"].instruction_words == "red tomato soup can"
+    assert by_name["YcbBanana"].instruction_words == "banana"
+
+
+def test_a_pool_model_without_a_tint_entry_stays_untinted(tmp_path):
+    source = YCB / "YcbGelatinBox"
+    model = tmp_path / "OddBox"
+    model.mkdir()
+    for item in source.iterdir():
+        (model / item.name).write_bytes(item.read_bytes())
+    (obj,) = load_object_pool(tmp_path)
+    assert obj.name == "OddBox" and obj.colour is None and obj.phrase == "odd box"

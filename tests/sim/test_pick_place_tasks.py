@@ -76,10 +76,12 @@ def test_unseen_with_the_ycb_pool(task_id):
         manipulated = {"reach_target": None, "pick_up_cup": "cup"}.get(task_id, "block")
         if manipulated is not None:           # the manipulated object itself came from the pool ...
             assert "/ycb/" in scene.urdfs[manipulated]
-            # ... and the instruction calls it by its name ("YcbGelatinBox" -> "the gelatin box")
+            # ... and the instruction calls it by its colour and name ("YcbGelatinBox" -> "the red gelatin
+            # box": its texture is missing, so it is tinted the real box's colour)
             model = Path(scene.urdfs[manipulated]).parent.name
             words = " ".join(w.lower() for w in re.findall(r"[A-Z][a-z]+", model)[1:])
-            assert f"the {words}" in task.instruction(scene), (model, task.instruction(scene))
+            colour = _painted(world, scene.objects[manipulated])
+            assert f"the {colour} {words}" in task.instruction(scene), (model, task.instruction(scene))
 
 
 # the colour words of each instruction, and the objects they name

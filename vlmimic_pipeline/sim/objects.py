@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,7 +60,8 @@ DRAWER_TRAVEL_M = 0.18
 
 @dataclass(frozen=True)
 class PoolObject:
-    """One URDF of an object pool; ``name`` is its folder (or file stem).
+    """One URDF of an object pool; ``name`` is its folder (or file stem). A model whose texture image is
+    missing is tinted with its real object's colour where POOL_TINTS knows it (``colour``).
 
     ``extents`` is the size (m) of its visual mesh along the URDF base axes, ``bounds_min`` the mesh's
     lowest corner in the base frame: loaded at z = -bounds_min[2] it rests on the table.
@@ -69,6 +71,18 @@ class PoolObject:
     urdf: Path
     extents: tuple[float, float, float]
     bounds_min: tuple[float, float, float]
+    colour: str | None = None      # a PALETTE name it is tinted with: its texture is missing (POOL_TINTS)
+
+    @property
+    def rgba(self) -> tuple[float, float, float, float] | None:
+        from vlmimic_pipeline.sim.tasks._tabletop import PALETTE
+
+        return None if self.colour is None else PALETTE[self.colour]
+
+    @property
+    def instruction_words(self) -> str:
+        """What an instruction calls it: its colour, where tinted, and its name ("red tomato soup can")."""
+        return f"{self.colour} {self.phrase}" if self.colour else self.phrase
 
     @property
     def phrase(self) -> str:
@@ -77,6 +91,23 @@ class PoolObject:
         words = [w.lower() for w in re.findall(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+", self.name)]
         folder = self.urdf.parent.parent if self.urdf.parent.name == self.name else self.urdf.parent
         return " ".join(words[1:] if len(words) > 1 and words[0] == folder.name.lower() else words)
+
+
+POOL_TINTS = ASSETS_DIR / "pool_tints.json"
+
+
+def _texture_missing(urdf: Path) -> bool:
+    """Whether a visual mesh's material names a texture image that is not there (it renders untextured)."""
+    import xml.etree.ElementTree as ElementTree
+
+    for mesh in ElementTree.parse(urdf).getroot().iter("mesh"):
+        material = (urdf.parent / mesh.get("filename")).with_suffix(".mtl")
+        if not material.is_file():
+            continue
+        for line in material.read_text(errors="replace").splitlines():
+            if line.strip().startswith("map_Kd") and not (material.parent / line.split(maxsplit=1)[-1].strip()).is_file():
+                return True
+    return False
 
 
 def _urdf_mesh_bounds(urdf: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -110,12 +141,14 @@ def load_object_pool(folder) -> list[PoolObject]:
     urdfs = sorted(set(folder.glob("*/*.urdf")) | set(folder.glob("*.urdf")))
     if not urdfs:
         raise ValueError(f"object pool {folder} holds no URDF files (looked for */*.urdf and *.urdf)")
+    tints = json.loads(POOL_TINTS.read_text())["colours"]
     objects = []
     for urdf in urdfs:
         lo, hi = _urdf_mesh_bounds(urdf)
         name = urdf.parent.name if urdf.parent != folder else urdf.stem
+        colour = tints.get(name) if _texture_missing(urdf) else None
         objects.append(PoolObject(name=name, urdf=urdf.resolve(), extents=tuple(float(v) for v in hi - lo),
-                                  bounds_min=tuple(float(v) for v in lo)))
+                                  bounds_min=tuple(float(v) for v in lo), colour=colour))
     return objects
 
 

@@ -129,7 +129,7 @@ def add_distractors(world: World, rng: np.random.Generator, keepouts: list[Keepo
         else:
             continue
         if object_pool is not None:
-            body = world.load_object(label, item.urdf, pool_object_pose(item, xy, yaw))
+            body = world.load_object(label, item.urdf, pool_object_pose(item, xy, yaw), rgba=item.rgba)
             urdfs[label] = str(item.urdf)
         else:
             path, scale = item

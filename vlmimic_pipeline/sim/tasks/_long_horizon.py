@@ -148,7 +148,8 @@ def place_distractors(world, rng: np.random.Generator, object_pool, spots: list[
         pool = [o for o in load_object_pool(object_pool) if o.extents[2] <= max_height_m]
         for obj, xy in zip(pick_pool_objects(pool, rng, len(spots), max_footprint_m=0.12), spots):
             label = obj.name.lower()
-            body = world.load_object(label, obj.urdf, pool_object_pose(obj, xy, rng.uniform(-np.pi, np.pi)))
+            body = world.load_object(label, obj.urdf, pool_object_pose(obj, xy, rng.uniform(-np.pi, np.pi)),
+                                     rgba=obj.rgba)
             world.set_instance(body, label)
             placed[label] = (body, str(obj.urdf))
         return placed

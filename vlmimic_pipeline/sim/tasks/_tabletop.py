@@ -182,7 +182,8 @@ def add_distractors(world: World, rng: np.random.Generator, keepout: Keepout, ob
             xy = sample_clear(rng, x_range, y_range, radius, keepout)
             if xy is None:
                 continue
-            body = world.load_object(label, obj.urdf, pool_object_pose(obj, xy, rng.uniform(-np.pi, np.pi)))
+            body = world.load_object(label, obj.urdf, pool_object_pose(obj, xy, rng.uniform(-np.pi, np.pi)),
+                                     rgba=obj.rgba)
             world.set_instance(body, label)
             keepout.add_disc(xy, radius)
             result.objects[label], result.urdfs[label] = body, str(obj.urdf)
@@ -239,7 +240,7 @@ def pick_graspable_pool_object(object_pool, rng: np.random.Generator, max_width_
 
 
 def load_pool_graspable(world: World, label: str, obj, xy, yaw: float) -> Graspable:
-    body = world.load_object(label, obj.urdf, pool_object_pose(obj, xy, yaw))
+    body = world.load_object(label, obj.urdf, pool_object_pose(obj, xy, yaw), rgba=obj.rgba)
     world.set_instance(body, label)
     lo = np.asarray(obj.bounds_min)
     axis = int(np.argmin(obj.extents[:2]))

@@ -66,7 +66,7 @@ class PickUpCup(Task):
             urdfs.update(distractors.urdfs)
         return Scene(
             task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
-            instruction=f"pick up the {pool_cup.phrase}" if pool_cup is not None else "",
+            instruction=f"pick up the {pool_cup.instruction_words}" if pool_cup is not None else "",
             params={"cup_width": cup.width, "cup_corners": cup.corners.tolist(), "cup_closing_axis": cup.closing_axis,
                     "cup_start_bottom_z": cup.bottom_z(world), "lift": LIFT_M,
                     "distractors": sorted(set(objects) - {"cup"})},

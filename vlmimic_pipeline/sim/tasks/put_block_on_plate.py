@@ -88,7 +88,7 @@ class PutBlockOnPlate(Task):
             urdfs.update(distractors.urdfs)
         instruction = ""
         if unseen:
-            block_words = pool_block.phrase if pool_block is not None else f"{tt.colour_of(block_rgba)} block"
+            block_words = pool_block.instruction_words if pool_block is not None else f"{tt.colour_of(block_rgba)} block"
             instruction = f"put the {block_words} on the plate"
         return Scene(
             task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs, instruction=instruction,

@@ -81,7 +81,7 @@ class StackBlocks(Task):
             distractors = tt.add_distractors(world, rng, keepout, object_pool, taken_labels=set(objects))
             objects.update(distractors.objects)
             urdfs.update(distractors.urdfs)
-        top_words = pool_top.phrase if pool_top is not None else f"{top_colour} block" if unseen else ""
+        top_words = pool_top.instruction_words if pool_top is not None else f"{top_colour} block" if unseen else ""
         return Scene(
             task_id=self.id, env=env, seed=None, objects=objects, urdfs=urdfs,
             instruction=f"stack the {top_words} on the {base_colour} block" if unseen else "",
