@@ -248,8 +248,8 @@ def match_roles_or_pairs(roles: list[str], scene: list[str], role_sizes: dict | 
         matched[slave] = matched[master]
         return matched
 
-    best_total = sum(q for _, q in match_roles(roles, scene, role_sizes, scene_sizes, across_scenes,
-                                               colourless).values())
+    plain = match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, colourless)
+    best_total = sum(q for _, q in plain.values())
     chosen = None
     for pair in pairs:
         slave, master, _ = pair
@@ -260,9 +260,11 @@ def match_roles_or_pairs(roles: list[str], scene: list[str], role_sizes: dict | 
         total = -np.inf if matched is None else sum(q for _, q in matched.values())
         if total > best_total + PAIR_MARGIN:
             chosen, best_total = pair, total
-    if chosen is None:
-        return match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, asked)
-    return together(chosen, asked) or match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, asked)
+    if chosen is not None:
+        # (with the colours, another role may take the master's object: then no pair after all)
+        return together(chosen, asked) or match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, asked)
+    # no colour asked: the match made to decide is the answer (the common case, at every look)
+    return plain if colourless == asked else match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, asked)
 
 
 @register_reasoner("geometric")
