@@ -151,6 +151,26 @@ def test_role_sizes_come_from_the_demonstrations_behind_a_plans_entries():
     assert role_sizes(bank, steps) == {"block": size_profile(SMALL_BLOCK), "plate": size_profile(PLATE)}
 
 
+def test_a_role_moved_in_the_plan_is_sized_as_moved_not_as_what_another_is_put_on():
+    # the tower's first block, seen with the next block coming down on it, is twice its size as a master
+    step = block_step()
+    onto = dataclasses.replace(step.manipulation, slave="second_block", master="block",
+                               description="put the second_block on the block",
+                               demos=[dataclasses.replace(step.manipulation.demos[0],
+                                                          master_extents=[0.1, 0.05, 0.09])])
+    bank = KnowledgeBank(grasp={step.grasp.description: step.grasp},
+                         manipulation={step.manipulation.description: step.manipulation, onto.description: onto})
+    steps = [{"description": "grasp the block", "phase": "grasp", "master": "block", "slave": "gripper",
+              "knowledge_key": "grasp the block"},
+             {"description": "put the block on the plate", "phase": "manipulation", "master": "plate",
+              "slave": "block", "knowledge_key": "put the block on the plate"},
+             {"description": onto.description, "phase": "manipulation", "master": "block",
+              "slave": "second_block", "knowledge_key": onto.description}]
+    sizes = role_sizes(bank, steps)
+    assert sizes["block"] == size_profile(SMALL_BLOCK)
+    assert sizes["plate"] == size_profile(PLATE)           # never moved: as the master it is
+
+
 # ---- frames turned as demonstrated -------------------------------------------------------------
 KNIFE = [0.25, 0.028, 0.017]
 

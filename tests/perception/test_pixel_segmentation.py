@@ -280,3 +280,33 @@ def test_a_level_board_does_not_join_a_dark_piece_of_its_tint_held_above_it():
     frame = scene([(5, 10, 40, 50, 0.03, (40, 120, 50)), (40, 20, 60, 40, 0.03, (15, 45, 19))])
     frame.depth_m[20:40, 40:60] = TABLE_Z - np.linspace(0.03, 0.08, 20, dtype=np.float32)[None, :]
     assert len(make_segmenter("pixels").masks(frame)) == 2
+
+
+def block_in_front_of_plate(block_height: float = 0.045, bridge: bool = False):
+    """A blue plate (1 cm thin) and, nearer the camera, a blue block that hides the table between them:
+    in the image the two meet; in depth the block's top is 3.5 cm above the plate's. ``bridge``: a
+    blue ramp joins them at one side, as a drawer's sides join its front to its inside."""
+    frame = scene([(10, 10, 50, 30, 0.01, BLUE), (20, 30, 40, 45, block_height, BLUE)])
+    # the block's near face, seen at a slant, reaches down to the table
+    frame.depth_m[45:50, 20:40] = TABLE_Z - np.linspace(block_height, 0.002, 5, dtype=np.float32)[:, None]
+    frame.color[45:50, 20:40] = BLUE
+    if bridge:
+        frame.depth_m[30:45, 40:44] = TABLE_Z - np.linspace(0.01, block_height, 15, dtype=np.float32)[:, None]
+        frame.color[30:45, 40:44] = BLUE
+    return frame
+
+
+@pytest.mark.parametrize("frame, objects, why", [
+    (block_in_front_of_plate(), 2, "a block and a plate of one colour that meet only in the image"),
+    (block_in_front_of_plate(bridge=True), 1, "one object whose faces continue into each other at a side"),
+])
+def test_one_colour_is_split_where_it_meets_only_across_a_depth_step(frame, objects, why):
+    masks = make_segmenter("pixels").masks(frame)
+    assert len(masks) == objects, (why, list(masks))
+
+
+def test_a_raised_piece_across_a_depth_step_stays_with_what_it_is_seen_with():
+    # a blue piece 20 cm up beside a blue box on the table, 5 cm above its top: a drawer's inside showing
+    # over its front panel, not an object standing on the support
+    frame = scene([(10, 10, 50, 30, 0.25, BLUE), (10, 30, 50, 50, 0.20, BLUE)])
+    assert len(make_segmenter("pixels").masks(frame)) == 1

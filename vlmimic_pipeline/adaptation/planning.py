@@ -87,18 +87,21 @@ class AdaptedSkill:
 
 def role_sizes(bank: KnowledgeBank, steps: list[dict]) -> dict[str, list[float]]:
     """Mean size_profile of each object a retrieved plan's steps name, from the demonstrations behind its
-    bank entries (the grasped object's extents at each grasp; slave and master extents of each motion)."""
-    sizes: dict[str, list] = defaultdict(list)
+    bank entries: as grasped and moved (the grasped object's extents at each grasp, the slave's of each
+    motion) where the plan moves it, else as the master of a motion. A moved object is seen on its own;
+    one something is put on is seen with it at times (a tower's block with the next one coming down)."""
+    moved: dict[str, list] = defaultdict(list)
+    still: dict[str, list] = defaultdict(list)
     for step in steps:
         key = step["knowledge_key"]
         if step["phase"] == "grasp" and key in bank.grasp:
-            sizes[step["master"]] += [size_profile(d.extents) for d in bank.grasp[key].demos]
+            moved[step["master"]] += [size_profile(d.extents) for d in bank.grasp[key].demos]
         elif key in bank.manipulation:
             for demo in bank.manipulation[key].demos:
-                sizes[step["slave"]].append(size_profile(demo.slave_extents))
-                sizes[step["master"]].append(size_profile(demo.master_extents))
-    return {name: np.mean(found, axis=0).round(4).tolist() for name, found in sizes.items()
-            if found and name not in (*HAND_LABELS, SUPPORT_LABEL)}
+                moved[step["slave"]].append(size_profile(demo.slave_extents))
+                still[step["master"]].append(size_profile(demo.master_extents))
+    return {name: np.mean(moved.get(name) or still[name], axis=0).round(4).tolist() for name in {*moved, *still}
+            if (moved.get(name) or still.get(name)) and name not in (*HAND_LABELS, SUPPORT_LABEL)}
 
 
 def role_pairs(bank: KnowledgeBank, steps: list[dict]) -> list[list]:

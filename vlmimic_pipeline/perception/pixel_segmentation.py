@@ -265,7 +265,8 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
             # a coloured fringe one or two pixels wide is the background blended into an edge
             if g != 0 and np.count_nonzero(cv2.erode(mask.astype(np.uint8), _KERNEL)) < min_pixels // 2:
                 continue
-            raw.append((int(g), mask))
+            pieces = _apart_in_depth(mask, points, height, min_pixels) if g != 0 else [mask]
+            raw.extend((int(g), piece) for piece in pieces)
     chromatic = [(g, m) for g, m in raw if g != 0]
     merged = [m.copy() for _, m in chromatic]
     neutral_parts = []
@@ -297,6 +298,66 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     colours = [g for g, _ in chromatic] + [_neutral_shade(classes, mask) for mask in neutral_parts]
     kept = _join_raised_faces(masks, colours, color, points, height)
     return FrameParts([_part(colours[i], masks[i], points) for i in kept], points, foreground)
+
+
+APART_M = 0.03           # neighbouring pixels of one colour this far apart in 3D lie on two surfaces
+APART_MIN_SHARE = 4      # ... that are two objects where each has this many times the smallest part's pixels
+APART_STANDS_M = 0.015   # ... and reaches down this near the support: stands on it (or lies on it)
+# right, down and the two diagonals: each pixel pair of the 8-neighbourhood once
+_NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))
+
+
+def _apart_in_depth(mask: np.ndarray, points: np.ndarray, height: np.ndarray, min_pixels: int) -> list[np.ndarray]:
+    """A component of one colour split into the objects it joins in the image only: its pixels linked
+    to their neighbours nearer than APART_M in 3D, and the pieces so connected kept apart where two or
+    more are big and stand on the support (the others go to the nearest of those). A blue block
+    standing in front of a blue plate meets it in the camera's view across a step of centimetres; a
+    cup's wall and its inside meet across a step too, but continue into each other at their sides, and
+    the inside of a drawer opening shows, across the step at its front's top edge, above the table."""
+    rows, cols = np.nonzero(mask)
+    if len(rows) < 2 * APART_MIN_SHARE * min_pixels:
+        return [mask]
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    index = np.full(mask.shape, -1, np.int64)
+    index[rows, cols] = np.arange(len(rows))
+    n_rows, n_cols = mask.shape
+    links_from, links_to = [], []
+    for dr, dc in _NEIGHBOURS:
+        r2, c2 = rows + dr, cols + dc
+        inside = (r2 < n_rows) & (c2 >= 0) & (c2 < n_cols)
+        a, r2, c2 = np.nonzero(inside)[0], r2[inside], c2[inside]
+        b = index[r2, c2]
+        a, b = a[b >= 0], b[b >= 0]
+        near = np.linalg.norm(points[rows[a], cols[a]] - points[rows[b], cols[b]], axis=1) < APART_M
+        links_from.append(a[near])
+        links_to.append(b[near])
+    a, b = np.concatenate(links_from), np.concatenate(links_to)
+    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(len(rows), len(rows)))
+    count, piece = connected_components(graph, directed=False)
+    if count < 2:
+        return [mask]
+    sizes = np.bincount(piece, minlength=count)
+    lowest = np.full(count, np.inf)
+    np.minimum.at(lowest, piece, height[rows, cols])
+    big = np.nonzero((sizes >= APART_MIN_SHARE * min_pixels) & (lowest < APART_STANDS_M))[0]
+    if len(big) < 2:
+        return [mask]
+    from scipy.spatial import cKDTree
+
+    # the other pieces (a corner's few pixels, a fringe, an inside) go to the one their points lie nearest
+    small = ~np.isin(piece, big)
+    if small.any():
+        here = points[rows, cols]
+        distances = np.stack([cKDTree(_sample(here[piece == k])).query(here[small], k=1)[0] for k in big])
+        piece[small] = big[np.argmin(distances, axis=0)]
+    out = []
+    for k in big:
+        part = np.zeros_like(mask)
+        part[rows[piece == k], cols[piece == k]] = True
+        out.append(part)
+    return out
 
 
 FACE_THICKNESS_M = 0.003     # a part this level (10-90 percentile of its height) ...
