@@ -282,11 +282,12 @@ def test_a_level_board_does_not_join_a_dark_piece_of_its_tint_held_above_it():
     assert len(make_segmenter("pixels").masks(frame)) == 2
 
 
-def block_in_front_of_plate(block_height: float = 0.045, bridge: bool = False):
+def block_in_front_of_plate(block_height: float = 0.045, bridge: bool = False, plate_from_row: int = 10):
     """A blue plate (1 cm thin) and, nearer the camera, a blue block that hides the table between them:
     in the image the two meet; in depth the block's top is 3.5 cm above the plate's. ``bridge``: a
-    blue ramp joins them at one side, as a drawer's sides join its front to its inside."""
-    frame = scene([(10, 10, 50, 30, 0.01, BLUE), (20, 30, 40, 45, block_height, BLUE)])
+    blue ramp joins them at one side, as a drawer's sides join its front to its inside.
+    ``plate_from_row``: 20 brings the plate's centre within a track's gate of the block's."""
+    frame = scene([(10, plate_from_row, 50, 30, 0.01, BLUE), (20, 30, 40, 45, block_height, BLUE)])
     # the block's near face, seen at a slant, reaches down to the table
     frame.depth_m[45:50, 20:40] = TABLE_Z - np.linspace(block_height, 0.002, 5, dtype=np.float32)[:, None]
     frame.color[45:50, 20:40] = BLUE
@@ -298,6 +299,7 @@ def block_in_front_of_plate(block_height: float = 0.045, bridge: bool = False):
 
 @pytest.mark.parametrize("frame, objects, why", [
     (block_in_front_of_plate(), 2, "a block and a plate of one colour that meet only in the image"),
+    (block_in_front_of_plate(plate_from_row=20), 2, "the same, their centres nearer than a track's gate"),
     (block_in_front_of_plate(bridge=True), 1, "one object whose faces continue into each other at a side"),
 ])
 def test_one_colour_is_split_where_it_meets_only_across_a_depth_step(frame, objects, why):

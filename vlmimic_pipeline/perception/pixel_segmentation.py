@@ -19,7 +19,7 @@ instance labels are never read.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -128,6 +128,7 @@ class Part:
     centroid: np.ndarray        # camera frame
     pixels: int
     sample: np.ndarray | None = None    # up to SAMPLE_POINTS of its camera-frame points, for nearness
+    split: int = -1             # the one-colour component it was split from (_apart_in_depth), if any
 
 
 _KERNEL = np.ones((3, 3), np.uint8)
@@ -250,6 +251,7 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     # components: each chromatic colour on its own, all neutral shades together (shading turns white gray)
     group = np.where(neutral, 0, classes.astype(np.int32))
     raw: list[tuple[int, np.ndarray]] = []
+    split_of: dict[int, int] = {}   # index in raw -> the component it was split from
     for g in np.unique(group[usable]):
         # a coloured object stays whole across its own depth steps (a drawer's front and inside);
         # neutral parts are split there, so a dark handle and the dark fingers on it come apart
@@ -266,8 +268,11 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
             if g != 0 and np.count_nonzero(cv2.erode(mask.astype(np.uint8), _KERNEL)) < min_pixels // 2:
                 continue
             pieces = _apart_in_depth(mask, points, height, min_pixels) if g != 0 else [mask]
+            if len(pieces) > 1:
+                split_of.update({len(raw) + i: len(raw) for i in range(len(pieces))})
             raw.extend((int(g), piece) for piece in pieces)
     chromatic = [(g, m) for g, m in raw if g != 0]
+    splits = [split_of.get(i, -1) for i, (g, _) in enumerate(raw) if g != 0]
     merged = [m.copy() for _, m in chromatic]
     neutral_parts = []
     candidates = []
@@ -297,7 +302,9 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     masks = merged + neutral_parts
     colours = [g for g, _ in chromatic] + [_neutral_shade(classes, mask) for mask in neutral_parts]
     kept = _join_raised_faces(masks, colours, color, points, height)
-    return FrameParts([_part(colours[i], masks[i], points) for i in kept], points, foreground)
+    splits += [-1] * len(neutral_parts)
+    return FrameParts([replace(_part(colours[i], masks[i], points), split=splits[i]) for i in kept], points,
+                      foreground)
 
 
 APART_M = 0.03           # neighbouring pixels of one colour this far apart in 3D lie on two surfaces
@@ -640,8 +647,10 @@ class PixelSegmenter:
         claimed: set[int] = set()
         placed: list[tuple[Part, Track]] = []
         samples: dict[int, tuple[Track, list[np.ndarray]]] = {}
+        # pieces split apart in depth are two objects: one never joins the track the other took
+        taken_by_split: dict[int, set[int]] = {}
         for part in sorted(found.parts, key=lambda p: -p.pixels):
-            track = self._match(part, frame.index, before)
+            track = self._match(part, frame.index, before, taken_by_split.get(part.split, set()))
             if track is None:
                 carrier = self._carrier(part, placed, found.points, plane)
                 if carrier is not None:
@@ -660,6 +669,8 @@ class PixelSegmenter:
                     track.seen += 1
                 track.last_seen = frame.index
             claimed.add(id(track))
+            if part.split >= 0:
+                taken_by_split.setdefault(part.split, set()).add(id(track))
             placed.append((part, track))
             samples.setdefault(id(track), (track, []))[1].append(part.sample)
             out[track.label] = out[track.label] | part.mask if track.label in out else part.mask
@@ -701,12 +712,14 @@ class PixelSegmenter:
 
         return [own(i, part, track) for i, (part, track) in enumerate(zip(parts, tracks))]
 
-    def _match(self, part: Part, index: int, centroids: dict[int, np.ndarray] | None = None) -> Track | None:
+    def _match(self, part: Part, index: int, centroids: dict[int, np.ndarray] | None = None,
+               excluded: set[int] = frozenset()) -> Track | None:
         """The nearest track of the part's colour within the gate; a track hidden for a while (carried
         behind the hand) may have gone further, so its gate grows with the frames it was missed.
-        ``centroids`` (by track id) overrides where tracks are taken to be."""
-        candidates = [t for t in self.state.tracks if t.colour == part.colour
-                      or (is_neutral(t.colour) and is_neutral(part.colour))]
+        ``centroids`` (by track id) overrides where tracks are taken to be; ``excluded`` (track ids)
+        are not candidates."""
+        candidates = [t for t in self.state.tracks if (t.colour == part.colour
+                      or (is_neutral(t.colour) and is_neutral(part.colour))) and id(t) not in excluded]
         if not candidates:
             return None
         where = centroids or {}
