@@ -100,7 +100,7 @@ def role_sizes(bank: KnowledgeBank, steps: list[dict]) -> dict[str, list[float]]
             for demo in bank.manipulation[key].demos:
                 moved[step["slave"]].append(size_profile(demo.slave_extents))
                 still[step["master"]].append(size_profile(demo.master_extents))
-    return {name: np.mean(moved.get(name) or still[name], axis=0).round(4).tolist() for name in {*moved, *still}
+    return {name: np.mean(moved.get(name) or still[name], axis=0).round(4).tolist() for name in dict.fromkeys([*moved, *still])
             if (moved.get(name) or still.get(name)) and name not in (*HAND_LABELS, SUPPORT_LABEL)}
 
 

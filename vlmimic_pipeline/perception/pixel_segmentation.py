@@ -1,9 +1,10 @@
 """Object masks from RGB-D pixels alone: the "pixels" segmenter.
 
 Per frame: the support plane is found by RANSAC on the depth points and removed; what stands on it
-is cut into parts of one colour class that are continuous in depth; parts of neutral colour
-(white, gray, black: decals, rims, handles) join the coloured part they touch, so a plate with a
-white centre or a drawer with a dark handle stays one object. Parts are associated over time with
+is cut into parts of one colour class that are continuous in depth (a coloured part across its own
+depth steps stays whole unless its pieces meet only there: a block in front of a plate of its colour);
+parts of neutral colour (white, gray, black: decals, rims, handles) join the coloured part they
+touch, so a plate with a white centre or a drawer with a dark handle stays one object. Parts are associated over time with
 the tracks of earlier frames by colour and nearest centroid, so an object that is hidden (by the
 hand, at contact) keeps its track and its name when it shows again. Tracks decide what is one object
 over time: a small part first seen attached to a bigger object in depth (a toilet seat's tab) is a
