@@ -328,19 +328,26 @@ def _apart_in_depth(mask: np.ndarray, points: np.ndarray, height: np.ndarray, mi
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    index = np.full(mask.shape, -1, np.int64)
-    index[rows, cols] = np.arange(len(rows))
-    n_rows, n_cols = mask.shape
-    links_from, links_to = [], []
+    # pixel indices within the mask's bounding box (the whole frame's would be allocated per component)
+    top, left = rows.min(), cols.min()
+    local_rows, local_cols = rows - top, cols - left
+    index = np.full((local_rows.max() + 1, local_cols.max() + 1), -1, np.int64)
+    index[local_rows, local_cols] = np.arange(len(rows))
+    n_rows, n_cols = index.shape
+    here = points[rows, cols]
+    links_from, links_to, cut = [], [], False
     for dr, dc in _NEIGHBOURS:
-        r2, c2 = rows + dr, cols + dc
+        r2, c2 = local_rows + dr, local_cols + dc
         inside = (r2 < n_rows) & (c2 >= 0) & (c2 < n_cols)
-        a, r2, c2 = np.nonzero(inside)[0], r2[inside], c2[inside]
-        b = index[r2, c2]
+        a, b = np.nonzero(inside)[0], index[r2[inside], c2[inside]]
         a, b = a[b >= 0], b[b >= 0]
-        near = np.linalg.norm(points[rows[a], cols[a]] - points[rows[b], cols[b]], axis=1) < APART_M
+        step = here[a] - here[b]
+        near = np.einsum("ij,ij->i", step, step) < APART_M ** 2
         links_from.append(a[near])
         links_to.append(b[near])
+        cut = cut or not near.all()
+    if not cut:             # every neighbour is near its neighbours: one piece (most objects, most frames)
+        return [mask]
     a, b = np.concatenate(links_from), np.concatenate(links_to)
     graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(len(rows), len(rows)))
     count, piece = connected_components(graph, directed=False)
@@ -357,7 +364,6 @@ def _apart_in_depth(mask: np.ndarray, points: np.ndarray, height: np.ndarray, mi
     # the other pieces (a corner's few pixels, a fringe, an inside) go to the one their points lie nearest
     small = ~np.isin(piece, big)
     if small.any():
-        here = points[rows, cols]
         distances = np.stack([cKDTree(_sample(here[piece == k])).query(here[small], k=1)[0] for k in big])
         piece[small] = big[np.argmin(distances, axis=0)]
     out = []
