@@ -9,6 +9,7 @@ import pytest
 
 from tests.adaptation.test_iterative import PLATE, SMALL_BLOCK, block_step, observed
 from vlmimic_pipeline.adaptation.planning import (
+    CARVE_MIN_QUALITY,
     AdaptedSkill,
     DemonstratedPair,
     bind_objects,
@@ -238,6 +239,46 @@ def test_a_pair_is_cut_out_of_one_object_as_demonstrated_and_scaled_to_it():
     np.testing.assert_allclose(slave.extents, np.multiply(DOOR, 1.1))
     np.testing.assert_allclose(slave.T_world_object[:3, 3], [0.7 + 0.022, 0.0, 0.22 - 0.011])
     assert slave.label == "blue_panel part" and master.label == "blue_panel"
+
+
+POST, BALL = [0.05, 0.05, 0.046], [0.025, 0.02, 0.014]
+BALL_ON_POST = [0.0, 0.0, 0.117]           # the ball's top cap over the post's foot, as a top view sees them
+
+
+def ball_on_post_pair() -> DemonstratedPair:
+    demo = dataclasses.replace(block_step().manipulation.demos[0], keypoints=[[*BALL_ON_POST, 0.0, 0.0, 0.0, 1.0]] * 3,
+                               slave_extents=BALL, master_extents=POST)
+    return DemonstratedPair.of([demo], round_slave=True)
+
+
+@pytest.mark.parametrize("scale, fits", [(1.0, True), (0.8, True), (1.3, True), (2.0, False)])
+def test_a_pair_rescaled_as_unseen_scenes_rescale_objects_still_fits(scale, fits):
+    # an unseen scene scales the target 0.8..1.3: its ball and post, seen as one object, are still the
+    # pair; an object twice the size is something else
+    pair = ball_on_post_pair()
+    whole = yawed("pink_cylinder", [0.5, 0.0, 0.08], pair.union_extents * scale, 0.0)
+    assert (pair.fit(whole) >= CARVE_MIN_QUALITY) is fits
+
+
+def test_a_pair_of_other_proportions_does_not_fit_whatever_its_scale():
+    pair = ball_on_post_pair()
+    block = yawed("pink_box", [0.5, 0.0, 0.03], [0.06, 0.06, 0.06], 0.0)
+    assert pair.fit(block) < CARVE_MIN_QUALITY
+
+
+def test_a_carved_slave_keeps_its_place_in_the_wholes_box_per_axis():
+    # the view shows the target's foot whole (wider than the demonstration's view of it) and the target
+    # 1.2 times as tall: the ball's cap stays at the top of the box, not where one scale would put it
+    pair = ball_on_post_pair()
+    union = pair.union_extents
+    whole = yawed("pink_cylinder", [0.5, 0.1, 0.09], [union[0] * 1.4, union[1] * 1.4, union[2] * 1.2], 0.0)
+    master, slave = carve_pair(pair, whole, "pink_cylinder part")
+    scale = (1.4 * 1.4 * 1.2) ** (1 / 3)
+    np.testing.assert_allclose(slave.extents, np.multiply(BALL, scale))      # the boxes keep their proportions
+    top_of_whole = 0.09 + union[2] * 1.2 / 2
+    assert BALL_ON_POST[2] + BALL[2] / 2 == pytest.approx(pair.union_hi[2])   # the cap ends the pair's box
+    np.testing.assert_allclose(slave.T_world_object[:3, 3], [0.5, 0.1, top_of_whole - BALL[2] / 2 * 1.2], atol=1e-9)
+    assert master.T_world_object[2, 3] == pytest.approx(0.09 - union[2] * 1.2 / 2 + POST[2] / 2 * 1.2)
 
 
 LID, PAN = [0.18, 0.18, 0.035], [0.15, 0.29, 0.08]

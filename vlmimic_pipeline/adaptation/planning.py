@@ -251,6 +251,7 @@ def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
 CARVE_MIN_QUALITY = 0.6   # an object cut in two must be the demonstrated pair's size this well ...
 CARVE_MARGIN = 0.3        # ... and, at a look, beat the pair's binding by this much (sum of two qualities)
 PART_SUFFIX = " part"     # a slave cut out of its master is named after it: "blue_panel part"
+PAIR_SCALE = 1.35         # the most a pair seen as one object is scaled from its demonstrated size
 
 
 @dataclass(frozen=True)
@@ -292,8 +293,14 @@ class DemonstratedPair:
         return self.union_hi - self.union_lo
 
     def fit(self, whole: ObjectProperties) -> float:
-        """How well an object is the size of the box around both (`size_match`)."""
-        return size_match(size_profile(self.union_extents), size_profile(whole.extents))
+        """How well an object is the box around both (`size_match`), once the box is scaled to the
+        object's size by up to PAIR_SCALE either way: an unseen scene rescales an object (a target
+        ball on its post 0.8..1.3) and `carve_pair` scales the pair to the whole anyway, so what must
+        agree is the proportions, and the size only roughly."""
+        demonstrated = np.log(np.maximum(size_profile(self.union_extents), 1e-3))
+        seen = np.log(np.maximum(size_profile(whole.extents), 1e-3))
+        scale = float(np.clip(np.mean(seen - demonstrated), -np.log(PAIR_SCALE), np.log(PAIR_SCALE)))
+        return size_match(np.exp(demonstrated + scale), np.exp(seen))
 
 
 ROUND_SHAPES = ("disc", "cylinder")
@@ -316,13 +323,17 @@ def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str,
     either way round (a pan's handle to the left or the right of its lid). With the whole's points
     (``cloud``), the slave goes to the end where more of them fill its box."""
     whole = oriented_as_demonstrated(whole, pair.union_extents)
-    scale = float(np.exp(np.mean(np.log(np.maximum(whole.extents, 1e-3) / np.maximum(pair.union_extents, 1e-3)))))
+    stretch = np.maximum(whole.extents, 1e-3) / np.maximum(pair.union_extents, 1e-3)
+    scale = float(np.exp(np.mean(np.log(stretch))))
     centre = (pair.union_lo + pair.union_hi) / 2
     slave_extents = pair.slave_extents * scale
 
+    # the boxes keep their proportions (one scale), their places keep theirs in the whole's box (per
+    # axis): a view shows an object's height and width in other proportions than the demonstration's
+    # did (a target's foot seen whole, its ball's top where the whole ends)
     def placed(T_whole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        T_master = T_whole @ yaw_matrix(0.0, -centre * scale)
-        return T_master, T_master @ yaw_matrix(pair.slave_yaw, pair.slave_start * scale)
+        T_master = T_whole @ yaw_matrix(0.0, -centre * stretch)
+        return T_master, T_master @ yaw_matrix(pair.slave_yaw, pair.slave_start * stretch)
 
     T_whole = np.asarray(whole.T_world_object, float)
     T_master, T_slave = placed(T_whole)
