@@ -277,6 +277,34 @@ def test_high_level_plan_prefers_a_task_whose_objects_are_in_view(reasoner):
     assert [s.knowledge_key for s in answer.steps] == ["pull the door open"]
 
 
+def _lift(slave: str, master: str) -> dict:
+    return {"description": f"take the {slave} off the {master}", "phase": "manipulation", "master": master,
+            "slave": slave, "knowledge_key": f"take the {slave} off the {master}"}
+
+
+PAN_AND_LID = [0.28, 0.18, 0.1]
+# a box's hinged lid swung off the table, and a saucepan's lid taken off it, seen apart in the demos
+SWING_LID = {"similarity": 0.386, "task": "pick up the blue_box", "objects": ["blue_box", "table"],
+             "instructions": ["pick up the blue_box"], "role_sizes": {"blue_box": [0.27, 0.24, 0.1]},
+             "steps": [_lift("blue_box", "table")]}
+LID_OFF_PAN = {"similarity": 0.38, "task": "take the gray_cylinder off the black_panel",
+               "objects": ["black_panel", "gray_cylinder"], "instructions": ["take the gray_cylinder off the black_panel"],
+               "role_sizes": {"gray_cylinder": [0.18, 0.17, 0.034], "black_panel": [0.29, 0.15, 0.08]},
+               "role_pairs": [["gray_cylinder", "black_panel", PAN_AND_LID]],
+               "steps": [_lift("gray_cylinder", "black_panel")]}
+
+
+def test_high_level_plan_matches_a_pair_seen_as_one_object_by_its_size_not_a_roles_shape_word(reasoner):
+    # the saucepan and its lid of one colour are one "disc" of the pair's size: the pair is that object
+    # whatever the demos called its parts apart (a cylinder on a panel), and the lid-off-pan task wins
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": [SWING_LID, LID_OFF_PAN],
+                                                      "scene_sizes": {"green_disc": PAN_AND_LID}},
+                                             instruction="take the lid off the saucepan",
+                                             scene_objects=["green_disc", "table"]))
+    assert answer.steps[0].knowledge_key == "take the gray_cylinder off the black_panel"
+    assert answer.object_mapping["gray_cylinder"] == answer.object_mapping["black_panel"] == "green_disc"
+
+
 def _place(slave: str, master: str) -> dict:
     return {"description": f"put the {slave} on the {master}", "phase": "manipulation", "master": master,
             "slave": slave, "knowledge_key": f"put the {slave} on the {master}"}

@@ -245,7 +245,13 @@ def match_roles_or_pairs(roles: list[str], scene: list[str], role_sizes: dict | 
                               scene_sizes, across_scenes, asked_now)
         if master not in matched:
             return None
-        matched[slave] = matched[master]
+        # the object is both roles as one, a look neither role had apart (a lid on its pan is a disc,
+        # the demos saw a cylinder on a panel): between look names its size says how well it is the
+        # pair, its shape word not (an instance name still counts as in role_quality)
+        name, quality = matched[master]
+        if name in scene_sizes and look_name_parts(master) and look_name_parts(name):
+            quality = max(quality, size_match(size, scene_sizes[name]))
+        matched[slave] = matched[master] = (name, quality)
         return matched
 
     plain = match_roles(roles, scene, role_sizes, scene_sizes, across_scenes, colourless)
