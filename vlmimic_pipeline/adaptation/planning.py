@@ -316,8 +316,9 @@ def _named_round(label: str) -> bool:
 def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str, cloud: np.ndarray | None = None
                ) -> tuple[ObjectProperties, ObjectProperties]:
     """(master, slave) boxes inside ``whole``, an object perception saw as one where the demonstrations
-    had two: the pair as demonstrated, scaled to ``whole``'s size and placed in its frame (turned a
-    quarter first where that fits the pair's footprint better).
+    had two: the pair as demonstrated, its boxes scaled to ``whole``'s size (one scale) and placed
+    where they stood in the pair's box, stretched to ``whole``'s box axis by axis (turned a quarter
+    first where that fits the pair's footprint better).
 
     A box is the same box turned half round, and a frame that faces +x at the robot puts a pair's ends
     either way round (a pan's handle to the left or the right of its lid). With the whole's points
