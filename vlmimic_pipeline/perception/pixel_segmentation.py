@@ -20,7 +20,7 @@ instance labels are never read.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -251,8 +251,7 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     neutral = is_neutral(classes)
     # components: each chromatic colour on its own, all neutral shades together (shading turns white gray)
     group = np.where(neutral, 0, classes.astype(np.int32))
-    raw: list[tuple[int, np.ndarray]] = []
-    split_of: dict[int, int] = {}   # index in raw -> the component it was split from
+    raw: list[tuple[int, np.ndarray, int]] = []    # (group, mask, the component it was split from or -1)
     for g in np.unique(group[usable]):
         # a coloured object stays whole across its own depth steps (a drawer's front and inside);
         # neutral parts are split there, so a dark handle and the dark fingers on it come apart
@@ -269,15 +268,13 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
             if g != 0 and np.count_nonzero(cv2.erode(mask.astype(np.uint8), _KERNEL)) < min_pixels // 2:
                 continue
             pieces = _apart_in_depth(mask, points, height, min_pixels) if g != 0 else [mask]
-            if len(pieces) > 1:
-                split_of.update({len(raw) + i: len(raw) for i in range(len(pieces))})
-            raw.extend((int(g), piece) for piece in pieces)
-    chromatic = [(g, m) for g, m in raw if g != 0]
-    splits = [split_of.get(i, -1) for i, (g, _) in enumerate(raw) if g != 0]
+            split = len(raw) if len(pieces) > 1 else -1
+            raw.extend((int(g), piece, split) for piece in pieces)
+    chromatic = [(g, m) for g, m, _ in raw if g != 0]
     merged = [m.copy() for _, m in chromatic]
     neutral_parts = []
     candidates = []
-    for g, mask in raw:
+    for g, mask, _ in raw:
         if g != 0:
             continue
         if _spreads(points[mask], plane)[1] > NEUTRAL_DECOR_MAX_M:
@@ -303,9 +300,8 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
     masks = merged + neutral_parts
     colours = [g for g, _ in chromatic] + [_neutral_shade(classes, mask) for mask in neutral_parts]
     kept = _join_raised_faces(masks, colours, color, points, height)
-    splits += [-1] * len(neutral_parts)
-    return FrameParts([replace(_part(colours[i], masks[i], points), split=splits[i]) for i in kept], points,
-                      foreground)
+    splits = [split for g, _, split in raw if g != 0] + [-1] * len(neutral_parts)
+    return FrameParts([_part(colours[i], masks[i], points, splits[i]) for i in kept], points, foreground)
 
 
 APART_M = 0.03           # neighbouring pixels of one colour this far apart in 3D lie on two surfaces
@@ -490,9 +486,9 @@ def _near(a: np.ndarray | None, b: np.ndarray | None, within_m: float) -> bool:
     return _share_near(a, b, within_m) > 0
 
 
-def _part(colour: int, mask: np.ndarray, points: np.ndarray) -> Part:
+def _part(colour: int, mask: np.ndarray, points: np.ndarray, split: int = -1) -> Part:
     inside = points[mask]
-    return Part(colour, mask, inside.mean(axis=0), int(np.count_nonzero(mask)), _sample(inside))
+    return Part(colour, mask, inside.mean(axis=0), int(np.count_nonzero(mask)), _sample(inside), split)
 
 
 # -- names ----------------------------------------------------------------------------------------
