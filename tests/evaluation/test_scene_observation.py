@@ -6,6 +6,8 @@ from vlmimic_pipeline.evaluation.episodes import (
     build_episode_world,
     observe_scene,
     observed_objects,
+    out_of_sight,
+    sightings,
 )
 
 
@@ -47,6 +49,42 @@ def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it(segmente
         links = {world.link_index(cabinet, "drawer"), world.link_index(cabinet, "drawer_handle")}
     assert moving == {(cabinet, link) for link in links} | {(scene.objects[first], None)}
     assert (scene.objects[second], None) not in moving
+
+
+@pytest.mark.parametrize("segmenter", ["instances", "pixels"])
+def test_a_block_out_of_sight_in_the_drawer_still_moves_with_it(segmenter):
+    """Seen in the open drawer (apart, or as a part of the drawer), the block is then out of sight (as
+    under the second block put on it) when the drawer is pushed: it is where it was last seen, so it
+    moves with the drawer and is no obstacle the fingers would sweep into."""
+    import numpy as np
+
+    from vlmimic_pipeline.evaluation.episodes import _moving_with
+    from vlmimic_pipeline.geometry import pose_to_matrix
+
+    world, scene, _, camera = build_episode_world("tidy_blocks_into_drawer", "seen", 7)
+    with world:
+        cabinet, _ = scene.parts["drawer"]
+        world.set_joint_position(*scene.joints["drawer"], 0.15)
+        first, second = scene.params["blocks"]
+        T_drawer = pose_to_matrix(world.link_pose(cabinet, "drawer"))
+        inside = T_drawer[:3, :3] @ np.array([-0.07, 0.0, 0.2]) + T_drawer[:3, 3]
+        world.set_body_pose(scene.objects[first], [*inside, 0, 0, 0, 1])
+        world.step(60)
+        objects, under, within, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+        where_last_seen = sightings(objects, under, within)
+        # the next look does not see the block at all
+        names = {instance: name for name, instance in under.items()}
+        drawer, outer = names["drawer"], names["cabinet"]
+        seen_now = {"cabinet", "drawer", second}
+        now = {name: props for name, props in objects.items() if under[name] in seen_now}
+        hidden, hidden_instances = out_of_sight(where_last_seen, seen_now)
+        forgetting = _moving_with(world, scene, "drawer", objects[drawer], now, under, exclude=(drawer, outer))
+        remembering = _moving_with(world, scene, "drawer", objects[drawer], {**hidden, **now},
+                                   {**hidden_instances, **under}, exclude=(drawer, outer))
+    assert list(hidden_instances.values()) == [first]
+    assert (scene.objects[first], None) not in forgetting
+    assert (scene.objects[first], None) in remembering
+    assert (scene.objects[second], None) not in remembering
 
 
 def test_the_arm_returns_to_the_view_pose_from_a_start_the_planner_refuses():

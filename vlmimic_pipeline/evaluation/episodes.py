@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Iterable, Literal, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -210,6 +210,26 @@ def _recover(controller, executor, ignore: set[int]) -> None:
 MOVES_WITH_TOLERANCE_M = 0.02      # an object whose centre is this close inside a slave's box lies in/on it
 
 
+def sightings(objects: dict[str, ObjectProperties], under: dict[str, str], within: dict[str, set[str]]
+              ) -> dict[str, ObjectProperties]:
+    """{instance: the object one look saw it as, or as a part of} (`observed_objects`' maps; collision
+    model only)."""
+    out = {instance: objects[name] for name, parts in within.items() if name in objects for instance in parts}
+    out.update({instance: objects[name] for name, instance in under.items() if instance and name in objects})
+    return out
+
+
+def out_of_sight(where_last_seen: dict[str, ObjectProperties], seen_now: Iterable[str]
+                 ) -> tuple[dict[str, ObjectProperties], dict[str, str]]:
+    """The instances of ``where_last_seen`` (`sightings` merged look by look) not in ``seen_now``, as they
+    were seen last, under names of their own; and those names' instances: what is out of sight is where
+    it was last seen (a block under the one put on it in a drawer), and moves with what it lay in."""
+    seen_now = set(seen_now)
+    hidden = {f"{instance} (out of sight)": props for instance, props in where_last_seen.items()
+              if instance not in seen_now}
+    return hidden, {name: name.removesuffix(" (out of sight)") for name in hidden}
+
+
 def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, seen: dict[str, ObjectProperties],
                  instance_of: dict[str, str], exclude, seen_in_slave: set[str] = frozenset()
                  ) -> set[tuple[int, int | None]]:
@@ -326,6 +346,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
         last_seen: dict[str, ObjectProperties] = {}   # step object -> what played it at the last look
         parts_of: dict[str, set[str]] = {}  # step object -> instances under its pixels (collision model only)
         instance_of: dict[str, str] = {}    # every seen object -> the same (collision model only)
+        where_last_seen: dict[str, ObjectProperties] = {}   # `sightings` of all looks (collision model only)
+        seen_now: set[str] = set()          # the instances the last look saw (collision model only)
         q_view = panda.q()                  # the scene is planned from what this pose shows
 
         def look(step=None) -> dict[str, ObjectProperties]:
@@ -333,6 +355,10 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                                                                   config.segmenter)
             # the plan's objects are found again by name and size: perception may name them otherwise here
             binding = role_binding(skill, objects, last_seen, instruction)
+            sighted = sightings(objects, instances, within)
+            where_last_seen.update(sighted)
+            seen_now.clear()
+            seen_now.update(sighted)
             objects, binding, carved = carve_demonstrated_parts(skill, objects, binding, clouds)
             last_seen.update({role: objects[name] for role, name in binding.items()})
             instances.update({part: instances.get(whole, "") for part, whole in carved.items()})
@@ -377,7 +403,9 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 attempts += 1
                 executor.config, planner.timeout_s = execution, execution.planning_timeout_s
                 controller.trace = []
-                moving = _moving_with(world, scene, under.get(step.slave, ""), seen[step.slave], seen, instance_of,
+                hidden, hidden_instances = out_of_sight(where_last_seen, seen_now)
+                moving = _moving_with(world, scene, under.get(step.slave, ""), seen[step.slave], {**hidden, **seen},
+                                      {**hidden_instances, **instance_of},
                                       exclude=(step.slave, step.master), seen_in_slave=parts_of.get(step.slave, set()))
                 report = executor.run_pair(step.description, current.grasp.region, current.manipulation.code,
                                            seen[step.slave], seen[step.master], ignore, moving,
