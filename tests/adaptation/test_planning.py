@@ -54,6 +54,17 @@ def test_a_plans_objects_are_found_by_size_and_shape_not_colour(seen, expected):
     assert role_binding(pixel_skill(), objects) == expected
 
 
+def test_a_step_object_stays_with_what_stands_where_it_was_left_over_a_better_sized_one():
+    """The block was set on the plate; the next look sees it half hidden (another size), and a cube of
+    its colour and its planned size stands elsewhere: the block is still the one where it was left."""
+    put_down = {"red_box": observed("red_box", [0.5, 0.0, 0.035], SMALL_BLOCK)}
+    objects = {"red_panel": observed("red_panel", [0.5, 0.005, 0.03], [0.05, 0.05, 0.02]),
+               "red_box": observed("red_box", [0.7, 0.2, 0.025], SMALL_BLOCK),
+               "blue_disc": observed("blue_disc", [0.5, 0.0, 0.007], PLATE)}
+    assert role_binding(pixel_skill(), objects) == {"red_box": "red_box", "blue_disc": "blue_disc"}
+    assert role_binding(pixel_skill(), objects, put_down) == {"red_box": "red_panel", "blue_disc": "blue_disc"}
+
+
 DRAWER_FRONT, DRAWER_OUT = [0.066, 0.32, 0.128], [0.28, 0.32, 0.126]
 
 

@@ -268,12 +268,19 @@ def test_a_part_pushed_along_with_the_hand_is_no_obstacle_while_it_moves(client)
     assert not planner.is_valid(q_through_top, ignore={cabinet}, moving=drawer_links)
 
 
-def test_run_pair_lets_go_of_a_pulled_drawer_and_backs_off(client):
+def test_run_pair_lets_go_of_a_pulled_drawer_where_it_ends_and_backs_off(client):
     scene = _drawer_executor(client, 0.72, 0.0, seed=3)
     panda, planner, executor = scene.panda, scene.planner, scene.executor
     report = executor.run_pair("pull the drawer", HANDLE_REGION, PULL_CODE, scene.drawer, scene.master,
                                ignore={scene.cabinet})
     assert report.ok, report.reason
+    # what was let go is reported where it ended: the drawer's seen frame pulled out along -x by the
+    # joint's travel, turned as it was
+    pulled = p.getJointState(scene.cabinet, scene.joint, physicsClientId=client)[0]
+    assert pulled > 0.05
+    expected = scene.drawer.T_world_object[:3, 3] - [pulled, 0.0, 0.0]
+    assert np.allclose(report.released_at[:3, 3], expected, atol=0.01)
+    assert np.allclose(report.released_at[:3, :3], scene.drawer.T_world_object[:3, :3], atol=0.05)
     # the drawer stays where its joint holds it: the fingers open and back off, so the next motion
     # can be planned from here
     assert executor.release_at_end

@@ -199,25 +199,29 @@ def _split_roles(step: SkillStep, observed: dict[str, ObjectProperties]) -> Skil
 def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
                  previous: Mapping[str, ObjectProperties] | None = None, instruction: str | None = None
                  ) -> dict[str, str]:
-    """{step object: the name perception gave the object that plays it in ``seen``}, matched one to one by
-    name and size (the geometric reasoner's role match), as the plan was, and by the look ``instruction``
-    (this scene's; default the planned one) asks for (`AdaptedSkill.asked_in`). A step object that matches
-    nothing so, where ``previous`` (the object that played it at the last look) is given, goes to an
-    object left over of its colour class standing where it stood (`stands_where`): a step changes what
-    perception sees of what it moved (a drawer pulled open shows its whole tray, not its front). A step
-    object matching nothing is left out."""
+    """{step object: the name perception gave the object that plays it in ``seen``}. Where ``previous``
+    (the object that played it at the last look, or where the robot put it down) is given, a step object
+    stays with the object of its colour class standing where it stood (`stands_where`), nearest first:
+    within one episode an object is where it was left, and sizes do not tell three blocks apart (the
+    one set on the plate, half hidden by the next, measures otherwise). The rest are matched one to one
+    by name and size (the geometric reasoner's role match), as the plan was, and by the look
+    ``instruction`` (this scene's; default the planned one) asks for (`AdaptedSkill.asked_in`). A step
+    object matching nothing is left out. Instance names never take the first path."""
     candidates = [name for name in seen if name != SUPPORT_LABEL]
     sizes = {name: size_profile(props.extents) for name, props in seen.items()}
     roles = skill.step_objects()
-    matched = match_roles(roles, candidates, skill.object_sizes, sizes, asked=skill.asked_in(instruction))
-    binding = {role: name for role, (name, _) in matched.items()}
-    for role, before in (previous or {}).items():
-        if role in binding or role not in roles:
-            continue
-        left = [name for name in candidates if name not in binding.values()
-                and same_colour_class(before.label, name) and stands_where(seen[name], before)]
-        if left:
-            binding[role] = min(left, key=lambda name: _centre_distance(seen[name], before))
+    staying = sorted(((_centre_distance(seen[name], before), role, name)
+                      for role, before in (previous or {}).items() if role in roles
+                      for name in candidates
+                      if same_colour_class(before.label, name) and stands_where(seen[name], before)))
+    binding: dict[str, str] = {}
+    for _, role, name in staying:
+        if role not in binding and name not in binding.values():
+            binding[role] = name
+    matched = match_roles([role for role in roles if role not in binding],
+                          [name for name in candidates if name not in binding.values()], skill.object_sizes, sizes,
+                          asked=skill.asked_in(instruction))
+    binding.update({role: name for role, (name, _) in matched.items()})
     return binding
 
 

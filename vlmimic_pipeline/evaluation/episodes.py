@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Iterable, Literal, NamedTuple
 
 import numpy as np
@@ -412,6 +412,9 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                                            touch=current.grasp.touch)
                 planning += report.planning_time_s
                 failure = report.reason
+                if report.ok and report.released_at is not None:
+                    # put down where the fingers let go: the next look finds it there (`role_binding`)
+                    last_seen[step.slave] = replace(seen[step.slave], T_world_object=report.released_at)
                 if report.ok and config.outcome_tolerance_m is None:
                     reason = ""
                     break

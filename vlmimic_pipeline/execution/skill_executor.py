@@ -59,6 +59,7 @@ class StepReport:
     candidates: int = 0
     best_fraction: float = 0.0
     planning_time_s: float = 0.0
+    released_at: np.ndarray | None = None     # 4x4 world pose of what the fingers let go at the end
 
 
 @dataclass
@@ -289,6 +290,8 @@ class SkillExecutor:
             report.reason = "the object slipped out of the grasp during the carry"
             return report
         if self.release_at_end and not touch:
+            # where the held object is as the fingers open: the robot knows where it put it down
+            report.released_at = pose_to_matrix(self.panda.tcp_pose()) @ invert(best.T_object_tcp)
             self.controller.open()
             self.retreat(ignore)
         report.ok = not report.reason
