@@ -1,5 +1,7 @@
 """What the adapter sees of an evaluation scene with pixel perception: the objects, not the robot."""
 
+from contextlib import contextmanager
+
 import pytest
 
 from vlmimic_pipeline.evaluation.episodes import (
@@ -23,13 +25,12 @@ def test_the_robots_own_body_is_no_object_of_the_scene(segmenter):
     assert sorted(under.values()) == ["block", "plate"]
 
 
-@pytest.mark.parametrize("segmenter", ["instances", "pixels"])
-def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it(segmenter):
-    """Whether perception sees the block apart (its box inside the drawer's) or as part of the drawer
-    (a colour segmenter takes a small block in a tray for a tab of it), it moves with the drawer."""
+@contextmanager
+def first_block_in_the_open_drawer(segmenter: str):
+    """The tidy scene with its drawer pulled 15 cm out and the first block in it, seen once:
+    (world, scene, cabinet body, first and second block, observed objects, under, within)."""
     import numpy as np
 
-    from vlmimic_pipeline.evaluation.episodes import _moving_with
     from vlmimic_pipeline.geometry import pose_to_matrix
 
     world, scene, _, camera = build_episode_world("tidy_blocks_into_drawer", "seen", 7)
@@ -42,6 +43,16 @@ def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it(segmente
         world.set_body_pose(scene.objects[first], [*inside, 0, 0, 0, 1])
         world.step(60)
         objects, under, within, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+        yield world, scene, cabinet, first, second, objects, under, within
+
+
+@pytest.mark.parametrize("segmenter", ["instances", "pixels"])
+def test_what_moves_with_a_drawer_is_its_links_and_the_block_seen_in_it(segmenter):
+    """Whether perception sees the block apart (its box inside the drawer's) or as part of the drawer
+    (a colour segmenter takes a small block in a tray for a tab of it), it moves with the drawer."""
+    from vlmimic_pipeline.evaluation.episodes import _moving_with
+
+    with first_block_in_the_open_drawer(segmenter) as (world, scene, cabinet, first, second, objects, under, within):
         names = {instance: name for name, instance in under.items()}
         drawer, outer = names["drawer"], names["cabinet"]
         moving = _moving_with(world, scene, "drawer", objects[drawer], objects, under, exclude=(drawer, outer),
@@ -56,21 +67,9 @@ def test_a_block_out_of_sight_in_the_drawer_still_moves_with_it(segmenter):
     """Seen in the open drawer (apart, or as a part of the drawer), the block is then out of sight (as
     under the second block put on it) when the drawer is pushed: it is where it was last seen, so it
     moves with the drawer and is no obstacle the fingers would sweep into."""
-    import numpy as np
-
     from vlmimic_pipeline.evaluation.episodes import _moving_with
-    from vlmimic_pipeline.geometry import pose_to_matrix
 
-    world, scene, _, camera = build_episode_world("tidy_blocks_into_drawer", "seen", 7)
-    with world:
-        cabinet, _ = scene.parts["drawer"]
-        world.set_joint_position(*scene.joints["drawer"], 0.15)
-        first, second = scene.params["blocks"]
-        T_drawer = pose_to_matrix(world.link_pose(cabinet, "drawer"))
-        inside = T_drawer[:3, :3] @ np.array([-0.07, 0.0, 0.2]) + T_drawer[:3, 3]
-        world.set_body_pose(scene.objects[first], [*inside, 0, 0, 0, 1])
-        world.step(60)
-        objects, under, within, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+    with first_block_in_the_open_drawer(segmenter) as (world, scene, _, first, second, objects, under, within):
         where_last_seen = sightings(objects, under, within)
         # the next look does not see the block at all
         names = {instance: name for name, instance in under.items()}
