@@ -225,9 +225,9 @@ def out_of_sight(where_last_seen: dict[str, ObjectProperties], seen_now: Iterabl
     were seen last, under names of their own; and those names' instances: what is out of sight is where
     it was last seen (a block under the one put on it in a drawer), and moves with what it lay in."""
     seen_now = set(seen_now)
-    hidden = {f"{instance} (out of sight)": props for instance, props in where_last_seen.items()
-              if instance not in seen_now}
-    return hidden, {name: name.removesuffix(" (out of sight)") for name in hidden}
+    out_of_view = [instance for instance in where_last_seen if instance not in seen_now]
+    return ({f"{instance} (out of sight)": where_last_seen[instance] for instance in out_of_view},
+            {f"{instance} (out of sight)": instance for instance in out_of_view})
 
 
 def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, seen: dict[str, ObjectProperties],
