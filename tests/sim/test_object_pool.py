@@ -47,6 +47,17 @@ def test_pick_is_reproducible(ycb_pool):
     assert [o.name for o in first] == [o.name for o in again] and len({o.name for o in first}) == 3
 
 
+def test_a_pick_passes_over_the_excluded_models_and_draws_the_rest_as_without(ycb_pool):
+    plain = pick_pool_objects(ycb_pool, np.random.default_rng(3), 3)
+    excluded = plain[1]
+    picked = pick_pool_objects(ycb_pool, np.random.default_rng(3), 3, exclude_urdfs=[excluded.urdf])
+    assert excluded.name not in {o.name for o in picked} and len(picked) == 3
+    # the same order, with the excluded one left out and the next in the order taking its place
+    assert [o.name for o in picked[:2]] == [plain[0].name, plain[2].name]
+    untouched = pick_pool_objects(ycb_pool, np.random.default_rng(3), 3, exclude_urdfs=["/no/such.urdf"])
+    assert [o.name for o in untouched] == [o.name for o in plain]
+
+
 def test_models_whose_texture_is_missing_are_tinted_their_objects_colour(ycb_pool):
     by_name = {obj.name: obj for obj in ycb_pool}
     assert by_name["YcbBanana"].colour is None              # it keeps its texture

@@ -84,6 +84,19 @@ def test_unseen_with_the_ycb_pool(task_id):
             assert f"the {colour} {words}" in task.instruction(scene), (model, task.instruction(scene))
 
 
+# (stack_blocks' seed 4919745402 drew the gelatin box both as the block and as its one distractor)
+@pytest.mark.parametrize("task_id, seed", [("stack_blocks", 4919745402), ("put_block_on_plate", 7065812325),
+                                           ("pick_up_cup", 7834087243)])
+def test_no_distractor_copies_the_pool_model_the_instruction_names(task_id, seed):
+    task = get_task(task_id)
+    with World() as world:
+        scene = build_scene(task, world, np.random.default_rng(seed), "unseen", seed=seed, object_pool=YCB)
+        manipulated = "cup" if task_id == "pick_up_cup" else "block"
+        distractors = scene.params["distractors"]
+        assert distractors and "/ycb/" in scene.urdfs[manipulated]
+        assert scene.urdfs[manipulated] not in {scene.urdfs[d] for d in distractors}
+
+
 # the colour words of each instruction, and the objects they name
 COLOURED = {"put_block_on_plate": ("block",), "stack_blocks": ("block", "target_block"),
             "reach_target": ("target",), "pour_cup_to_cup": ("cup", "target_cup")}

@@ -162,8 +162,12 @@ def pool_object_pose(obj: PoolObject, xy, yaw: float) -> list[float]:
             *Rotation.from_euler("z", yaw).as_quat().tolist()]
 
 
-def pick_pool_objects(pool: list[PoolObject], rng, count: int, max_footprint_m: float = 0.2) -> list[PoolObject]:
-    """``count`` distinct pool objects whose footprint fits ``max_footprint_m`` (fewer if the pool is small)."""
+def pick_pool_objects(pool: list[PoolObject], rng, count: int, max_footprint_m: float = 0.2,
+                      exclude_urdfs=()) -> list[PoolObject]:
+    """``count`` distinct pool objects whose footprint fits ``max_footprint_m`` (fewer if the pool is small),
+    none of them one of ``exclude_urdfs`` (models the scene already holds). The excluded are passed over
+    in one draw of the order, so a scene that holds none of them is drawn as it would be without."""
     fitting = [o for o in pool if max(o.extents[:2]) <= max_footprint_m]
     order = rng.permutation(len(fitting))
-    return [fitting[i] for i in order[:count]]
+    excluded = {str(path) for path in exclude_urdfs}
+    return [fitting[i] for i in order if str(fitting[i].urdf) not in excluded][:count]

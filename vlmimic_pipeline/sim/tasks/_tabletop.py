@@ -168,13 +168,16 @@ def add_distractors(world: World, rng: np.random.Generator, keepout: Keepout, ob
     """1-3 distractors clear of ``keepout`` (each one then joins it), from ``object_pool`` or primitives.
 
     A distractor that finds no free spot is skipped rather than forced into the manipulation's way.
-    Pool objects are labelled with their pool name lower-cased (e.g. "ycbbanana").
+    Pool objects are labelled with their pool name lower-cased (e.g. "ycbbanana"). None is a copy of a
+    pool model the scene already holds (the object the task moves): the instruction names that object
+    by its model ("the red gelatin box"), and would then name two.
     """
     count = int(rng.integers(1, 4)) if count is None else count
     result = Distractors()
     if object_pool is not None:
         pool = cached_pool(object_pool)
-        for obj in pick_pool_objects(pool, rng, count, max_footprint_m=0.2):
+        in_scene = [op["urdf"] for op in world.build_log if op["op"] == "load"]
+        for obj in pick_pool_objects(pool, rng, count, max_footprint_m=0.2, exclude_urdfs=in_scene):
             label = obj.name.lower()
             if label in taken_labels:
                 continue
