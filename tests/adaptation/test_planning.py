@@ -440,6 +440,38 @@ def test_which_mention_plays_a_role_survives_the_round_trip():
     assert again.asked_in("pick up the green block") == {}
 
 
+GELATIN_BOX, SOUP_CAN = [0.071, 0.026, 0.082], [0.066, 0.066, 0.094]
+
+
+def pool_object_skill() -> AdaptedSkill:
+    """`pixel_skill` planned on a scene whose block was a red gelatin box, from demonstrations of a
+    cube: the plan's size is the box's, the demonstrated one the cube's."""
+    skill = pixel_skill()
+    skill.instruction = "put the red gelatin box on the plate"
+    skill.mention_of = {"red_box": 0, "blue_disc": 1}
+    skill.object_sizes = {**skill.object_sizes, "red_box": size_profile(GELATIN_BOX)}
+    skill.demonstrated_sizes = {"red_box": size_profile([0.06, 0.06, 0.07]), "blue_disc": size_profile(PLATE)}
+    return skill
+
+
+@pytest.mark.parametrize("instruction, expected", [
+    # the kind of object planned on: the planned size finds it
+    ("put the red gelatin box on the plate", "red_box"),
+    # another kind, of the same colour: the planned size is the other object's, so the demonstrated one counts
+    ("put the red tomato soup can on the plate", "red_cylinder"),
+])
+def test_an_instruction_naming_another_kind_of_object_looks_for_it_by_the_demonstrated_size(instruction, expected):
+    skill = pool_object_skill()
+    objects = {"red_box": observed("red_box", [0.5, 0.1, 0.04], GELATIN_BOX),
+               "red_cylinder": observed("red_cylinder", [0.4, -0.1, 0.05], SOUP_CAN),
+               "white_disc": observed("white_disc", [0.6, 0.0, 0.005], PLATE)}
+    assert role_binding(skill, objects, instruction=instruction) == {"red_box": expected, "blue_disc": "white_disc"}
+    # a new colour of the same kind keeps the planned size
+    assert skill.reference_sizes("put the green gelatin box on the plate") == skill.object_sizes
+    again = AdaptedSkill.from_dict(skill.as_dict())
+    assert again.reference_sizes(instruction) == skill.reference_sizes(instruction)
+
+
 def test_the_plan_maps_the_role_to_the_object_the_instruction_names():
     """The geometric reasoner reads "the purple block" as the demonstration's red_box: the purple block
     plays it, though a red cube of the demonstrated size stands beside it."""
@@ -463,3 +495,6 @@ def test_the_plan_maps_the_role_to_the_object_the_instruction_names():
     skill = adapt_skill(bank, "put the purple block on the plate", seen, make_reasoner("geometric"))
     assert [(s.slave, s.master) for s in skill.steps] == [("purple_box", "cyan_disc")]
     assert skill.mention_of == {"purple_box": 0, "cyan_disc": 1}
+    # the demonstrated sizes of the roles each object plays, for a scene that names another kind
+    assert skill.demonstrated_sizes == {"purple_box": role_sizes(bank, steps)["red_box"],
+                                        "cyan_disc": role_sizes(bank, steps)["blue_disc"]}

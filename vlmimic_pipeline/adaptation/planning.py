@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
@@ -12,10 +12,10 @@ from scipy.spatial.transform import Rotation
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.geometry import yaw_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
-from vlmimic_pipeline.perception.pixel_segmentation import look_name_parts, same_colour_class
+from vlmimic_pipeline.perception.pixel_segmentation import COLOURS, look_name_parts, same_colour_class
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning.geometric import match_roles, size_match, size_profile
-from vlmimic_pipeline.reasoning.mentions import Mention, asked_roles, mentions
+from vlmimic_pipeline.reasoning.mentions import COLOUR_SYNONYMS, Mention, asked_roles, mentions
 from vlmimic_pipeline.reasoning.protocol import describe_reasoner
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
 from vlmimic_pipeline.skills.bank import KnowledgeBank
@@ -58,18 +58,22 @@ class AdaptedSkill:
     # {step object: the index, into mentions(instruction), of the object the instruction says plays it}:
     # another scene's instruction (same words, other colours) says what to look for there (`asked_in`)
     mention_of: dict[str, int] = field(default_factory=dict)
+    # size_profile of the demonstrated object each step object plays (where one role maps to it): what
+    # such an object measures where another scene's instruction names another kind of object for it
+    demonstrated_sizes: dict[str, list[float]] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"instruction": self.instruction, "retrieved_task": self.retrieved_task,
                 "similarity": self.similarity, "object_mapping": self.object_mapping,
                 "steps": [s.as_dict() for s in self.steps], "reasoner": self.reasoner,
-                "object_sizes": self.object_sizes, "mention_of": self.mention_of}
+                "object_sizes": self.object_sizes, "mention_of": self.mention_of,
+                "demonstrated_sizes": self.demonstrated_sizes}
 
     @classmethod
     def from_dict(cls, doc: dict) -> "AdaptedSkill":
         return cls(doc["instruction"], doc["retrieved_task"], doc["similarity"], doc["object_mapping"],
                    [SkillStep.from_dict(s) for s in doc["steps"]], doc["reasoner"], doc.get("object_sizes", {}),
-                   doc.get("mention_of", {}))
+                   doc.get("mention_of", {}), doc.get("demonstrated_sizes", {}))
 
     def asked_in(self, instruction: str | None) -> dict[str, Mention]:
         """{step object: what ``instruction`` (this scene's; default the planned one) says of it}, where it
@@ -79,10 +83,29 @@ class AdaptedSkill:
             return {}
         return {name: said[i] for name, i in self.mention_of.items() if i < len(said)}
 
+    def reference_sizes(self, instruction: str | None) -> dict[str, list[float]]:
+        """The size each step object is looked for by in a scene ``instruction`` is about (default: the
+        planned one): as planned, unless ``instruction`` names another kind of object for it than the
+        planned instruction did ("the red tomato soup can" where the plan was made on "the red gelatin
+        box": the planned size is the other object's). Then it is the demonstrated object's, or none."""
+        asked, planned = self.asked_in(instruction), self.asked_in(None)
+        sizes = dict(self.object_sizes)
+        for name, mention in asked.items():
+            if name in planned and kind_of(mention) != kind_of(planned[name]):
+                sizes.pop(name, None)
+                if name in self.demonstrated_sizes:
+                    sizes[name] = self.demonstrated_sizes[name]
+        return sizes
+
     def step_objects(self) -> list[str]:
         """The scene objects the steps name, in order of first use (the support excepted)."""
         names = [name for step in self.steps for name in (step.slave, step.master) if name != SUPPORT_LABEL]
         return list(dict.fromkeys(names))
+
+
+def kind_of(mention: Mention) -> str:
+    """A mention's words without its colour words: the kind of object it names ("tomato soup can")."""
+    return " ".join(word for word in mention.words.split() if COLOUR_SYNONYMS.get(word, word) not in COLOURS)
 
 
 def role_sizes(bank: KnowledgeBank, steps: list[dict]) -> dict[str, list[float]]:
@@ -183,6 +206,9 @@ def adapt_skill(bank: KnowledgeBank, instruction: str, scene_objects: list[str] 
                     for role, size in sizes_of[candidates.index(best)].items()}
     skill.object_sizes = {name: size_profile(observed[name].extents) if name in observed else demonstrated[name]
                           for name in skill.step_objects() if name in observed or name in demonstrated}
+    played = Counter(plan.object_mapping.get(role, role) for role in sizes_of[candidates.index(best)])
+    skill.demonstrated_sizes = {name: demonstrated[name] for name in skill.step_objects()
+                                if name in demonstrated and played[name] == 1}
     return skill
 
 
@@ -205,7 +231,8 @@ def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
     within one episode an object is where it was left, and sizes do not tell three blocks apart (the
     one set on the plate, half hidden by the next, measures otherwise). The rest are matched one to one
     by name and size (the geometric reasoner's role match), as the plan was, and by the look
-    ``instruction`` (this scene's; default the planned one) asks for (`AdaptedSkill.asked_in`). A step
+    ``instruction`` (this scene's; default the planned one) asks for (`AdaptedSkill.asked_in`), with the
+    sizes it makes the step objects' (`AdaptedSkill.reference_sizes`). A step
     object matching nothing is left out. Instance names never take the first path."""
     candidates = [name for name in seen if name != SUPPORT_LABEL]
     sizes = {name: size_profile(props.extents) for name, props in seen.items()}
@@ -219,8 +246,8 @@ def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
         if role not in binding and name not in binding.values():
             binding[role] = name
     matched = match_roles([role for role in roles if role not in binding],
-                          [name for name in candidates if name not in binding.values()], skill.object_sizes, sizes,
-                          asked=skill.asked_in(instruction))
+                          [name for name in candidates if name not in binding.values()],
+                          skill.reference_sizes(instruction), sizes, asked=skill.asked_in(instruction))
     binding.update({role: name for role, (name, _) in matched.items()})
     return binding
 
