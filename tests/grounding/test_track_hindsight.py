@@ -1,5 +1,6 @@
 """Pixel tracks revised once the whole video is seen: transient tracks dropped, swallowed surfaces given
-back, pieces of one static object joined; and at one look, a piece joined to what it goes on behind."""
+back, pieces of one static or one carried object joined; and at one look, a piece joined to what it goes
+on behind."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ import numpy as np
 import pytest
 
 from vlmimic_pipeline.grounding.observation import (
-    _drop_labels, _transient_labels, join_pieces_behind, merge_static_pieces, return_absorbed, return_swallowed,
-    static_labels)
+    _drop_labels, _transient_labels, join_pieces_behind, merge_moving_pieces, merge_static_pieces, return_absorbed,
+    return_swallowed, static_labels)
 from vlmimic_pipeline.perception.segmentation import FrameObservation
 
 W, H, F = 80, 60, 100.0
@@ -214,3 +215,48 @@ def test_a_small_piece_going_on_behind_an_object_of_its_colour_is_joined_to_it_a
 def test_nothing_is_joined_in_a_frame_without_a_camera_pose():
     look = frame(0, [PAN_AND_LID, ("black_panel", 31, 15, 37, 19, 0.93)])
     assert join_pieces_behind(look) == {} and set(look.pixels) == {"gray_cylinder", "black_panel"}
+
+
+DRAWER = ("tan_box", 40, 40, 75, 58, 1.0)
+
+
+def carried_toy(frames: int = 4, head_drift_px: int = 0) -> list[FrameObservation]:
+    """A toy of two colours (a yellow torso, a skin-coloured head on top of it) carried to the right,
+    10 pixels (9 cm) a frame, past a drawer that stands still; the head drifts ``head_drift_px`` a frame
+    farther right than the torso (two objects, not one)."""
+    out = []
+    for i in range(frames):
+        u = 5 + 10 * i
+        head = u + head_drift_px * i
+        out.append(frame(i, [("yellow_box", u, 20, u + 10, 30, 0.9), ("brown_cube", head, 12, head + 10, 20, 0.9),
+                             DRAWER]))
+    return out
+
+
+def test_pieces_of_one_carried_object_are_joined_under_the_first_label():
+    frames = carried_toy()
+    assert static_labels(frames) == {"tan_box"}
+    assert merge_moving_pieces(frames) == {"brown_cube": "yellow_box"}
+    last = frames[-1]
+    assert list(last.pixels) == ["yellow_box", "tan_box"] and "brown_cube" not in last.points
+    assert len(last.points["yellow_box"]) == last.pixels["yellow_box"] == 10 * 10 + 10 * 8
+    assert set(np.unique(last.instances)) == {0, 1, 2}
+
+
+@pytest.mark.parametrize("frames", [
+    # touching at first, then coming apart 3 pixels (2.7 cm) a frame: two objects
+    carried_toy(head_drift_px=3),
+    # seen moving together in fewer frames than MOVING_TOGETHER_FRAMES
+    carried_toy(frames=2),
+], ids=["coming-apart", "too-few-frames"])
+def test_moving_tracks_that_are_not_pieces_of_one_object_stay_apart(frames):
+    assert merge_moving_pieces(frames) == {}
+    assert {"yellow_box", "brown_cube"} <= set(frames[-1].pixels)
+
+
+def test_a_carried_object_is_not_joined_to_the_still_object_it_touches():
+    # the torso passes the drawer's top-left corner, touching it, at frame 3
+    frames = carried_toy()
+    frames[3] = frame(3, [("yellow_box", 30, 30, 40, 40, 1.0), ("brown_cube", 30, 22, 40, 30, 1.0), DRAWER])
+    assert merge_moving_pieces(frames) == {"brown_cube": "yellow_box"}
+    assert "tan_box" in frames[3].pixels

@@ -287,21 +287,64 @@ def merge_static_pieces(frames: list[FrameObservation]) -> dict[str, str]:
     acts on either alone. The merged track keeps the label seen first.
     """
     still = static_labels(frames)
-    static = [label for label in dict.fromkeys(l for f in frames for l in f.object_labels()) if label in still]
-    root = {label: label for label in static}
+
+    def pieces(a: str, b: str) -> bool:
+        return same_colour_class(a, b) and any(
+            _pieces_meet(f, a, b) for f in frames if a in f.points and b in f.points)
+    return _join_tracks(frames, [label for label in _labels_in_order(frames) if label in still], pieces)
+
+
+RIGID_SPAN_M = 0.02       # pieces of one object keep their centres this steady a distance apart (occlusion)
+MOVING_TOGETHER_FRAMES = 3
+MOVING_MEET_SHARE = 0.5
+
+
+def merge_moving_pieces(frames: list[FrameObservation], still: set[str] | None = None) -> dict[str, str]:
+    """Join, with hindsight, the tracks that are pieces of one object moved about (in place); returns
+    {piece: the label it joined}.
+
+    An object of several colours (a toy figure: a yellow torso, blue legs, a skin-coloured head) is
+    several parts to a segmenter that parts by colour, each its own track, and each a fraction of the
+    object's size. Two tracks are pieces of one object when both moved (neither is in ``still``, by
+    default `static_labels`), and in the frames both show at least PIECE_MIN_POINTS (at least
+    MOVING_TOGETHER_FRAMES of them) their centres stay a steady distance apart (within RIGID_SPAN_M:
+    what the fingers hide shifts a centre) and they meet (`_pieces_meet`) in at least MOVING_MEET_SHARE
+    of those frames. Two objects carried apart change their distance; one moved past another that
+    stands still is not a moved track pair. The merged track keeps the label seen first.
+    """
+    still = static_labels(frames) if still is None else still
+    moving = [label for label in _labels_in_order(frames) if label not in still]
+
+    def pieces(a: str, b: str) -> bool:
+        both = [f for f in frames if min(len(f.points.get(a, ())), len(f.points.get(b, ()))) >= PIECE_MIN_POINTS]
+        if len(both) < MOVING_TOGETHER_FRAMES:
+            return False
+        apart = [float(np.linalg.norm(f.points[a].mean(axis=0) - f.points[b].mean(axis=0))) for f in both]
+        if max(apart) - min(apart) > RIGID_SPAN_M:
+            return False
+        return sum(_pieces_meet(f, a, b) for f in both) >= MOVING_MEET_SHARE * len(both)
+    return _join_tracks(frames, moving, pieces)
+
+
+def _labels_in_order(frames: list[FrameObservation]) -> list[str]:
+    return list(dict.fromkeys(label for f in frames for label in f.object_labels()))
+
+
+def _join_tracks(frames: list[FrameObservation], labels: list[str], pieces) -> dict[str, str]:
+    """Join the ``labels`` that ``pieces(a, b)`` says are of one object, transitively, under the label
+    first in ``labels`` (in place); returns {piece: the label it joined}."""
+    root = {label: label for label in labels}
 
     def find(label: str) -> str:
         while root[label] != label:
             label = root[label]
         return label
 
-    for i, a in enumerate(static):
-        for b in static[i + 1:]:
-            if find(a) == find(b) or not same_colour_class(a, b):
-                continue
-            if any(_pieces_meet(f, a, b) for f in frames if a in f.points and b in f.points):
+    for i, a in enumerate(labels):
+        for b in labels[i + 1:]:
+            if find(a) != find(b) and pieces(a, b):
                 root[find(b)] = find(a)
-    joined = {label: find(label) for label in static if find(label) != label}
+    joined = {label: find(label) for label in labels if find(label) != label}
     for frame in frames:
         for piece, whole in joined.items():
             if piece in frame.pixels:
@@ -540,6 +583,7 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
         return_swallowed(frames)
         return_absorbed(frames)
         joined = merge_static_pieces(frames)
+        joined |= merge_moving_pieces(frames)
         seen_labels = [label for label in seen_labels if label not in joined]
         if hand_label not in seen_labels:
             seen_labels.append(hand_label)
