@@ -12,11 +12,9 @@ from vlmimic_pipeline.adaptation.planning import (
     CARVE_MIN_QUALITY,
     AdaptedSkill,
     DemonstratedPair,
-    alike_roles,
     bind_objects,
     carve_demonstrated_parts,
     carve_pair,
-    covered_where_left,
     oriented_as_demonstrated,
     role_binding,
     role_sizes,
@@ -25,7 +23,7 @@ from vlmimic_pipeline.adaptation.planning import (
 from vlmimic_pipeline.geometry import yaw_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.reasoning import queries as q
-from vlmimic_pipeline.reasoning.geometric import match_roles, match_roles_or_pairs, role_quality, size_profile
+from vlmimic_pipeline.reasoning.geometric import match_roles_or_pairs, role_quality, size_profile
 from vlmimic_pipeline.reasoning.protocol import make_reasoner
 from vlmimic_pipeline.skills.bank import KnowledgeBank
 
@@ -500,69 +498,3 @@ def test_the_plan_maps_the_role_to_the_object_the_instruction_names():
     # the demonstrated sizes of the roles each object plays, for a scene that names another kind
     assert skill.demonstrated_sizes == {"purple_box": role_sizes(bank, steps)["red_box"],
                                         "cyan_disc": role_sizes(bank, steps)["blue_disc"]}
-
-
-def tower_skill() -> AdaptedSkill:
-    """Three blocks stacked on a plate, planned on a scene whose blocks measured 4.5 to 4.9 cm."""
-    steps = [dataclasses.replace(block_step(), slave=slave, master=master)
-             for slave, master in (("red_box", "blue_disc"), ("yellow_box", "red_box"), ("blue_box", "yellow_box"))]
-    sizes = {"red_box": size_profile([0.049, 0.049, 0.042]), "yellow_box": size_profile([0.046, 0.046, 0.041]),
-             "blue_box": size_profile([0.045, 0.045, 0.038]), "blue_disc": size_profile(PLATE)}
-    return AdaptedSkill("stack the blocks on the plate", "put the red_box on the blue_disc", 0.9,
-                        {name: name for name in sizes}, steps, "geometric", sizes)
-
-
-def tower_scene(distractor_m: float) -> dict[str, ObjectProperties]:
-    """The tower's three blocks scaled to 4.2 cm, two red cubes of ``distractor_m`` beside them, a plate."""
-    block, cube = [0.042, 0.042, 0.036], [distractor_m, distractor_m, distractor_m * 0.9]
-    return {"plate": observed("white_disc", [0.6, 0.0, 0.005], PLATE),
-            "red_box": observed("red_box", [0.5, 0.2, 0.02], cube),
-            "red_box_2": observed("red_box_2", [0.5, -0.2, 0.02], cube),
-            "yellow_box": observed("yellow_box", [0.4, 0.1, 0.02], block),
-            "blue_box_9": observed("blue_box_9", [0.4, -0.1, 0.02], block),
-            "red_box_3": observed("red_box_3", [0.45, 0.0, 0.02], block)}
-
-
-def test_blocks_planned_alike_are_found_among_objects_alike_at_one_scale():
-    # a 5.4 cm distractor is nearer the planned red block (4.9 cm) than the scene's 4.2 cm blocks are,
-    # but the three blocks together fit one scale
-    binding = role_binding(tower_skill(), tower_scene(0.054))
-    assert set(binding[role] for role in ("red_box", "yellow_box", "blue_box")) == {"yellow_box", "blue_box_9",
-                                                                                   "red_box_3"}
-    assert binding["blue_disc"] == "plate"
-
-
-@pytest.mark.parametrize("distractor_m", [0.042, 0.09])
-def test_the_role_match_stands_where_no_other_objects_are_alike_at_one_scale(distractor_m):
-    # distractors of the blocks' size leave nothing to tell; ones twice their size lose the role match anyway
-    skill, scene = tower_skill(), tower_scene(distractor_m)
-    sizes = {name: size_profile(props.extents) for name, props in scene.items()}
-    plain = {role: name for role, (name, _) in match_roles(skill.step_objects(), list(scene), skill.object_sizes,
-                                                           sizes).items()}
-    assert role_binding(skill, scene) == plain
-
-
-def test_roles_are_grouped_by_planned_size():
-    sizes = tower_skill().object_sizes
-    assert alike_roles(sizes) == [["red_box", "yellow_box", "blue_box"]]
-    assert alike_roles({"red_box": sizes["red_box"], "blue_disc": sizes["blue_disc"]}) == []
-
-
-BLOCK_LEFT = observed("red_box", [0.6, 0.0, 0.032], [0.045, 0.045, 0.04])     # set on the plate by the robot
-
-
-@pytest.mark.parametrize("seen, binding, expected", [
-    # the plate and the block on it are one object now (the tower's pixels joined the plate's): it is still there
-    ({"blue_cylinder": observed("blue_cylinder", [0.6, 0.0, 0.03], [0.178, 0.17, 0.06]),
-      "red_box_2": observed("red_box_2", [0.4, 0.2, 0.025], [0.054, 0.054, 0.048])},
-     {"red_box": "red_box_2", "blue_disc": "blue_cylinder"}, {"red_box"}),
-    # seen where it was left: the binding stands
-    ({"red_box": observed("red_box", [0.6, 0.005, 0.032], [0.045, 0.045, 0.04])}, {"red_box": "red_box"}, set()),
-    # nothing holds the spot any more: gone, not hidden
-    ({"red_box_2": observed("red_box_2", [0.4, 0.2, 0.025], [0.054, 0.054, 0.048])}, {"red_box": "red_box_2"},
-     set()),
-], ids=["hidden-in-the-plate", "seen-there", "gone"])
-def test_an_object_left_where_another_now_covers_it_is_still_there(seen, binding, expected):
-    left = covered_where_left(binding, seen, {"red_box": BLOCK_LEFT})
-    assert set(left) == expected
-    assert all(left[role] is BLOCK_LEFT for role in left)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from itertools import combinations
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
@@ -246,60 +245,11 @@ def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
     for _, role, name in staying:
         if role not in binding and name not in binding.values():
             binding[role] = name
-    free = [name for name in candidates if name not in binding.values()]
-    references, asked = skill.reference_sizes(instruction), skill.asked_in(instruction)
-    matched = {role: name for role, (name, _) in match_roles(
-        [role for role in roles if role not in binding], free, references, sizes, asked=asked).items()}
-    for group in alike_roles(references):
-        if any(role in binding or (role in asked and asked[role].colour) for role in group):
-            continue
-        others = {name for role, name in matched.items() if role not in group}
-        matched.update(one_scale_match(group, [name for name in free if name not in others], references,
-                                       sizes, {role: matched[role] for role in group if role in matched}))
-    binding.update(matched)
+    matched = match_roles([role for role in roles if role not in binding],
+                          [name for name in candidates if name not in binding.values()],
+                          skill.reference_sizes(instruction), sizes, asked=skill.asked_in(instruction))
+    binding.update({role: name for role, (name, _) in matched.items()})
     return binding
-
-
-ALIKE_SIZES = 0.85        # step objects planned this alike in size are of one kind (a tower's blocks) ...
-ONE_SCALE = 1.35          # ... which a scene scales together, by up to this either way
-ONE_SCALE_MARGIN = 0.05   # objects alike at one scale must fit this much better than the role match's
-
-
-def alike_roles(sizes: Mapping[str, list]) -> list[list[str]]:
-    """Groups of two or more step objects whose planned sizes are alike (ALIKE_SIZES), transitively."""
-    groups: list[list[str]] = []
-    for name in sizes:
-        joined = [g for g in groups if any(size_match(sizes[name], sizes[other]) >= ALIKE_SIZES for other in g)]
-        groups = [g for g in groups if g not in joined] + [sum(joined, []) + [name]]
-    return [g for g in groups if len(g) > 1]
-
-
-def one_scale_fit(names: list[str], reference, sizes: Mapping[str, list]) -> float:
-    """How well ``names`` are all the ``reference`` size at one scale (up to ONE_SCALE either way):
-    `size_match` of the rms log size left once the scale is taken out."""
-    logs = np.log(np.maximum([sizes[name] for name in names], 1e-3)) - np.log(np.maximum(reference, 1e-3))
-    scale = float(np.clip(np.mean(logs), -np.log(ONE_SCALE), np.log(ONE_SCALE)))
-    return size_match(np.exp(np.sqrt(np.mean((logs - scale) ** 2))) * np.ones(3), np.ones(3))
-
-
-def one_scale_match(group: list[str], names: list[str], references: Mapping[str, list], sizes: Mapping[str, list],
-                    matched: Mapping[str, str]) -> dict[str, str]:
-    """``matched`` (the role match of a group of alike step objects), or the group matched among the
-    objects in ``names`` that are most alike at one scale, where they fit clearly better
-    (ONE_SCALE_MARGIN): an unseen scene scales a tower's three blocks together, and a distractor cube
-    between the planned size and theirs would otherwise take a block's role."""
-    reference = np.mean([references[role] for role in group], axis=0)
-    known = [name for name in names if name in sizes]
-    if len(known) <= len(group):
-        return dict(matched)
-    now = one_scale_fit(list(matched.values()), reference, sizes) if len(matched) == len(group) else 0.0
-    best = max(combinations(known, len(group)), key=lambda chosen: one_scale_fit(list(chosen), reference, sizes))
-    if set(best) == set(matched.values()) or one_scale_fit(list(best), reference, sizes) < now + ONE_SCALE_MARGIN:
-        return dict(matched)
-    scale = np.exp(np.mean(np.log([sizes[name] for name in best]) - np.log(reference)))
-    within = match_roles(group, list(best), {role: (np.asarray(references[role]) * scale).tolist() for role in group},
-                         sizes)
-    return {role: name for role, (name, _) in within.items()}
 
 
 def _centre_distance(a: ObjectProperties, b: ObjectProperties) -> float:
@@ -311,32 +261,6 @@ def stands_where(now: ObjectProperties, before: ObjectProperties) -> bool:
     longest side (the two boxes overlap, whatever part of the object each view showed)."""
     reach = 0.5 * max(float(np.max(now.extents)), float(np.max(before.extents)))
     return _centre_distance(now, before) < reach
-
-
-COVER_MARGIN_M = 0.01     # a box this much bigger each way holds a centre it almost holds (a block on a tower)
-
-
-def covered_where_left(binding: Mapping[str, str], seen: Mapping[str, ObjectProperties],
-                       previous: Mapping[str, ObjectProperties]) -> dict[str, ObjectProperties]:
-    """{step object: where it was left (``previous``)} for each step object not bound to an object standing
-    there (`stands_where`) while another object seen now holds that spot in its box: the object is there,
-    hidden in another's pixels (a block set on a tower on a plate of another colour, which the segmenter
-    then shows as one object with the plate). Objects do not move by themselves; a role bound elsewhere
-    would take a distractor for a block already placed."""
-    out = {}
-    for role, before in previous.items():
-        name = binding.get(role)
-        if name in seen and stands_where(seen[name], before):
-            continue
-        centre = np.asarray(before.T_world_object)[:3, 3]
-        for other, props in seen.items():
-            if other == SUPPORT_LABEL:
-                continue
-            local = (centre - np.asarray(props.T_world_object)[:3, 3]) @ np.asarray(props.T_world_object)[:3, :3]
-            if np.all(np.abs(local) <= np.asarray(props.extents) / 2 + COVER_MARGIN_M):
-                out[role] = before
-                break
-    return out
 
 
 def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
