@@ -143,7 +143,7 @@ def return_swallowed(frames: list[FrameObservation]) -> None:
     something else), and A is not (A has left), are B's: objects do not move by themselves, so B was
     there all along.
     """
-    labels = [label for label in dict.fromkeys(l for f in frames for l in f.object_labels())]
+    labels = _labels_in_order(frames)
     for b in labels:
         both = [i for i, f in enumerate(frames) if len(f.points.get(b, ())) and len(
             [a for a in f.object_labels() if a != b and len(f.points[a])])]
@@ -203,7 +203,7 @@ def return_absorbed(frames: list[FrameObservation]) -> None:
     not grow, and A still stands where it stood. What A shows behind where B first stood (in B's pixels
     then) is A's, uncovered: B taken off it and out of view.
     """
-    labels = list(dict.fromkeys(label for f in frames for label in f.object_labels()))
+    labels = _labels_in_order(frames)
     for b in labels:
         sightings = [i for i, f in enumerate(frames) if len(f.points.get(b, ())) >= PIECE_MIN_POINTS]
         if not sightings or sightings[-1] == len(frames) - 1:
@@ -237,8 +237,7 @@ def static_labels(frames: list[FrameObservation]) -> set[str]:
     track's points are where it is in the frame it shows most of itself (or hidden there behind
     something nearer the camera)."""
     static = set()
-    labels = dict.fromkeys(label for f in frames for label in f.object_labels())
-    for label in labels:
+    for label in _labels_in_order(frames):
         seen = [f for f in frames if len(f.points.get(label, ())) >= PIECE_MIN_POINTS]
         if not seen:
             continue
@@ -276,7 +275,7 @@ def _length(points: np.ndarray) -> float:
     return float(np.max(np.percentile(points, 90, axis=0) - np.percentile(points, 10, axis=0)))
 
 
-def merge_static_pieces(frames: list[FrameObservation]) -> dict[str, str]:
+def merge_static_pieces(frames: list[FrameObservation], still: set[str] | None = None) -> dict[str, str]:
     """Join, with hindsight, the tracks that are pieces of one object that never moved (in place);
     returns {piece: the label it joined}.
 
@@ -284,9 +283,9 @@ def merge_static_pieces(frames: list[FrameObservation]) -> dict[str, str]:
     pieces first seen apart (a lid hides the rim between them) become tracks of their own. Tracks that
     both stood still all video, are of one colour class and touch in 3D in some frame are one object:
     two objects placed touching are not told apart this way, but as neither is ever moved, no stage
-    acts on either alone. The merged track keeps the label seen first.
+    acts on either alone. The merged track keeps the label seen first. ``still``: `static_labels`, if known.
     """
-    still = static_labels(frames)
+    still = static_labels(frames) if still is None else still
 
     def pieces(a: str, b: str) -> bool:
         return same_colour_class(a, b) and any(
@@ -582,8 +581,10 @@ def observe_video(video, config: PerceptionConfig, indices=None) -> VideoObserva
         seen_labels = [label for label in seen_labels if label not in transient]
         return_swallowed(frames)
         return_absorbed(frames)
-        joined = merge_static_pieces(frames)
-        joined |= merge_moving_pieces(frames)
+        # joining still pieces leaves every other track as it was, so one static pass serves both
+        still = static_labels(frames)
+        joined = merge_static_pieces(frames, still)
+        joined |= merge_moving_pieces(frames, still)
         seen_labels = [label for label in seen_labels if label not in joined]
         if hand_label not in seen_labels:
             seen_labels.append(hand_label)
