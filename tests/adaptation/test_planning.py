@@ -21,7 +21,7 @@ from vlmimic_pipeline.adaptation.planning import (
     step_objects_oriented,
 )
 from vlmimic_pipeline.geometry import yaw_matrix
-from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties
 from vlmimic_pipeline.reasoning import queries as q
 from vlmimic_pipeline.reasoning.geometric import match_roles_or_pairs, role_quality, size_profile
 from vlmimic_pipeline.reasoning.protocol import make_reasoner
@@ -352,6 +352,62 @@ def test_a_steps_pair_seen_as_one_object_is_cut_in_two_and_pairs_seen_apart_are_
     assert binding == expected
     assert set(carved) == ({"blue_panel part"} if "blue_panel" in seen else set())
     assert set(carved_objects) == set(objects) | set(carved)
+
+
+def lid_on_pan_skill() -> AdaptedSkill:
+    """take the lid off the saucepan, planned on a scene that showed the lid and its pan as one object:
+    the lid is the part cut out of it."""
+    step = block_step()
+    demo = dataclasses.replace(step.manipulation.demos[0], keypoints=[[*LID_ON_PAN, 0.0, 0.0, 0.0, 1.0]] * 3,
+                               slave_extents=LID, master_extents=PAN)
+    step = dataclasses.replace(step, slave="green_disc part", master="green_disc",
+                               manipulation=dataclasses.replace(step.manipulation, slave="gray_cylinder",
+                                                                master="black_panel", demos=[demo]))
+    return AdaptedSkill("take the lid off the saucepan", "take the lid off the saucepan", 0.9, {}, [step],
+                        "geometric", {"green_disc part": size_profile(LID), "green_disc": size_profile(PAN)})
+
+
+def box_points(low, high, step_m: float = 0.005) -> np.ndarray:
+    axes = [np.arange(lo, hi + 1e-9, step_m) for lo, hi in zip(low, high)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def lid_and_pan_pieces(apart_m: float) -> dict[str, np.ndarray]:
+    """A view of a gray lid on a red saucepan (its body under the lid along +y, its handle along -y):
+    the lid, the pan's front wall below the lid's rim and the handle past a depth step, ``apart_m``
+    moved off the lid along +x."""
+    off = np.array([apart_m, 0.0, 0.0])
+    return {"gray_cylinder": box_points([0.51, -0.035, 0.0775], [0.69, 0.145, 0.1125]),
+            "red_cylinder": box_points(np.add([0.655, -0.025, 0.0], off), np.add([0.675, 0.135, 0.07], off)),
+            "red_panel": box_points(np.add([0.585, -0.145, 0.055], off), np.add([0.615, -0.045, 0.07], off))}
+
+
+@pytest.mark.parametrize("apart_m, joined", [(0.0, True), (0.06, False)])
+def test_a_pair_cut_out_of_one_object_and_seen_apart_is_joined_from_the_pieces_that_touch(apart_m, joined):
+    # planned where the lid and its pan were one green object; here the lid is gray and the pan red,
+    # seen as a wall and a handle: the lid plays the part, and the pan is what touches the lid
+    skill = lid_on_pan_skill()
+    clouds = lid_and_pan_pieces(apart_m)
+    objects = {name: estimate_properties(name, points) for name, points in clouds.items()}
+    binding = role_binding(skill, objects)
+    assert binding == {"green_disc part": "gray_cylinder"}          # nothing plays the whole
+    carved_objects, binding, carved = carve_demonstrated_parts(skill, objects, binding, clouds)
+    if not joined:
+        assert binding == {"green_disc part": "gray_cylinder"} and not carved
+        return
+    assert binding == {"green_disc part": "gray_cylinder", "green_disc": "green_disc (joined)"}
+    assert carved == {"green_disc (joined)": "red_cylinder"}         # the largest piece joined
+    pan = carved_objects["green_disc (joined)"]
+    np.testing.assert_allclose(sorted(pan.extents), sorted(PAN), atol=0.01)
+    # the lid stands where the demonstrations had it on its pan
+    lid_in_pan = np.linalg.inv(pan.T_world_object) @ carved_objects["gray_cylinder"].T_world_object
+    np.testing.assert_allclose(np.abs(lid_in_pan[:3, 3]), np.abs(LID_ON_PAN), atol=0.012)
+
+
+@pytest.mark.parametrize("name", ["gray_cylinder", "green_cylinder", "green_disc", "red_box"])
+def test_a_part_looks_like_what_it_was_cut_out_of(name):
+    sizes = size_profile(LID), size_profile([0.16, 0.07, 0.065])
+    assert role_quality("green_disc part", name, *sizes) == role_quality("green_disc", name, *sizes)
 
 
 @pytest.mark.parametrize("scene, expected", [

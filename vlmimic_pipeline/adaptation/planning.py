@@ -7,14 +7,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.geometry import yaw_matrix
-from vlmimic_pipeline.perception.objects import ObjectProperties
+from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties
 from vlmimic_pipeline.perception.pixel_segmentation import COLOURS, look_name_parts, same_colour_class
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
-from vlmimic_pipeline.reasoning.geometric import match_roles, size_match, size_profile
+from vlmimic_pipeline.reasoning.geometric import PART_SUFFIX, match_roles, size_match, size_profile
 from vlmimic_pipeline.reasoning.mentions import COLOUR_SYNONYMS, Mention, asked_roles, mentions
 from vlmimic_pipeline.reasoning.protocol import describe_reasoner
 from vlmimic_pipeline.reasoning.queries import HighLevelPlan
@@ -281,7 +282,6 @@ def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
 
 CARVE_MIN_QUALITY = 0.6   # an object cut in two must be the demonstrated pair's size this well ...
 CARVE_MARGIN = 0.3        # ... and, at a look, beat the pair's binding by this much (sum of two qualities)
-PART_SUFFIX = " part"     # a slave cut out of its master is named after it: "blue_panel part"
 PAIR_SCALE = 1.35         # the most a pair seen as one object is scaled from its demonstrated size
 
 
@@ -392,6 +392,24 @@ def cut_pair(pair: DemonstratedPair, objects: dict[str, ObjectProperties], whole
     return part
 
 
+JOIN_TOUCH_M = 0.025      # pieces of one object seen apart lie this near (a pan's handle beyond a depth step)
+JOIN_TOUCH_POINTS = 3
+
+
+def join_pieces(start: str, names: list[str], clouds: Mapping[str, np.ndarray]) -> list[str]:
+    """The ``names`` that touch ``start``'s points or, in turn, those of a name joined (at least
+    JOIN_TOUCH_POINTS within JOIN_TOUCH_M), in the order joined."""
+    joined, points = [], np.asarray(clouds[start], float)
+    while True:
+        tree = cKDTree(points)
+        near = [name for name in names if name not in joined and name in clouds and len(clouds[name])
+                and np.count_nonzero(tree.query(clouds[name], k=1)[0] < JOIN_TOUCH_M) >= JOIN_TOUCH_POINTS]
+        if not near:
+            return joined
+        joined += near
+        points = np.concatenate([points, *(clouds[name] for name in near)])
+
+
 def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectProperties], binding: dict[str, str],
                              clouds: Mapping[str, np.ndarray] | None = None
                              ) -> tuple[dict[str, ObjectProperties], dict[str, str], dict[str, str]]:
@@ -407,6 +425,11 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
     by the arm still is the drawer. And the carve must beat the binding's size fit by CARVE_MARGIN,
     which parts seen apart at their demonstrated sizes leave it no room to do. ``clouds``: the seen
     objects' points, which say which end of the object the slave is at (carve_pair).
+
+    A pair the plan cut out of one object (a lid and its pan of one colour) may be seen apart in another
+    scene, the part bound and the whole played by nothing: the whole is then the part joined with what
+    touches it (`join_pieces`), cut as demonstrated, where that fits the pair (CARVE_MIN_QUALITY); the
+    part stays as seen. ``carved`` then maps the whole to the largest piece joined.
     """
     objects, binding, carved = dict(seen), dict(binding), {}
     for step in skill.steps:
@@ -423,10 +446,19 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
         fits = {name: pair.fit(props) for name, props in objects.items()
                 if name != SUPPORT_LABEL and name not in others and name not in carved.values()
                 and name not in carved}
-        if not fits:
-            continue
-        whole = max(fits, key=fits.get)
-        if fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
+        whole = max(fits, key=fits.get) if fits else None
+        if whole is None or fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
+            if slave.endswith(PART_SUFFIX) and slave in binding and master not in binding and clouds:
+                joined = join_pieces(binding[slave], [name for name in objects if name not in binding.values()
+                                                      and name != SUPPORT_LABEL], clouds)
+                if joined:
+                    points = np.concatenate([clouds[binding[slave]], *(clouds[name] for name in joined)])
+                    union = estimate_properties(master, points)
+                    if pair.fit(union) >= CARVE_MIN_QUALITY:
+                        name = f"{master} (joined)"
+                        objects[name] = carve_pair(pair, union, slave, points)[0]
+                        binding[master] = name
+                        carved[name] = max(joined, key=lambda piece: len(clouds[piece]))
             continue
         part = cut_pair(pair, objects, whole, (clouds or {}).get(whole))
         binding = {role: name for role, name in binding.items() if name not in (whole, part)}

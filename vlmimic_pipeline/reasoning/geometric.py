@@ -142,13 +142,21 @@ def size_match(a, b) -> float:
     return float(np.exp(-np.sqrt(np.mean(ratio ** 2)) / SIZE_SCALE))
 
 
+PART_SUFFIX = " part"     # a slave cut out of an object is named after it: "blue_panel part"
+
+
+def _look(name: str) -> tuple[str, str] | None:
+    """(colour, shape) of a look-named object (`look_name_parts`); a part cut out of one looks like it."""
+    return look_name_parts(name.removesuffix(PART_SUFFIX))
+
+
 def _name_match(role: str, name: str, across_scenes: bool = False) -> float:
     """Names of a recording's instances count whole (1) or by a shared word (1/2). Names made from the
     pixels' look ("red_box") count by their shape word: an unseen scene changes colours, so a shared
     colour only breaks ties (LOOK_COLOUR_WEIGHT). So do instance names of one kind in two colours
     ("red_block", "yellow_block") ``across_scenes`` (roles named in a demonstration, objects in another
     scene, which may recolour them); within one scene's naming an object keeps its own name."""
-    role_look, name_look = look_name_parts(role), look_name_parts(name)
+    role_look, name_look = _look(role), _look(name)
     if role_look and name_look:
         return _same(role_look[1], name_look[1]) + LOOK_COLOUR_WEIGHT * _same(role_look[0], name_look[0])
     if role == name:
@@ -178,7 +186,7 @@ def role_quality(role: str, name: str, role_size=None, name_size=None, across_sc
     object of another size is not the role's, whatever it looks like). ``asked``: what the instruction
     says of the object that plays the role: its colour counts (INSTRUCTED_COLOUR_WEIGHT) where the
     demonstrated colour only broke ties, and its noun's shape counts as the demonstrated one does."""
-    role_look, name_look = look_name_parts(role), look_name_parts(name)
+    role_look, name_look = _look(role), _look(name)
     if role_size is None or name_size is None:
         if role_look and name_look and asked is not None:
             return _look_match(role_look, name_look, asked, 1.0)
