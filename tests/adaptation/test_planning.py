@@ -15,6 +15,7 @@ from vlmimic_pipeline.adaptation.planning import (
     bind_objects,
     carve_demonstrated_parts,
     carve_pair,
+    covered_where_left,
     oriented_as_demonstrated,
     role_binding,
     role_sizes,
@@ -554,3 +555,65 @@ def test_the_plan_maps_the_role_to_the_object_the_instruction_names():
     # the demonstrated sizes of the roles each object plays, for a scene that names another kind
     assert skill.demonstrated_sizes == {"purple_box": role_sizes(bank, steps)["red_box"],
                                         "cyan_disc": role_sizes(bank, steps)["blue_disc"]}
+
+
+# ---- a tower's blocks among distractor cubes ----------------------------------------------------
+DEMONSTRATED_BLOCK = size_profile([0.045, 0.045, 0.04])
+
+
+def tower_skill(demonstrated: bool = True) -> AdaptedSkill:
+    """Three blocks stacked on a plate, planned on a scene whose blocks measured 4.5 to 4.9 cm (an unseen
+    scene scales each block 0.9..1.1); the demonstrations' blocks were 4.5 cm, where ``demonstrated``."""
+    steps = [dataclasses.replace(block_step(), slave=slave, master=master)
+             for slave, master in (("red_box", "blue_disc"), ("yellow_box", "red_box"), ("blue_box", "yellow_box"))]
+    sizes = {"red_box": size_profile([0.049, 0.049, 0.042]), "yellow_box": size_profile([0.046, 0.046, 0.041]),
+             "blue_box": size_profile([0.045, 0.045, 0.038]), "blue_disc": size_profile(PLATE)}
+    skill = AdaptedSkill("stack the blocks on the plate", "put the red_box on the blue_disc", 0.9,
+                         {name: name for name in sizes}, steps, "geometric", sizes)
+    if demonstrated:
+        skill.demonstrated_sizes = {**{name: DEMONSTRATED_BLOCK for name in ("red_box", "yellow_box", "blue_box")},
+                                    "blue_disc": size_profile(PLATE)}
+    return skill
+
+
+def tower_scene() -> dict[str, ObjectProperties]:
+    """The tower's three blocks drawn at 4.1 to 4.3 cm, two red 5.4 cm cubes beside them, a plate."""
+    cube = [0.054, 0.054, 0.048]
+    return {"blue_disc": observed("blue_disc", [0.6, 0.0, 0.005], PLATE),
+            "red_box": observed("red_box", [0.76, 0.1, 0.024], cube),
+            "red_box_2": observed("red_box_2", [0.76, -0.1, 0.024], cube),
+            "yellow_box": observed("yellow_box", [0.4, 0.2, 0.02], [0.041, 0.04, 0.035]),
+            "blue_box": observed("blue_box", [0.4, -0.2, 0.02], [0.041, 0.041, 0.036]),
+            "red_box_3": observed("red_box_3", [0.5, 0.22, 0.02], [0.043, 0.043, 0.037])}
+
+
+@pytest.mark.parametrize("demonstrated, red_block", [(True, "red_box_3"), (False, "red_box")])
+def test_a_step_object_is_found_at_its_demonstrated_size_where_that_fits_better_than_the_planned_one(
+        demonstrated, red_block):
+    # the red block was planned at 4.9 cm: a 5.4 cm red cube fits that better than the 4.3 cm red block
+    # does, but not the 4.5 cm the demonstrations' block measured
+    binding = role_binding(tower_skill(demonstrated), tower_scene())
+    assert binding["red_box"] == red_block
+    assert binding["blue_disc"] == "blue_disc"
+    if demonstrated:
+        assert set(binding.values()) == {"blue_disc", "yellow_box", "blue_box", "red_box_3"}
+
+
+BLOCK_LEFT = observed("red_box", [0.6, 0.0, 0.032], [0.045, 0.045, 0.04])     # set on the plate by the robot
+
+
+@pytest.mark.parametrize("seen, binding, expected", [
+    # the plate and the block on it are one object now (the tower's pixels joined the plate's): it is still there
+    ({"blue_cylinder": observed("blue_cylinder", [0.6, 0.0, 0.03], [0.178, 0.17, 0.06]),
+      "red_box_2": observed("red_box_2", [0.4, 0.2, 0.025], [0.054, 0.054, 0.048])},
+     {"red_box": "red_box_2", "blue_disc": "blue_cylinder"}, {"red_box"}),
+    # seen where it was left: the binding stands
+    ({"red_box": observed("red_box", [0.6, 0.005, 0.032], [0.045, 0.045, 0.04])}, {"red_box": "red_box"}, set()),
+    # nothing holds the spot any more: gone, not hidden
+    ({"red_box_2": observed("red_box_2", [0.4, 0.2, 0.025], [0.054, 0.054, 0.048])}, {"red_box": "red_box_2"},
+     set()),
+], ids=["hidden-in-the-plate", "seen-there", "gone"])
+def test_an_object_left_where_another_now_covers_it_is_still_there(seen, binding, expected):
+    left = covered_where_left(binding, seen, {"red_box": BLOCK_LEFT})
+    assert set(left) == expected
+    assert all(left[role] is BLOCK_LEFT for role in left)

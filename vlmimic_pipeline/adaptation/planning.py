@@ -233,8 +233,10 @@ def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
     one set on the plate, half hidden by the next, measures otherwise). The rest are matched one to one
     by name and size (the geometric reasoner's role match), as the plan was, and by the look
     ``instruction`` (this scene's; default the planned one) asks for (`AdaptedSkill.asked_in`), with the
-    sizes it makes the step objects' (`AdaptedSkill.reference_sizes`). A step
-    object matching nothing is left out. Instance names never take the first path."""
+    sizes it makes the step objects' (`AdaptedSkill.reference_sizes`), or by their demonstrated sizes
+    where those fit better (an unseen scene scales each object by itself: the scene the plan was made
+    on is one draw, and a distractor a little bigger than the blocks fits a block planned big better
+    than a block drawn small does). A step object matching nothing is left out. Instance names never take the first path."""
     candidates = [name for name in seen if name != SUPPORT_LABEL]
     sizes = {name: size_profile(props.extents) for name, props in seen.items()}
     roles = skill.step_objects()
@@ -248,7 +250,8 @@ def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
             binding[role] = name
     matched = match_roles([role for role in roles if role not in binding],
                           [name for name in candidates if name not in binding.values()],
-                          skill.reference_sizes(instruction), sizes, asked=skill.asked_in(instruction))
+                          skill.reference_sizes(instruction), sizes, asked=skill.asked_in(instruction),
+                          also_sizes=skill.demonstrated_sizes)
     binding.update({role: name for role, (name, _) in matched.items()})
     return binding
 
@@ -262,6 +265,32 @@ def stands_where(now: ObjectProperties, before: ObjectProperties) -> bool:
     longest side (the two boxes overlap, whatever part of the object each view showed)."""
     reach = 0.5 * max(float(np.max(now.extents)), float(np.max(before.extents)))
     return _centre_distance(now, before) < reach
+
+
+COVER_MARGIN_M = 0.01     # a box this much bigger each way holds a centre it almost holds (a block on a tower)
+
+
+def covered_where_left(binding: Mapping[str, str], seen: Mapping[str, ObjectProperties],
+                       previous: Mapping[str, ObjectProperties]) -> dict[str, ObjectProperties]:
+    """{step object: where it was left (``previous``)} for each step object not bound to an object standing
+    there (`stands_where`) while another object seen now holds that spot in its box: the object is there,
+    hidden in another's pixels (a block set on a tower on a plate of another colour, which the segmenter
+    then shows as one object with the plate). Objects do not move by themselves; a role bound elsewhere
+    would take a distractor for a block already placed."""
+    out = {}
+    for role, before in previous.items():
+        name = binding.get(role)
+        if name in seen and stands_where(seen[name], before):
+            continue
+        centre = np.asarray(before.T_world_object)[:3, 3]
+        for other, props in seen.items():
+            if other == SUPPORT_LABEL:
+                continue
+            local = (centre - np.asarray(props.T_world_object)[:3, 3]) @ np.asarray(props.T_world_object)[:3, :3]
+            if np.all(np.abs(local) <= np.asarray(props.extents) / 2 + COVER_MARGIN_M):
+                out[role] = before
+                break
+    return out
 
 
 def bind_objects(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],

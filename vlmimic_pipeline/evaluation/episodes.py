@@ -319,8 +319,8 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
     """
     from vlmimic_pipeline.adaptation.failure import apply_correction, failure_query, step_outcome
     from vlmimic_pipeline.adaptation.iterative import adapt_step
-    from vlmimic_pipeline.adaptation.planning import (bind_objects, carve_demonstrated_parts, role_binding,
-                                                      step_objects_oriented)
+    from vlmimic_pipeline.adaptation.planning import (bind_objects, carve_demonstrated_parts, covered_where_left,
+                                                      role_binding, step_objects_oriented)
     from vlmimic_pipeline.execution.planner import JointSpacePlanner
     from vlmimic_pipeline.grounding.support import SUPPORT_LABEL, with_support
     from vlmimic_pipeline.reasoning.protocol import make_reasoner
@@ -359,6 +359,9 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
             where_last_seen.update(sighted)
             seen_now.clear()
             seen_now.update(sighted)
+            for role, left in covered_where_left(binding, objects, last_seen).items():
+                key = f"{role} (where left)"
+                objects[key], binding[role], instances[key] = left, key, under.get(role, "")
             objects, binding, carved = carve_demonstrated_parts(skill, objects, binding, clouds)
             last_seen.update({role: objects[name] for role, name in binding.items()})
             instances.update({part: instances.get(whole, "") for part, whole in carved.items()})

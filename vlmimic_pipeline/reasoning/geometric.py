@@ -210,18 +210,20 @@ def _look_match(role_look: tuple[str, str], name_look: tuple[str, str], asked: M
 
 def match_roles(roles: list[str], scene: list[str], role_sizes: dict | None = None,
                 scene_sizes: dict | None = None, across_scenes: bool = False,
-                asked: dict[str, Mention] | None = None) -> dict[str, tuple[str, float]]:
+                asked: dict[str, Mention] | None = None, also_sizes: dict | None = None
+                ) -> dict[str, tuple[str, float]]:
     """Each role to a distinct scene object, best matches first (greedy): {role: (object, quality)}.
     ``role_sizes`` / ``scene_sizes`` (size_profile by name) add size to the match where known;
     ``across_scenes``: see `_name_match`; ``asked``: what the instruction says of a role's object
-    (`role_quality`)."""
-    role_sizes, scene_sizes, asked = role_sizes or {}, scene_sizes or {}, asked or {}
+    (`role_quality`); ``also_sizes``: another size a sized role is known at, the better fit counting."""
+    role_sizes, scene_sizes, asked, also_sizes = role_sizes or {}, scene_sizes or {}, asked or {}, also_sizes or {}
     pairs = []
     for i, role in enumerate(roles):
         for name in scene:
             sized = role in role_sizes and name in scene_sizes
-            quality = role_quality(role, name, role_sizes.get(role), scene_sizes.get(name), across_scenes,
-                                   asked.get(role))
+            quality = max(role_quality(role, name, size, scene_sizes.get(name), across_scenes, asked.get(role))
+                          for size in (role_sizes.get(role), *([also_sizes[role]] if sized and role in also_sizes
+                                                              else [])))
             if quality > 0 and (not sized or quality >= MIN_ROLE_QUALITY):
                 pairs.append((quality, i, role, name))
     out, taken = {}, set()
