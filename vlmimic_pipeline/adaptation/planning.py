@@ -236,7 +236,8 @@ def role_binding(skill: AdaptedSkill, seen: Mapping[str, ObjectProperties],
     sizes it makes the step objects' (`AdaptedSkill.reference_sizes`), or by their demonstrated sizes
     where those fit better (an unseen scene scales each object by itself: the scene the plan was made
     on is one draw, and a distractor a little bigger than the blocks fits a block planned big better
-    than a block drawn small does). A step object matching nothing is left out. Instance names never take the first path."""
+    than a block drawn small does). A step object matching nothing is left out. Instance names never
+    take the first path."""
     candidates = [name for name in seen if name != SUPPORT_LABEL]
     sizes = {name: size_profile(props.extents) for name, props in seen.items()}
     roles = skill.step_objects()
@@ -439,6 +440,21 @@ def join_pieces(start: str, names: list[str], clouds: Mapping[str, np.ndarray]) 
         points = np.concatenate([points, *(clouds[name] for name in near)])
 
 
+def _rejoined_whole(pair: DemonstratedPair, master: str, part: str, objects: Mapping[str, ObjectProperties],
+                    bound: set[str], clouds: Mapping[str, np.ndarray]) -> tuple[ObjectProperties, str] | None:
+    """(the master cut out of ``part`` joined with the unbound objects that touch it, the largest
+    piece joined), where the union fits ``pair`` (CARVE_MIN_QUALITY); else None."""
+    free = [name for name in objects if name not in bound and name != SUPPORT_LABEL]
+    joined = join_pieces(part, free, clouds)
+    if not joined:
+        return None
+    points = np.concatenate([clouds[part], *(clouds[name] for name in joined)])
+    union = estimate_properties(master, points)
+    if pair.fit(union) < CARVE_MIN_QUALITY:
+        return None
+    return carve_pair(pair, union, f"{master}{PART_SUFFIX}", points)[0], max(joined, key=lambda n: len(clouds[n]))
+
+
 def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectProperties], binding: dict[str, str],
                              clouds: Mapping[str, np.ndarray] | None = None
                              ) -> tuple[dict[str, ObjectProperties], dict[str, str], dict[str, str]]:
@@ -478,16 +494,11 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
         whole = max(fits, key=fits.get) if fits else None
         if whole is None or fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
             if slave.endswith(PART_SUFFIX) and slave in binding and master not in binding and clouds:
-                joined = join_pieces(binding[slave], [name for name in objects if name not in binding.values()
-                                                      and name != SUPPORT_LABEL], clouds)
-                if joined:
-                    points = np.concatenate([clouds[binding[slave]], *(clouds[name] for name in joined)])
-                    union = estimate_properties(master, points)
-                    if pair.fit(union) >= CARVE_MIN_QUALITY:
-                        name = f"{master} (joined)"
-                        objects[name] = carve_pair(pair, union, slave, points)[0]
-                        binding[master] = name
-                        carved[name] = max(joined, key=lambda piece: len(clouds[piece]))
+                rejoined = _rejoined_whole(pair, master, binding[slave], objects, set(binding.values()), clouds)
+                if rejoined is not None:
+                    name = f"{master} (joined)"
+                    objects[name], carved[name] = rejoined
+                    binding[master] = name
             continue
         part = cut_pair(pair, objects, whole, (clouds or {}).get(whole))
         binding = {role: name for role, name in binding.items() if name not in (whole, part)}

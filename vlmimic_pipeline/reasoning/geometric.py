@@ -221,9 +221,9 @@ def match_roles(roles: list[str], scene: list[str], role_sizes: dict | None = No
     for i, role in enumerate(roles):
         for name in scene:
             sized = role in role_sizes and name in scene_sizes
+            known = [role_sizes.get(role), also_sizes[role]] if sized and role in also_sizes else [role_sizes.get(role)]
             quality = max(role_quality(role, name, size, scene_sizes.get(name), across_scenes, asked.get(role))
-                          for size in (role_sizes.get(role), *([also_sizes[role]] if sized and role in also_sizes
-                                                              else [])))
+                          for size in known)
             if quality > 0 and (not sized or quality >= MIN_ROLE_QUALITY):
                 pairs.append((quality, i, role, name))
     out, taken = {}, set()
