@@ -405,6 +405,28 @@ def test_a_pair_cut_out_of_one_object_and_seen_apart_is_joined_from_the_pieces_t
     np.testing.assert_allclose(np.abs(lid_in_pan[:3, 3]), np.abs(LID_ON_PAN), atol=0.012)
 
 
+def test_a_whole_seen_in_pieces_is_joined_and_the_part_cut_out_of_it():
+    # planned where the target's ball and post were one object; here the post is seen, and the ball
+    # above a gap (its stem hidden) is an object of its own, too tall to be the ball: both are joined
+    step = dataclasses.replace(block_step(), slave="pink_cylinder part", master="pink_cylinder",
+                               manipulation=dataclasses.replace(block_step().manipulation,
+                                                                demos=[dataclasses.replace(
+                                                                    block_step().manipulation.demos[0],
+                                                                    keypoints=[[*BALL_ON_POST, 0.0, 0.0, 0.0, 1.0]] * 3,
+                                                                    slave_extents=BALL, master_extents=POST)]))
+    skill = AdaptedSkill("reach the target", "reach the target", 0.9, {}, [step], "geometric",
+                         {"pink_cylinder part": size_profile(BALL), "pink_cylinder": size_profile([0.05, 0.05, 0.07])})
+    clouds = {"green_cylinder": box_points([0.49, -0.025, 0.0], [0.54, 0.025, 0.07]),
+              "green_cylinder_2": box_points([0.5, -0.0125, 0.09], [0.53, 0.0125, 0.14])}
+    objects = {name: estimate_properties(name, points) for name, points in clouds.items()}
+    assert role_binding(skill, objects) == {"pink_cylinder": "green_cylinder"}
+    carved_objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects), clouds)
+    assert binding == {"pink_cylinder": "pink_cylinder (joined)", "pink_cylinder part": "pink_cylinder part (joined)"}
+    assert carved == {"pink_cylinder (joined)": "green_cylinder", "pink_cylinder part (joined)": "green_cylinder"}
+    ball = carved_objects["pink_cylinder part (joined)"]
+    assert ball.T_world_object[2, 3] + ball.extents[2] / 2 == pytest.approx(0.14, abs=0.01)    # atop the union
+
+
 @pytest.mark.parametrize("name", ["gray_cylinder", "green_cylinder", "green_disc", "red_box"])
 def test_a_part_looks_like_what_it_was_cut_out_of(name):
     sizes = size_profile(LID), size_profile([0.16, 0.07, 0.065])

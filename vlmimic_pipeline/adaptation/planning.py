@@ -440,19 +440,22 @@ def join_pieces(start: str, names: list[str], clouds: Mapping[str, np.ndarray]) 
         points = np.concatenate([points, *(clouds[name] for name in near)])
 
 
-def _rejoined_whole(pair: DemonstratedPair, master: str, part: str, objects: Mapping[str, ObjectProperties],
-                    bound: set[str], clouds: Mapping[str, np.ndarray]) -> tuple[ObjectProperties, str] | None:
-    """(the master cut out of ``part`` joined with the unbound objects that touch it, the largest
-    piece joined), where the union fits ``pair`` (CARVE_MIN_QUALITY); else None."""
+def _rejoined_pair(pair: DemonstratedPair, master: str, start: str, objects: Mapping[str, ObjectProperties],
+                   bound: set[str], clouds: Mapping[str, np.ndarray], start_is_part: bool
+                   ) -> tuple[ObjectProperties, ObjectProperties, str] | None:
+    """(master, slave) cut out of ``start`` joined with the unbound objects that touch it (`carve_pair`),
+    and the largest piece of the whole (``start`` among them unless it is the part), where the union
+    fits ``pair`` (CARVE_MIN_QUALITY); else None."""
     free = [name for name in objects if name not in bound and name != SUPPORT_LABEL]
-    joined = join_pieces(part, free, clouds)
+    joined = join_pieces(start, free, clouds)
     if not joined:
         return None
-    points = np.concatenate([clouds[part], *(clouds[name] for name in joined)])
+    points = np.concatenate([clouds[start], *(clouds[name] for name in joined)])
     union = estimate_properties(master, points)
     if pair.fit(union) < CARVE_MIN_QUALITY:
         return None
-    return carve_pair(pair, union, f"{master}{PART_SUFFIX}", points)[0], max(joined, key=lambda n: len(clouds[n]))
+    pieces = joined if start_is_part else [start, *joined]
+    return *carve_pair(pair, union, f"{master}{PART_SUFFIX}", points), max(pieces, key=lambda name: len(clouds[name]))
 
 
 def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectProperties], binding: dict[str, str],
@@ -472,9 +475,11 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
     objects' points, which say which end of the object the slave is at (carve_pair).
 
     A pair the plan cut out of one object (a lid and its pan of one colour) may be seen apart in another
-    scene, the part bound and the whole played by nothing: the whole is then the part joined with what
-    touches it (`join_pieces`), cut as demonstrated, where that fits the pair (CARVE_MIN_QUALITY); the
-    part stays as seen. ``carved`` then maps the whole to the largest piece joined.
+    scene, one of the two bound and the other played by nothing: the bound one is then joined with the
+    unbound objects that touch it (`join_pieces`) and the union cut as demonstrated, where it fits the
+    pair (CARVE_MIN_QUALITY). A part seen (the lid) stays as seen and gets the master cut from the
+    union; a whole seen in pieces (a target's post, its ball above a gap) gets both cut from it.
+    ``carved`` then maps each new object to the largest piece of the union.
     """
     objects, binding, carved = dict(seen), dict(binding), {}
     for step in skill.steps:
@@ -493,12 +498,16 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
                 and name not in carved}
         whole = max(fits, key=fits.get) if fits else None
         if whole is None or fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
-            if slave.endswith(PART_SUFFIX) and slave in binding and master not in binding and clouds:
-                rejoined = _rejoined_whole(pair, master, binding[slave], objects, set(binding.values()), clouds)
+            if slave.endswith(PART_SUFFIX) and (slave in binding) != (master in binding) and clouds:
+                rejoined = _rejoined_pair(pair, master, binding.get(slave, binding.get(master)), objects,
+                                          set(binding.values()), clouds, start_is_part=slave in binding)
                 if rejoined is not None:
-                    name = f"{master} (joined)"
-                    objects[name], carved[name] = rejoined
-                    binding[master] = name
+                    # the part seen is the part; a whole seen in pieces is the whole, and the part is cut from it
+                    whole_master, whole_part, piece = rejoined
+                    for role, props in ((master, whole_master), (slave, whole_part)):
+                        if role == master or role not in binding:
+                            name = f"{role} (joined)"
+                            objects[name], binding[role], carved[name] = props, name, piece
             continue
         part = cut_pair(pair, objects, whole, (clouds or {}).get(whole))
         binding = {role: name for role, name in binding.items() if name not in (whole, part)}
