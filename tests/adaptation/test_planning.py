@@ -368,7 +368,8 @@ def lid_on_pan_skill() -> AdaptedSkill:
                         "geometric", {"green_disc part": size_profile(LID), "green_disc": size_profile(PAN)})
 
 
-def box_points(low, high, step_m: float = 0.005) -> np.ndarray:
+def box_cloud(low, high, step_m: float = 0.005) -> np.ndarray:
+    """Points filling the axis-aligned box from ``low`` to ``high``, ``step_m`` apart."""
     axes = [np.arange(lo, hi + 1e-9, step_m) for lo, hi in zip(low, high)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
@@ -378,9 +379,9 @@ def lid_and_pan_pieces(apart_m: float) -> dict[str, np.ndarray]:
     the lid, the pan's front wall below the lid's rim and the handle past a depth step, ``apart_m``
     moved off the lid along +x."""
     off = np.array([apart_m, 0.0, 0.0])
-    return {"gray_cylinder": box_points([0.51, -0.035, 0.0775], [0.69, 0.145, 0.1125]),
-            "red_cylinder": box_points(np.add([0.655, -0.025, 0.0], off), np.add([0.675, 0.135, 0.07], off)),
-            "red_panel": box_points(np.add([0.585, -0.145, 0.055], off), np.add([0.615, -0.045, 0.07], off))}
+    return {"gray_cylinder": box_cloud([0.51, -0.035, 0.0775], [0.69, 0.145, 0.1125]),
+            "red_cylinder": box_cloud(np.add([0.655, -0.025, 0.0], off), np.add([0.675, 0.135, 0.07], off)),
+            "red_panel": box_cloud(np.add([0.585, -0.145, 0.055], off), np.add([0.615, -0.045, 0.07], off))}
 
 
 @pytest.mark.parametrize("apart_m, joined", [(0.0, True), (0.06, False)])
@@ -416,8 +417,8 @@ def test_a_whole_seen_in_pieces_is_joined_and_the_part_cut_out_of_it():
                                                                     slave_extents=BALL, master_extents=POST)]))
     skill = AdaptedSkill("reach the target", "reach the target", 0.9, {}, [step], "geometric",
                          {"pink_cylinder part": size_profile(BALL), "pink_cylinder": size_profile([0.05, 0.05, 0.07])})
-    clouds = {"green_cylinder": box_points([0.49, -0.025, 0.0], [0.54, 0.025, 0.07]),
-              "green_cylinder_2": box_points([0.5, -0.0125, 0.09], [0.53, 0.0125, 0.14])}
+    clouds = {"green_cylinder": box_cloud([0.49, -0.025, 0.0], [0.54, 0.025, 0.07]),
+              "green_cylinder_2": box_cloud([0.5, -0.0125, 0.09], [0.53, 0.0125, 0.14])}
     objects = {name: estimate_properties(name, points) for name, points in clouds.items()}
     assert role_binding(skill, objects) == {"pink_cylinder": "green_cylinder"}
     carved_objects, binding, carved = carve_demonstrated_parts(skill, objects, role_binding(skill, objects), clouds)
