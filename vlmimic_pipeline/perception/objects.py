@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import open3d as o3d
-from scipy.spatial import cKDTree
 
 from vlmimic_pipeline.geometry import invert, transform_points, yaw_matrix
 
@@ -34,28 +33,10 @@ class ObjectProperties:
                 "T_world_object": self.T_world_object.tolist()}
 
 
-STRAY_RADIUS_M = 0.015    # a point with fewer than STRAY_NEIGHBOURS others this near lies apart from its object
-STRAY_NEIGHBOURS = 4
-
-
-def without_strays(points: np.ndarray) -> np.ndarray:
-    """``points`` without those lying apart from the rest (fewer than STRAY_NEIGHBOURS others within
-    STRAY_RADIUS_M), where at least MIN_POINTS remain: a few pixels at a mask's edge that took the depth
-    of what lies behind scatter along their rays, and stretch a box by centimetres (a block on a plate
-    measured 9.4 cm long by 5 of its 180 points)."""
-    if len(points) <= MIN_POINTS:
-        return points
-    near = cKDTree(points).query_ball_point(points, STRAY_RADIUS_M, return_length=True) - 1
-    kept = points[near >= STRAY_NEIGHBOURS]
-    return kept if len(kept) >= MIN_POINTS else points
-
-
 def estimate_properties(label: str, points_world: np.ndarray, facing_point=(0.0, 0.0, 0.0)) -> ObjectProperties:
-    """Gravity-aligned bounding box of an object's points (`without_strays`), +x toward ``facing_point``
-    (see module doc)."""
+    """Gravity-aligned bounding box of an object's points, +x toward ``facing_point`` (see module doc)."""
     if len(points_world) < MIN_POINTS:
         raise ValueError(f"object {label!r}: only {len(points_world)} points, need {MIN_POINTS}")
-    count, points_world = len(points_world), without_strays(np.asarray(points_world, float))
     (cx, cy), (w, h), angle = cv2.minAreaRect(points_world[:, :2].astype(np.float32))
     base_yaw = np.deg2rad(angle)
     # four yaws describe the same rectangle; choose the one whose +x faces the facing point
@@ -69,7 +50,7 @@ def estimate_properties(label: str, points_world: np.ndarray, facing_point=(0.0,
     z_low, z_high = np.percentile(points_world[:, 2], [1, 99])
     T = yaw_matrix(yaw, [cx, cy, (z_low + z_high) / 2])
     extents = np.array([extent_x, extent_y, max(z_high - z_low, 1e-3)])
-    return ObjectProperties(label, T, extents, count)
+    return ObjectProperties(label, T, extents, len(points_world))
 
 
 def _point_cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
