@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.geometry import make_matrix
 from vlmimic_pipeline.reasoning import queries as q
-from vlmimic_pipeline.reasoning.geometric import GeometricReasoner, actions_of
+from vlmimic_pipeline.reasoning.geometric import GeometricReasoner, actions_of, shown_actions
 from vlmimic_pipeline.reasoning.protocol import REASONERS, Reasoner, make_reasoner
 from vlmimic_pipeline.skills.families import motion_features
 from vlmimic_pipeline.skills.grasp import grasp_features
@@ -412,6 +412,46 @@ def test_high_level_plan_reads_actions_from_every_recognised_instruction(reasone
     answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": [PUT_IN, moved]}, instruction="open the door",
                                              scene_objects=["brown_box", "tan_panel", "red_box"]))
     assert [s.knowledge_key for s in answer.steps] == ["pull"]
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("open the green_box of the gray_bar", {"open", "lift"}),     # a hinged lid swung up and left standing
+    ("open the lid of the box", {"open", "lift"}),
+    ("open the tan_panel", {"open"}),
+    ("open the door of the microwave and put the cup in", {"open", "put"}),   # not recognition's words
+    ("pick up the blue_box", {"lift"}),
+])
+def test_shown_actions_count_a_hinged_lid_opened_as_lifted(text, expected):
+    assert shown_actions(text) == expected
+
+
+def test_actions_asked_by_an_instruction_to_open_a_lid_are_no_lift():
+    assert actions_of("open the lid of the box") == {"open"}
+
+
+# lift_toilet unseen (pixels, the plan's scene of seed 4649420762): the toilet's seat and bowl of one
+# colour are one blue_box; open_box's lid swing shows the verb "lift", lift_toilet's seat swing "open"
+HINGED_SEAT = {"similarity": 0.117, "task": "open the green_box of the gray_bar", "objects": ["gray_bar", "green_box"],
+               "instructions": ["open the green_box of the gray_bar"],
+               "role_sizes": {"green_box": [0.2929, 0.2204, 0.0113], "gray_bar": [0.2658, 0.1706, 0.1569]},
+               "role_pairs": [["green_box", "gray_bar", [0.3058, 0.2205, 0.168]]],
+               "steps": [{"description": "pull the green_box out of the gray_bar", "phase": "manipulation",
+                          "master": "gray_bar", "slave": "green_box", "knowledge_key": "swing the seat"}]}
+LID_LIFTED = {"similarity": 0.167, "task": "pick up the blue_box", "objects": ["blue_box", "table"],
+              "instructions": ["pick up the blue_box", "take the blue_box off the blue_panel"],
+              "role_sizes": {"blue_box": [0.2697, 0.2398, 0.1011]},
+              "steps": [{**_lift("blue_box", "table"), "description": "lift the blue_box off the table",
+                         "knowledge_key": "lift the lid"}]}
+TOILET_SCENE = {"blue_box": [0.3267, 0.2147, 0.1417], "blue_panel": [0.2438, 0.0781, 0.1777],
+                "cyan_disc": [0.1, 0.0982, 0.0045], "black_bar": [0.1661, 0.0, 0.0516], "red_box": [0.0361, 0.0356, 0.0303]}
+
+
+@pytest.mark.parametrize("candidates", [[HINGED_SEAT, LID_LIFTED], [LID_LIFTED, HINGED_SEAT]], ids=["seat_first", "lid_first"])
+def test_high_level_plan_lifts_a_seat_with_the_task_that_swung_it_up(reasoner, candidates):
+    answer = reasoner.answer(q.HighLevelPlan(numbers={"candidates": candidates, "scene_sizes": TOILET_SCENE},
+                                             instruction="lift the toilet seat", scene_objects=list(TOILET_SCENE)))
+    assert [s.knowledge_key for s in answer.steps] == ["swing the seat"]
+    assert answer.object_mapping["green_box"] == answer.object_mapping["gray_bar"] == "blue_box"
 
 
 def test_high_level_plan_keeps_the_support_role(reasoner):

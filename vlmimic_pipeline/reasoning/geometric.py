@@ -130,6 +130,18 @@ def actions_of(text: str) -> set[str]:
     return {ACTION_WORDS[word] for word in re.findall(r"[a-z]+", text.lower()) if word in ACTION_WORDS}
 
 
+# task recognition's words for a part swung up about an edge of what it lay on and left standing there
+HINGED_LID_OPENED = "open the {part} of the {support}"
+_HINGED_LID_OPENED = re.compile(HINGED_LID_OPENED.format(part=r"\S+", support=r"\S+"))
+
+
+def shown_actions(text: str) -> set[str]:
+    """The actions a recognised instruction or step shows: `actions_of`, and a lift where a hinged lid
+    was opened, since it swung up ("lift the toilet seat" asks for what "open the green_box of the
+    gray_bar" shows). Only what was shown reads so: an instruction that says "open" asks for no lift."""
+    return actions_of(text) | ({"lift"} if _HINGED_LID_OPENED.fullmatch(text.strip().lower()) else set())
+
+
 def size_profile(extents) -> list[float]:
     """[long, short] horizontal extents and height: an object's size whatever its yaw."""
     x, y, z = (float(v) for v in extents)
@@ -342,7 +354,7 @@ class GeometricReasoner:
             # a hinged lid stays up at the top of what it lay on; one taken off comes down beside it
             support_top = float(by_label[on_first[0]]["first_max"][2])
             still_up = float(main["last_min"][2]) >= support_top - ON_TOLERANCE_M
-            instruction = (f"open the {label} of the {on_first[0]}" if still_up
+            instruction = (HINGED_LID_OPENED.format(part=label, support=on_first[0]) if still_up
                            else f"take the {label} off the {on_first[0]}")
         elif main["moved_m"] < MOVED_M and len(objects) > 1:
             centre = np.asarray(main.get("peak_centre", main["last_centre"]), float)
@@ -418,7 +430,7 @@ class GeometricReasoner:
         candidate's ``role_sizes`` and the scene's ``scene_sizes``; weighted by PLAN_OBJECT_WEIGHT) plus
         the fraction of the scene's objects it uses (PLAN_COVERAGE_WEIGHT) plus the share of the actions
         the instruction asks for that the candidate's recognised instructions and steps show
-        (PLAN_ACTION_WEIGHT, ACTION_WORDS): an instruction alone does not tell "open the box" from "open
+        (PLAN_ACTION_WEIGHT, `shown_actions`): an instruction alone does not tell "open the box" from "open
         the door", nor one block on a plate from a tower of three blocks on it; the objects in view do.
         Where look names share no noun with the instruction, its verbs still tell a drawer opened from
         blocks stacked. Roles are then mapped by that match."""
@@ -446,7 +458,7 @@ class GeometricReasoner:
             matched = matched_roles(candidate, colours=False)
             fit = sum(quality for _, quality in matched.values()) / len(roles) if roles else 0.0
             coverage = len({name for name, _ in matched.values()}) / len(scene) if scene else 0.0
-            shown = set().union(*map(actions_of, [candidate.get("task", ""), *candidate.get("instructions", ()),
+            shown = set().union(*map(shown_actions, [candidate.get("task", ""), *candidate.get("instructions", ()),
                                                   *(step["description"] for step in candidate["steps"])]))
             done = len(asked & shown) / len(asked) if asked else 0.0
             return (candidate["similarity"] + PLAN_OBJECT_WEIGHT * fit + PLAN_COVERAGE_WEIGHT * coverage
