@@ -17,6 +17,7 @@ from vlmimic_pipeline.adaptation.planning import (
     carve_pair,
     covered_where_left,
     oriented_as_demonstrated,
+    pair_sized_end,
     role_binding,
     role_sizes,
     step_objects_oriented,
@@ -426,6 +427,61 @@ def test_a_whole_seen_in_pieces_is_joined_and_the_part_cut_out_of_it():
     assert carved == {"pink_cylinder (joined)": "green_cylinder", "pink_cylinder part (joined)": "green_cylinder"}
     ball = carved_objects["pink_cylinder part (joined)"]
     assert ball.T_world_object[2, 3] + ball.extents[2] / 2 == pytest.approx(0.14, abs=0.01)    # atop the union
+
+
+SEAT, BOWL = [0.30, 0.22, 0.015], [0.26, 0.22, 0.16]
+SEAT_ON_BOWL = [0.0, 0.0, 0.0875]          # the seat's centre over the bowl's, as demonstrated
+# a toilet of one colour, its bowl centred at x 0.6 (the front, -x, faces the robot), the seat on it
+BOWL_POINTS = box_cloud([0.47, -0.11, 0.0], [0.73, 0.11, 0.16])
+SEAT_POINTS = box_cloud([0.45, -0.11, 0.16], [0.75, 0.11, 0.175])
+TANKS = {"behind": box_cloud([0.75, -0.12, 0.0], [0.82, 0.12, 0.35]),      # where a toilet has it
+         "left": box_cloud([0.47, 0.11, 0.0], [0.73, 0.18, 0.35])}          # a pair with a column at its side
+
+
+def seat_skill() -> AdaptedSkill:
+    """lift the toilet seat, planned on a scene that showed the seat and its bowl as one object."""
+    step = block_step()
+    demo = dataclasses.replace(step.manipulation.demos[0], keypoints=[[*SEAT_ON_BOWL, 0.0, 0.0, 0.0, 1.0]] * 3,
+                               slave_extents=SEAT, master_extents=BOWL)
+    step = dataclasses.replace(step, slave="blue_box part", master="blue_box",
+                               manipulation=dataclasses.replace(step.manipulation, slave="green_box",
+                                                                master="gray_bar", demos=[demo]))
+    return AdaptedSkill("lift the toilet seat", "lift the toilet seat", 0.9, {}, [step], "geometric",
+                        {"blue_box part": size_profile(SEAT), "blue_box": size_profile(BOWL)})
+
+
+@pytest.mark.parametrize("tank", sorted(TANKS))
+def test_a_pair_that_is_one_end_of_a_bigger_object_is_cut_from_that_end(tank):
+    # the tank is of the bowl's colour: the object is the pair and a column standing beside it, too big
+    # for the pair as a whole; the end without the column is the pair
+    skill = seat_skill()
+    clouds = {"red_box": np.vstack([BOWL_POINTS, SEAT_POINTS, TANKS[tank]])}
+    objects = {name: estimate_properties(name, points) for name, points in clouds.items()}
+    pair = DemonstratedPair.of_constraint(skill.steps[0].manipulation)
+    assert pair.fit(objects["red_box"]) < CARVE_MIN_QUALITY
+    binding = role_binding(skill, objects)
+    assert binding == {"blue_box": "red_box"}                 # the part played by nothing
+    carved_objects, binding, carved = carve_demonstrated_parts(skill, objects, binding, clouds)
+    assert binding == {"blue_box": "red_box", "blue_box part": "red_box part"}
+    assert carved == {"red_box part": "red_box"}
+    seat, bowl = carved_objects["red_box part"], carved_objects["red_box"]
+    np.testing.assert_allclose(seat.T_world_object[:3, 3], [0.6, 0.0, 0.1675], atol=0.01)
+    np.testing.assert_allclose(bowl.T_world_object[:3, 3], [0.6, 0.0, 0.08], atol=0.01)
+    np.testing.assert_allclose(sorted(bowl.extents), sorted(BOWL), atol=0.015)
+
+
+def test_an_object_the_pairs_size_is_cut_whole_not_at_an_end():
+    pair = DemonstratedPair.of_constraint(seat_skill().steps[0].manipulation)
+    points = np.vstack([BOWL_POINTS, SEAT_POINTS])
+    whole = estimate_properties("red_box", points)
+    assert pair.fit(whole) >= CARVE_MIN_QUALITY
+    assert pair_sized_end(pair, whole, points) is None
+
+
+def test_an_object_no_end_of_which_is_the_pairs_size_is_not_cut():
+    pair = DemonstratedPair.of_constraint(seat_skill().steps[0].manipulation)
+    points = box_cloud([0.4, -0.3, 0.0], [0.8, 0.3, 0.05], step_m=0.01)     # a low wide slab
+    assert pair_sized_end(pair, estimate_properties("red_box", points), points) is None
 
 
 @pytest.mark.parametrize("name", ["gray_cylinder", "green_cylinder", "green_disc", "red_box"])

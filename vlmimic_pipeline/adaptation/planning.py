@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 from vlmimic_pipeline.geometry import yaw_matrix
-from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties
+from vlmimic_pipeline.perception.objects import MIN_POINTS, ObjectProperties, estimate_properties
 from vlmimic_pipeline.perception.pixel_segmentation import COLOURS, look_name_parts, same_colour_class
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS
 from vlmimic_pipeline.reasoning.geometric import PART_SUFFIX, match_roles, size_match, size_profile
@@ -408,6 +408,37 @@ def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str,
     return master, slave
 
 
+END_KEEP_FRACTIONS = np.arange(0.5, 0.96, 0.05)   # how much of a whole an end cut keeps, along one box axis
+
+
+def pair_sized_end(pair: DemonstratedPair, whole: ObjectProperties, cloud: np.ndarray | None
+                   ) -> tuple[ObjectProperties, np.ndarray, float] | None:
+    """(box, points, fit) of the end of ``whole`` that is the pair's size, where ``whole`` is not
+    (`DemonstratedPair.fit` under CARVE_MIN_QUALITY) and an end is; else None.
+
+    A segmenter that parts by colour sees a toilet's tank, bowl and seat of one colour as one object,
+    where the demonstrations saw the tank apart: the pair is then one end of the object. The end is
+    cut off square along one of the object's box axes, keeping END_KEEP_FRACTIONS of its points'
+    span (1st to 99th percentile) from either side; the best fit is taken."""
+    if cloud is None or len(cloud) < 2 * MIN_POINTS or pair.fit(whole) >= CARVE_MIN_QUALITY:
+        return None
+    cloud = np.asarray(cloud, float)
+    T = np.asarray(whole.T_world_object, float)
+    local = (cloud - T[:3, 3]) @ T[:3, :3]
+    best = None
+    for axis in (0, 1):
+        low, high = np.percentile(local[:, axis], [1, 99])
+        for keep in END_KEEP_FRACTIONS:
+            for kept in (local[:, axis] <= low + keep * (high - low), local[:, axis] >= high - keep * (high - low)):
+                if np.count_nonzero(kept) < MIN_POINTS:
+                    continue
+                end = estimate_properties(whole.label, cloud[kept])
+                quality = pair.fit(end)
+                if best is None or quality > best[2]:
+                    best = (end, cloud[kept], quality)
+    return best if best is not None and best[2] >= CARVE_MIN_QUALITY else None
+
+
 def _points_in_box(points: np.ndarray, T_world_box: np.ndarray, extents: np.ndarray) -> int:
     local = (np.asarray(points, float) - T_world_box[:3, 3]) @ T_world_box[:3, :3]
     return int(np.count_nonzero(np.all(np.abs(local) <= np.asarray(extents) / 2, axis=1)))
@@ -472,7 +503,9 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
     part, `_split_roles`) or one with a role nothing in view plays is cut: a drawer seen half hidden
     by the arm still is the drawer. And the carve must beat the binding's size fit by CARVE_MARGIN,
     which parts seen apart at their demonstrated sizes leave it no room to do. ``clouds``: the seen
-    objects' points, which say which end of the object the slave is at (carve_pair).
+    objects' points, which say which end of the object the slave is at (carve_pair), and, of an
+    object bigger than the pair, which end of it is the pair (`pair_sized_end`: a toilet's bowl and
+    seat, its tank of their colour), the end it is then cut from.
 
     A pair the plan cut out of one object (a lid and its pan of one colour) may be seen apart in another
     scene, one of the two bound and the other played by nothing: the bound one is then joined with the
@@ -493,9 +526,15 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
                       for role, extents in ((slave, pair.slave_extents), (master, pair.master_extents))
                       if role in binding and binding[role] in objects)
         others = {name for role, name in binding.items() if role not in (slave, master)}
-        fits = {name: pair.fit(props) for name, props in objects.items()
-                if name != SUPPORT_LABEL and name not in others and name not in carved.values()
-                and name not in carved}
+        fits, ends = {}, {}
+        for name, props in objects.items():
+            if name == SUPPORT_LABEL or name in others or name in carved.values() or name in carved:
+                continue
+            fits[name] = pair.fit(props)
+            end = pair_sized_end(pair, props, (clouds or {}).get(name))
+            if end is not None:
+                ends[name] = end[:2]
+                fits[name] = end[2]
         whole = max(fits, key=fits.get) if fits else None
         if whole is None or fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
             if slave.endswith(PART_SUFFIX) and (slave in binding) != (master in binding) and clouds:
@@ -509,7 +548,10 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
                             name = f"{role} (joined)"
                             objects[name], binding[role], carved[name] = props, name, piece
             continue
-        part = cut_pair(pair, objects, whole, (clouds or {}).get(whole))
+        cloud = (clouds or {}).get(whole)
+        if whole in ends:                       # the pair is one end of it: cut from that end
+            objects[whole], cloud = ends[whole]
+        part = cut_pair(pair, objects, whole, cloud)
         binding = {role: name for role, name in binding.items() if name not in (whole, part)}
         binding.update({master: whole, slave: part})
         carved[part] = whole
