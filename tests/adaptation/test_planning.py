@@ -470,6 +470,27 @@ def test_a_pair_that_is_one_end_of_a_bigger_object_is_cut_from_that_end(tank):
     np.testing.assert_allclose(sorted(bowl.extents), sorted(BOWL), atol=0.015)
 
 
+def surface_view(low, high) -> np.ndarray:
+    """What a camera facing +x from the robot sees of a box: its top and its front (-x) face."""
+    return np.vstack([box_cloud([low[0], low[1], high[2]], high), box_cloud(low, [low[0], high[1], high[2]])])
+
+
+def test_a_pair_that_fits_a_bigger_object_only_by_its_scale_is_cut_from_the_end_its_slave_fills():
+    # a lower tank: toilet and tank fit the pair scaled up, but the seat cut from the whole would lie
+    # at the tank's top, where the view has only the tank's lid; the seat is at the other end
+    skill = seat_skill()
+    points = np.vstack([SEAT_POINTS, surface_view([0.47, -0.11, 0.0], [0.73, 0.11, 0.16]),
+                        surface_view([0.75, -0.12, 0.0], [0.83, 0.12, 0.27])])
+    objects = {"red_box": estimate_properties("red_box", points)}
+    pair = DemonstratedPair.of_constraint(skill.steps[0].manipulation)
+    assert pair.fit(objects["red_box"]) >= CARVE_MIN_QUALITY
+    assert carve_pair(pair, objects["red_box"], "red_box part", points)[1].T_world_object[2, 3] > 0.25
+    carved_objects, binding, _ = carve_demonstrated_parts(skill, objects, role_binding(skill, objects),
+                                                          {"red_box": points})
+    assert binding == {"blue_box": "red_box", "blue_box part": "red_box part"}
+    np.testing.assert_allclose(carved_objects["red_box part"].T_world_object[:3, 3], [0.6, 0.0, 0.1675], atol=0.01)
+
+
 def test_an_object_the_pairs_size_is_cut_whole_not_at_an_end():
     pair = DemonstratedPair.of_constraint(seat_skill().steps[0].manipulation)
     points = np.vstack([BOWL_POINTS, SEAT_POINTS])

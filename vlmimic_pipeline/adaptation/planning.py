@@ -409,18 +409,22 @@ def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str,
 
 
 END_KEEP_FRACTIONS = np.arange(0.5, 0.96, 0.05)   # how much of a whole an end cut keeps, along one box axis
+END_FILL_RATIO = 2.0      # an end is cut from, over a whole the pair's size, where its slave box holds this many times the points
 
 
 def pair_sized_end(pair: DemonstratedPair, whole: ObjectProperties, cloud: np.ndarray | None
                    ) -> tuple[ObjectProperties, np.ndarray, float] | None:
-    """(box, points, fit) of the end of ``whole`` that is the pair's size, where ``whole`` is not
-    (`DemonstratedPair.fit` under CARVE_MIN_QUALITY) and an end is; else None.
+    """(box, points, fit) of the end of ``whole`` the pair is to be cut from, or None to cut it from the
+    whole (`carve_pair`).
 
     A segmenter that parts by colour sees a toilet's tank, bowl and seat of one colour as one object,
     where the demonstrations saw the tank apart: the pair is then one end of the object. The end is
     cut off square along one of the object's box axes, keeping END_KEEP_FRACTIONS of its points'
-    span (1st to 99th percentile) from either side; the best fit is taken."""
-    if cloud is None or len(cloud) < 2 * MIN_POINTS or pair.fit(whole) >= CARVE_MIN_QUALITY:
+    span (1st to 99th percentile) from either side; the one the pair fits best (`DemonstratedPair.fit`)
+    is taken where it fits at least CARVE_MIN_QUALITY and either the whole does not, or the whole does
+    (the scale the pair may take lets a toilet with its tank pass) but the slave cut from it stands
+    where the view has little of it: the end's slave box holds END_FILL_RATIO times the points."""
+    if cloud is None or len(cloud) < 2 * MIN_POINTS:
         return None
     cloud = np.asarray(cloud, float)
     T = np.asarray(whole.T_world_object, float)
@@ -436,7 +440,16 @@ def pair_sized_end(pair: DemonstratedPair, whole: ObjectProperties, cloud: np.nd
                 quality = pair.fit(end)
                 if best is None or quality > best[2]:
                     best = (end, cloud[kept], quality)
-    return best if best is not None and best[2] >= CARVE_MIN_QUALITY else None
+    if best is None or best[2] < CARVE_MIN_QUALITY:
+        return None
+    if pair.fit(whole) < CARVE_MIN_QUALITY:
+        return best
+
+    def slave_points(box: ObjectProperties, points: np.ndarray) -> int:
+        slave = carve_pair(pair, box, whole.label, points)[1]
+        return _points_in_box(cloud, slave.T_world_object, slave.extents)
+
+    return best if slave_points(best[0], best[1]) >= END_FILL_RATIO * slave_points(whole, cloud) else None
 
 
 def _points_in_box(points: np.ndarray, T_world_box: np.ndarray, extents: np.ndarray) -> int:
@@ -530,11 +543,10 @@ def carve_demonstrated_parts(skill: "AdaptedSkill", seen: Mapping[str, ObjectPro
         for name, props in objects.items():
             if name == SUPPORT_LABEL or name in others or name in carved.values() or name in carved:
                 continue
-            fits[name] = pair.fit(props)
             end = pair_sized_end(pair, props, (clouds or {}).get(name))
             if end is not None:
                 ends[name] = end[:2]
-                fits[name] = end[2]
+            fits[name] = pair.fit(props) if end is None else end[2]
         whole = max(fits, key=fits.get) if fits else None
         if whole is None or fits[whole] < CARVE_MIN_QUALITY or 2 * fits[whole] < current + CARVE_MARGIN:
             if slave.endswith(PART_SUFFIX) and (slave in binding) != (master in binding) and clouds:
