@@ -356,17 +356,25 @@ def test_a_steps_pair_seen_as_one_object_is_cut_in_two_and_pairs_seen_apart_are_
     assert set(carved_objects) == set(objects) | set(carved)
 
 
-def lid_on_pan_skill() -> AdaptedSkill:
-    """take the lid off the saucepan, planned on a scene that showed the lid and its pan as one object:
-    the lid is the part cut out of it."""
+def cut_pair_skill(instruction: str, whole: str, start, slave_extents, master_extents,
+                   demonstrated: tuple[str, str]) -> AdaptedSkill:
+    """``instruction``'s one step, planned on a scene that showed its slave and master as one object,
+    ``whole``: the slave is the part cut out of it. The demos (slave and master ``demonstrated``) began
+    with the slave at ``start`` in the master."""
     step = block_step()
-    demo = dataclasses.replace(step.manipulation.demos[0], keypoints=[[*LID_ON_PAN, 0.0, 0.0, 0.0, 1.0]] * 3,
-                               slave_extents=LID, master_extents=PAN)
-    step = dataclasses.replace(step, slave="green_disc part", master="green_disc",
-                               manipulation=dataclasses.replace(step.manipulation, slave="gray_cylinder",
-                                                                master="black_panel", demos=[demo]))
-    return AdaptedSkill("take the lid off the saucepan", "take the lid off the saucepan", 0.9, {}, [step],
-                        "geometric", {"green_disc part": size_profile(LID), "green_disc": size_profile(PAN)})
+    demo = dataclasses.replace(step.manipulation.demos[0], keypoints=[[*start, 0.0, 0.0, 0.0, 1.0]] * 3,
+                               slave_extents=slave_extents, master_extents=master_extents)
+    step = dataclasses.replace(step, slave=f"{whole} part", master=whole,
+                               manipulation=dataclasses.replace(step.manipulation, slave=demonstrated[0],
+                                                                master=demonstrated[1], demos=[demo]))
+    return AdaptedSkill(instruction, instruction, 0.9, {}, [step], "geometric",
+                        {f"{whole} part": size_profile(slave_extents), whole: size_profile(master_extents)})
+
+
+def lid_on_pan_skill() -> AdaptedSkill:
+    """take the lid off the saucepan, planned on a scene that showed the lid and its pan as one object."""
+    return cut_pair_skill("take the lid off the saucepan", "green_disc", LID_ON_PAN, LID, PAN,
+                          ("gray_cylinder", "black_panel"))
 
 
 def box_cloud(low, high, step_m: float = 0.005) -> np.ndarray:
@@ -440,14 +448,7 @@ TANKS = {"behind": box_cloud([0.75, -0.12, 0.0], [0.82, 0.12, 0.35]),      # whe
 
 def seat_skill() -> AdaptedSkill:
     """lift the toilet seat, planned on a scene that showed the seat and its bowl as one object."""
-    step = block_step()
-    demo = dataclasses.replace(step.manipulation.demos[0], keypoints=[[*SEAT_ON_BOWL, 0.0, 0.0, 0.0, 1.0]] * 3,
-                               slave_extents=SEAT, master_extents=BOWL)
-    step = dataclasses.replace(step, slave="blue_box part", master="blue_box",
-                               manipulation=dataclasses.replace(step.manipulation, slave="green_box",
-                                                                master="gray_bar", demos=[demo]))
-    return AdaptedSkill("lift the toilet seat", "lift the toilet seat", 0.9, {}, [step], "geometric",
-                        {"blue_box part": size_profile(SEAT), "blue_box": size_profile(BOWL)})
+    return cut_pair_skill("lift the toilet seat", "blue_box", SEAT_ON_BOWL, SEAT, BOWL, ("green_box", "gray_bar"))
 
 
 @pytest.mark.parametrize("tank", sorted(TANKS))
