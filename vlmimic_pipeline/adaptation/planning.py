@@ -409,7 +409,8 @@ def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str,
 
 
 END_KEEP_FRACTIONS = np.arange(0.5, 0.96, 0.05)   # how much of a whole an end cut keeps, along one box axis
-END_FILL_RATIO = 2.0      # an end is cut from, over a whole the pair's size, where its slave box holds this many times the points
+# over a whole the pair fits, an end is cut from where its slave box holds this many times the points
+END_FILL_RATIO = 2.0
 
 
 def pair_sized_end(pair: DemonstratedPair, whole: ObjectProperties, cloud: np.ndarray | None
