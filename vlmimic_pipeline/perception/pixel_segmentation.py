@@ -200,6 +200,8 @@ def flat_pieces(classes: np.ndarray, depth: np.ndarray, height: np.ndarray, fore
     hand's fingertips come down to the support beside what they grasp)."""
     band = (depth > 0) & (height >= -FLAT_BELOW_M) & ~foreground
     off_colour = band & ~np.isin(classes, support_colours(classes, band))
+    # a line along an object's foot is its edge blended into the support, and no piece of what it touches
+    off_colour = _without_long_lines(off_colour.astype(np.uint8)).astype(bool)
     if not off_colour.any():
         return []
     core = cv2.erode(off_colour.astype(np.uint8), _KERNEL)
@@ -413,17 +415,28 @@ def _join_raised_faces(masks: list[np.ndarray], colours: list[int], color: np.nd
 
 
 def _attach_flat_pieces(pieces: list[np.ndarray], masks: list[np.ndarray]) -> list[np.ndarray]:
-    """Each flat piece joins (in place) the part sharing the longest border with it in the image: it
-    lies on the support where that part stands, so touching in the image is touching (a blade is
-    thinner than its handle, a depth step apart from above). Returns the pieces that joined a part."""
+    """Each flat piece joins (in place) a part it touches in the image: it lies on the support where
+    that part stands, so touching in the image is touching (a blade is thinner than its handle, a depth
+    step apart from above). Of several, it joins the one it makes the most convex shape with (`_solidity`):
+    a blade continues its handle's line, and against a board's side it would stand out of it at an
+    angle. Returns the pieces that joined a part."""
     joined = []
     for piece in pieces:
         ring = cv2.dilate(piece.astype(np.uint8), _KERNEL, iterations=2).astype(bool) & ~piece
-        borders = [int(np.count_nonzero(ring & mask)) for mask in masks]
-        if borders and max(borders) > 0:
-            masks[int(np.argmax(borders))] |= piece
-            joined.append(piece)
+        touching = [i for i, mask in enumerate(masks) if (ring & mask).any()]
+        if not touching:
+            continue
+        best = (touching[0] if len(touching) == 1
+                else max(touching, key=lambda i: _solidity(masks[i] | piece)))
+        masks[best] |= piece
+        joined.append(piece)
     return joined
+
+
+def _solidity(mask: np.ndarray) -> float:
+    """The share of its convex hull's area a mask fills."""
+    hull = cv2.convexHull(cv2.findNonZero(mask.astype(np.uint8)))
+    return float(np.count_nonzero(mask)) / max(cv2.contourArea(hull), 1.0)
 
 
 def _spreads(points: np.ndarray, plane: SupportPlane) -> np.ndarray:
