@@ -216,6 +216,24 @@ def test_a_thin_blade_lying_on_the_table_is_part_of_the_handle_it_sticks_out_of(
     assert mask[25:31, 30:60].all() and mask[26:30, 11:29].all()
 
 
+BOARD_FOOT = (10, 23, 30, 24, 0.0, STEEL)    # the board's lit lower edge, at the table's level, off its colour
+
+
+@pytest.mark.parametrize("foot", [(), (BOARD_FOOT,)], ids=["blade", "blade and the board's foot"])
+def test_a_blade_between_its_handle_and_a_board_joins_the_handle(foot):
+    # the blade's tip lies against a white board's side, its other end in the handle: it shares a
+    # longer border with the board (16 px to 12), but continues the handle's line and would stand out
+    # of the board's side at a right angle
+    board, blade, handle = (10, 10, 60, 24, 0.015, WHITE), (30, 24, 34, 44, 0.003, STEEL), (29, 44, 35, 56, 0.018, BLACK)
+    masks = make_segmenter("pixels").masks(scene([board, blade, handle, *foot]))
+    assert len(masks) == 2
+    knife = next(mask for mask in masks.values() if mask[50, 32])
+    board_mask = next(mask for mask in masks.values() if mask[15, 40])
+    # nothing of the board's top; of its foot at most the pixels next to the blade (LINE_REACH_PX)
+    assert knife[24:44, 30:34].all() and not knife[:23].any() and knife[23].sum() <= 4
+    assert not board_mask[24:].any()
+
+
 @pytest.mark.parametrize("strip, why", [
     ((50, 50, 70, 56, 0.003, STEEL), "a flat piece that touches nothing standing is no object (a stain)"),
     ((20, 20, 21, 40, 0.0, STEEL), "a fringe a pixel wide is an edge blended into the table"),
