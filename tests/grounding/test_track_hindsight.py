@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vlmimic_pipeline.grounding.observation import (
-    _drop_labels, _transient_labels, join_pieces_behind, merge_moving_pieces, merge_static_pieces, return_absorbed,
+    _drop_labels, _transient_labels, hidden_below, join_pieces_behind, merge_moving_pieces, merge_static_pieces, return_absorbed,
     return_swallowed, static_labels)
 from vlmimic_pipeline.perception.segmentation import FrameObservation
 
@@ -215,6 +215,30 @@ def test_a_small_piece_going_on_behind_an_object_of_its_colour_is_joined_to_it_a
 def test_nothing_is_joined_in_a_frame_without_a_camera_pose():
     look = frame(0, [PAN_AND_LID, ("black_panel", 31, 15, 37, 19, 0.93)])
     assert join_pieces_behind(look) == {} and set(look.pixels) == {"gray_cylinder", "black_panel"}
+
+
+# with LEVEL_CAMERA, a patch's row v at depth d is at world height 0.2 - (v - 30) d / 100; the support is
+# at -0.05: a drawer's front 0.9 m away reaches down to it
+SUPPORT_Z = -0.05
+DRAWER_FRONT = ("tan_box", 20, 30, 60, 58, 0.9)
+
+
+@pytest.mark.parametrize("patches, hidden, why", [
+    ([DRAWER_FRONT, ("yellow_cylinder", 35, 24, 40, 30, 1.0)], ["yellow_cylinder"],
+     "a bottle's top over the drawer, 10 cm behind it: the rest of the bottle is behind the front"),
+    ([DRAWER_FRONT, ("yellow_cylinder", 35, 24, 40, 30, 0.85)], [],
+     "the same top in front of the drawer: what is under it would show (a carried cup)"),
+    ([DRAWER_FRONT, ("red_cylinder", 30, 28, 45, 30, 1.0), ("gray_cylinder", 35, 24, 40, 28, 1.0)], [],
+     "a lid behind a pan's front wall touches the pan's rim: it rests on it"),
+    ([DRAWER_FRONT, ("yellow_cylinder", 65, 52, 70, 58, 1.0)], [],
+     "an object standing on the support beside the drawer"),
+])
+def test_an_object_seen_from_some_height_up_with_the_rest_hidden_is_found(patches, hidden, why):
+    assert hidden_below(world_look(patches), SUPPORT_Z) == hidden, why
+
+
+def test_nothing_is_hidden_below_in_a_frame_without_a_camera_pose():
+    assert hidden_below(frame(0, [DRAWER_FRONT, ("yellow_cylinder", 35, 24, 40, 30, 1.0)]), SUPPORT_Z) == []
 
 
 DRAWER = ("tan_box", 40, 40, 75, 58, 1.0)

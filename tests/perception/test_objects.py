@@ -7,7 +7,7 @@ import pytest
 
 from vlmimic_pipeline.geometry import invert, rotation_angle, transform_points, yaw_matrix
 from vlmimic_pipeline.perception.objects import (
-    MIN_POINTS, estimate_properties, model_points_in_object, relative_pose, track_object)
+    MIN_POINTS, estimate_properties, model_points_in_object, reach_down, relative_pose, track_object)
 
 CAMERA_POSITION = (-0.20, -0.40, 1.00)     # the project's camera eye
 BOX_EXTENTS = np.array([0.10, 0.06, 0.04])
@@ -83,6 +83,18 @@ def test_frame_x_axis_points_towards_the_facing_point(facing_point):
 def test_estimate_properties_refuses_too_few_points():
     with pytest.raises(ValueError, match=f"need {MIN_POINTS}"):
         estimate_properties("crumb", box_volume_points(BOX_EXTENTS, MIN_POINTS - 1), CAMERA_POSITION)
+
+
+def test_reach_down_keeps_the_top_and_footprint_and_moves_the_bottom():
+    top_seen = estimate_properties("bottle top", transform_points(yaw_matrix(0.3, [0.5, 0.2, 0.16]),
+                                                                  box_volume_points(BOX_EXTENTS, 500)), CAMERA_POSITION)
+    whole = reach_down(top_seen, 0.0)
+    top = top_seen.T_world_object[2, 3] + top_seen.extents[2] / 2
+    assert whole.T_world_object[2, 3] - whole.extents[2] / 2 == pytest.approx(0.0)
+    assert whole.T_world_object[2, 3] + whole.extents[2] / 2 == pytest.approx(top)
+    np.testing.assert_allclose(whole.extents[:2], top_seen.extents[:2])
+    np.testing.assert_allclose(whole.T_world_object[:3, :2], top_seen.T_world_object[:3, :2])
+    assert top_seen.T_world_object[2, 3] == pytest.approx(0.16, abs=0.002)      # the original is left as it was
 
 
 def test_as_dict_is_plain_data():

@@ -17,9 +17,10 @@ from pydantic import BaseModel, Field
 
 from vlmimic_pipeline.adaptation.planning import AdaptedSkill
 from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExecutor
-from vlmimic_pipeline.grounding.observation import join_pieces_behind
+from vlmimic_pipeline.grounding.observation import hidden_below, join_pieces_behind
 from vlmimic_pipeline.io.mcap_video import VideoFrame
-from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties
+from vlmimic_pipeline.perception.objects import ObjectProperties, estimate_properties, reach_down
+from vlmimic_pipeline.perception.pointcloud import backproject_world
 from vlmimic_pipeline.perception.segmentation import HAND_LABELS, IGNORED_LABELS, make_segmenter, observe_frame
 
 SETTLE_STEPS = 120
@@ -70,9 +71,10 @@ SHARED_PIXELS = 12     # an instance under this many of a seen object's pixels i
 def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: str
                      ) -> tuple[dict[str, ObjectProperties], dict[str, str], dict[str, set[str]], dict[str, np.ndarray]]:
     """The objects perception finds in ``frame`` (pieces that go on behind an object of their colour
-    joined to it, `join_pieces_behind`), their points, and, for the planner's collision model alone, the
-    simulator instance under most of each one's pixels and every instance under some of them
-    (SHARED_PIXELS): the model is the simulator's geometry, and which bodies the fingers may touch, or
+    joined to it, `join_pieces_behind`; an object seen from some height up, the rest of it hidden behind
+    nearer ones, reaching down to the support, `hidden_below`), their points, and, for the planner's
+    collision model alone, the simulator instance under most of each one's pixels and every instance
+    under some of them (SHARED_PIXELS): the model is the simulator's geometry, and which bodies the fingers may touch, or
     move with what they carry (a block perception saw as part of the drawer it lies in), has to be
     said in its terms. The robot's own pixels are no object: the robot knows where its body is from
     its joints, as grounding knows the recorded gripper. Returns (objects, under, within, points)."""
@@ -81,6 +83,12 @@ def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: 
     join_pieces_behind(observation)
     objects = {label: estimate_properties(label, points)
                for label, points in observation.points.items() if label not in IGNORED_LABELS and len(points) >= 12}
+    if frame.T_world_camera is not None:
+        # the support is most of what no object covers
+        background = (frame.depth_m > 0) & (observation.instances == 0) & ~robot
+        support_z = float(np.median(backproject_world(frame.depth_m, frame.K, frame.T_world_camera, background, 4)[:, 2]))
+        for label in set(hidden_below(observation, support_z)) & set(objects):
+            objects[label] = reach_down(objects[label], support_z)
     under, within = {}, {}
     for index, label in enumerate(observation.points, start=1):
         ids = frame.instances[observation.instances == index]

@@ -401,6 +401,43 @@ def join_pieces_behind(frame: FrameObservation) -> dict[str, str]:
     return {piece: _root(joined, whole) for piece, whole in joined.items()}
 
 
+FLOATING_M = 0.03            # an object whose seen points begin this far above the support ...
+RESTS_ON_M = 0.015           # ... that no other object's points come this near ...
+HIDDEN_BELOW_SHARE = 0.8     # ... with this share of the column under them behind nearer surfaces
+COLUMN_STEP_M = 0.01
+
+
+def hidden_below(frame: FrameObservation, support_z: float) -> list[str]:
+    """The objects seen only from some height up, the rest of them hidden: their points begin
+    FLOATING_M above the support (``support_z``: its height in the world), no other object's come
+    within RESTS_ON_M of them, and the column under them, down to the support, lies behind nearer
+    surfaces the frame shows (HIDDEN_BELOW_SHARE of it). A bottle standing behind a drawer shows its
+    top over the drawer's front: it stands on the table, and is as tall as that. A lid on its pan
+    (whose wall hides what is under the lid) rests on what it touches; a handle on a drawer's front, a
+    toy's head on its body show what is under them. Only frames with a camera pose know "down"."""
+    nearest = _nearest_depth(frame)
+    if frame.T_world_camera is None or nearest is None:
+        return []
+    out = []
+    for label, points in frame.points.items():
+        if len(points) < 12:
+            continue
+        bottom = float(np.percentile(points[:, 2], 1))
+        others = [p for other, p in frame.points.items() if other != label and len(p)]
+        if bottom < support_z + FLOATING_M or (
+                others and cKDTree(np.vstack(others)).query(points, k=1)[0].min() < RESTS_ON_M):
+            continue
+        sample = points[::max(1, len(points) // 200)]
+        levels = np.arange(support_z + COLUMN_STEP_M, bottom - COLUMN_STEP_M / 2, COLUMN_STEP_M)
+        column = np.vstack([np.column_stack([sample[:, :2], np.full(len(sample), z)]) for z in levels])
+        uv, ok = _pixels(column, frame)
+        hidden = np.zeros(len(column), bool)
+        hidden[ok] = nearest[uv[ok, 1], uv[ok, 0]] < _depth(column[ok], frame) - HIDDEN_M
+        if hidden.mean() >= HIDDEN_BELOW_SHARE:
+            out.append(label)
+    return out
+
+
 def _bottom(points: np.ndarray) -> float:
     return float(np.percentile(points[:, 2], 10)) if len(points) else float("nan")
 

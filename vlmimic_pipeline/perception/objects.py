@@ -8,7 +8,7 @@ points, so a demonstration and a new scene give the same frame for the same kind
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -51,6 +51,16 @@ def estimate_properties(label: str, points_world: np.ndarray, facing_point=(0.0,
     T = yaw_matrix(yaw, [cx, cy, (z_low + z_high) / 2])
     extents = np.array([extent_x, extent_y, max(z_high - z_low, 1e-3)])
     return ObjectProperties(label, T, extents, len(points_world))
+
+
+def reach_down(properties: ObjectProperties, z: float) -> ObjectProperties:
+    """The object's box with its bottom at height ``z``: the part of it under what was seen is hidden."""
+    top = properties.T_world_object[2, 3] + properties.extents[2] / 2
+    T = properties.T_world_object.copy()
+    T[2, 3] = (top + z) / 2
+    extents = properties.extents.copy()
+    extents[2] = top - z
+    return replace(properties, T_world_object=T, extents=extents)
 
 
 def _point_cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
