@@ -63,12 +63,6 @@ def test_depth_edges_are_steps_not_slopes(profile, edge_columns, why):
     assert np.flatnonzero(depth_edges(depth)[1]).tolist() == edge_columns, why
 
 
-def test_depth_edges_with_slopes_count_every_deep_step():
-    # the gripper's pose fit skips a grazing face's pixels as well as the steps
-    depth = np.tile(np.array([1.0 + 0.02 * i for i in range(8)], np.float32), (3, 1))
-    assert depth_edges(depth, slopes=True)[1].all()
-
-
 def test_pixels_is_registered_and_not_privileged():
     assert "pixels" in SEGMENTERS
     assert make_segmenter("pixels").privileged is False

@@ -382,8 +382,7 @@ class GripperICPTracker:
             # what is where it was when the gripper was first seen is the static scene (a plate's grey
             # centre, a pan's body), never the gripper: near contact it would pull the fit onto itself
             moving = standing & ~(depth >= self._background - BACKGROUND_MARGIN_M)
-        # the pose fit skips the mixed pixels at depth steps, and the faces seen at a grazing angle
-        candidates = moving & ~depth_edges(depth, slopes=True)
+        candidates = moving & ~depth_edges(depth)      # the pose fit skips the mixed pixels at depth steps
         T_world_camera = frame.T_world_camera if frame.T_world_camera is not None else np.eye(4)
         world = transform_points(T_world_camera, points.reshape(-1, 3)).reshape(points.shape)
         # ... but the opening needs them: the fingers are a few pixels wide, nearly all at a depth step

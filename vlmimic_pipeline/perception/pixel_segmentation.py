@@ -140,12 +140,11 @@ NEUTRAL_JOIN_RATIO = 0.5     # a neutral part joins a coloured one at least half
 NEUTRAL_DECOR_MAX_M = 0.13
 
 
-def depth_edges(depth: np.ndarray, jump_m: float = 0.012, slopes: bool = False) -> np.ndarray:
+def depth_edges(depth: np.ndarray, jump_m: float = 0.012) -> np.ndarray:
     """Pixels next to a depth discontinuity: parts never grow across them. A step between neighbours
     over ``jump_m`` deep is one, unless it continues a slope: the two steps before it along the row (or
     column), or the two after it, as deep within half that. A face seen at a grazing angle steps that
-    deep from pixel to pixel, evenly, and is one surface; a pixel half way down a step is no slope.
-    ``slopes``: count such a face's pixels too (every step over ``jump_m``)."""
+    deep from pixel to pixel, evenly, and is one surface; a pixel half way down a step is no slope."""
     d = depth.astype(np.float32)
     edges = np.zeros(d.shape, bool)
     for axis in (0, 1):
@@ -158,7 +157,7 @@ def depth_edges(depth: np.ndarray, jump_m: float = 0.012, slopes: bool = False) 
         tolerance = jump_m / 2
         slope = (((np.abs(step - before_1) <= tolerance) & (np.abs(before_1 - before_2) <= tolerance))
                  | ((np.abs(step - after_1) <= tolerance) & (np.abs(after_1 - after_2) <= tolerance)))
-        jump = (np.abs(step) > jump_m) & (slopes | ~slope)
+        jump = (np.abs(step) > jump_m) & ~slope
         if axis == 0:
             edges[1:, :] |= jump
             edges[:-1, :] |= jump
