@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from vlmimic_pipeline.perception.pixel_segmentation import (
-    COLOURS, colour_classes, depth_edges, fit_support_plane, resolve_name, shape_name)
+    COLOURS, colour_classes, fit_support_plane, resolve_name, shape_name)
 from vlmimic_pipeline.perception.segmentation import SEGMENTERS, make_segmenter
 
 W, H = 80, 60
@@ -49,18 +49,6 @@ def test_support_plane_is_found_and_faces_the_camera():
     plane = fit_support_plane(np.concatenate([table, clutter]))
     assert plane.normal @ np.array([0, 0, -1.0]) == pytest.approx(1.0, abs=1e-3)
     assert plane.height(np.array([[0.0, 0.0, 0.9]]))[0] == pytest.approx(0.1, abs=1e-3)
-
-
-@pytest.mark.parametrize("profile, edge_columns, why", [
-    ([1.0] * 4 + [1.03] * 4, [3, 4], "a 3 cm step between two level surfaces"),
-    ([1.0 + 0.02 * i for i in range(8)], [], "a face at a grazing angle, 2 cm deeper at each pixel, evenly"),
-    ([1.0, 1.0, 1.0, 1.02, 1.04, 1.06, 1.08, 1.10], [], "a level surface running into a slanted one (a crease)"),
-    ([1.0, 1.0, 1.0, 1.05, 1.07, 1.09, 1.11, 1.13], [2, 3], "a step onto a slanted face behind"),
-    ([1.0, 1.0, 1.0, 1.015, 1.03, 1.03, 1.03, 1.03], [2, 3, 4], "a pixel half way down a step is a step too"),
-])
-def test_depth_edges_are_steps_not_slopes(profile, edge_columns, why):
-    depth = np.tile(np.array(profile, np.float32), (3, 1))
-    assert np.flatnonzero(depth_edges(depth)[1]).tolist() == edge_columns, why
 
 
 def test_pixels_is_registered_and_not_privileged():

@@ -141,29 +141,15 @@ NEUTRAL_DECOR_MAX_M = 0.13
 
 
 def depth_edges(depth: np.ndarray, jump_m: float = 0.012) -> np.ndarray:
-    """Pixels next to a depth discontinuity: parts never grow across them. A step between neighbours
-    over ``jump_m`` deep is one, unless it continues a slope: the two steps before it along the row (or
-    column), or the two after it, as deep within half that. A face seen at a grazing angle steps that
-    deep from pixel to pixel, evenly, and is one surface; a pixel half way down a step is no slope."""
+    """Pixels next to a depth discontinuity: parts never grow across them."""
     d = depth.astype(np.float32)
     edges = np.zeros(d.shape, bool)
-    for axis in (0, 1):
-        step = np.diff(d, axis=axis)
-        n = step.shape[axis]
-        # beyond the image a slope goes on as it ends
-        padded = np.pad(step, [(2, 2) if a == axis else (0, 0) for a in (0, 1)], mode="edge")
-        before_2, before_1, _, after_1, after_2 = (padded.take(range(2 + k, n + 2 + k), axis=axis)
-                                                   for k in (-2, -1, 0, 1, 2))
-        tolerance = jump_m / 2
-        slope = (((np.abs(step - before_1) <= tolerance) & (np.abs(before_1 - before_2) <= tolerance))
-                 | ((np.abs(step - after_1) <= tolerance) & (np.abs(after_1 - after_2) <= tolerance)))
-        jump = (np.abs(step) > jump_m) & ~slope
-        if axis == 0:
-            edges[1:, :] |= jump
-            edges[:-1, :] |= jump
-        else:
-            edges[:, 1:] |= jump
-            edges[:, :-1] |= jump
+    dx = np.abs(np.diff(d, axis=1)) > jump_m
+    dy = np.abs(np.diff(d, axis=0)) > jump_m
+    edges[:, 1:] |= dx
+    edges[:, :-1] |= dx
+    edges[1:, :] |= dy
+    edges[:-1, :] |= dy
     return edges
 
 
