@@ -232,6 +232,8 @@ DRAWER_FRONT = ("tan_box", 20, 30, 60, 58, 0.9)
      "a lid behind a pan's front wall touches the pan's rim: it rests on it"),
     ([DRAWER_FRONT, ("yellow_cylinder", 65, 52, 70, 58, 1.0)], [],
      "an object standing on the support beside the drawer"),
+    ([DRAWER_FRONT, ("tan_box", 20, 14, 60, 58, 1.1), ("red_box", 35, 24, 40, 30, 1.0)], [],
+     "a block in an open drawer, between its front and its back: it stands in the drawer"),
 ])
 def test_an_object_seen_from_some_height_up_with_the_rest_hidden_is_found(patches, hidden, why):
     assert hidden_below(world_look(patches), SUPPORT_Z) == hidden, why

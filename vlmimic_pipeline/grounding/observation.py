@@ -410,11 +410,13 @@ COLUMN_STEP_M = 0.01
 def hidden_below(frame: FrameObservation, support_z: float) -> list[str]:
     """The objects seen only from some height up, the rest of them hidden: their points begin
     FLOATING_M above the support (``support_z``: its height in the world), no other object's come
-    within RESTS_ON_M of them, and the column under them, down to the support, lies behind nearer
-    surfaces the frame shows (HIDDEN_BELOW_SHARE of it). A bottle standing behind a drawer shows its
-    top over the drawer's front: it stands on the table, and is as tall as that. A lid on its pan
-    (whose wall hides what is under the lid) rests on what it touches; a handle on a drawer's front, a
-    toy's head on its body show what is under them. Only frames with a camera pose know "down"."""
+    within RESTS_ON_M of them, none holds them in its footprint (`_stands_in`), and the column under
+    them, down to the support, lies behind nearer surfaces the frame shows (HIDDEN_BELOW_SHARE of it).
+    A bottle standing behind a drawer shows its top over the drawer's front: it stands on the table,
+    and is as tall as that. A lid on its pan (whose wall hides what is under the lid) rests on what it
+    touches; a block in an open drawer, whose floor the front hides, stands in it; a handle on a
+    drawer's front, a toy's head on its body show what is under them. Only frames with a camera pose
+    know "down"."""
     nearest = _nearest_depth(frame)
     if frame.T_world_camera is None or nearest is None:
         return []
@@ -423,9 +425,9 @@ def hidden_below(frame: FrameObservation, support_z: float) -> list[str]:
         if len(points) < 12:
             continue
         bottom = float(np.percentile(points[:, 2], 1))
-        others = [p for other, p in frame.points.items() if other != label and len(p)]
-        if bottom < support_z + FLOATING_M or (
-                others and cKDTree(np.vstack(others)).query(points, k=1)[0].min() < RESTS_ON_M):
+        others = [p for other, p in frame.points.items() if other != label and len(p) >= 12]
+        if (bottom < support_z + FLOATING_M or any(_stands_in(points, other) for other in others)
+                or (others and cKDTree(np.vstack(others)).query(points, k=1)[0].min() < RESTS_ON_M)):
             continue
         sample = points[::max(1, len(points) // 200)]
         levels = np.arange(support_z + COLUMN_STEP_M, bottom - COLUMN_STEP_M / 2, COLUMN_STEP_M)
@@ -436,6 +438,15 @@ def hidden_below(frame: FrameObservation, support_z: float) -> list[str]:
         if hidden.mean() >= HIDDEN_BELOW_SHARE:
             out.append(label)
     return out
+
+
+def _stands_in(points: np.ndarray, other: np.ndarray) -> bool:
+    """Whether ``other``'s footprint (1-99 percentile) holds the centre of ``points`` and ``other``
+    reaches down below them: they stand in it or on it."""
+    centre = np.median(points[:, :2], axis=0)
+    low, high = np.percentile(other[:, :2], [1, 99], axis=0)
+    return bool(np.all(centre >= low) and np.all(centre <= high)
+                and np.percentile(other[:, 2], 1) < np.percentile(points[:, 2], 1))
 
 
 def _bottom(points: np.ndarray) -> float:
