@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from vlmimic_pipeline.grounding.observation import (
-    _drop_labels, _transient_labels, hidden_below, join_pieces_behind, merge_moving_pieces, merge_static_pieces, return_absorbed,
-    return_swallowed, static_labels)
+    _drop_labels, _transient_labels, hidden_below, join_pieces_behind, merge_moving_pieces, merge_static_pieces,
+    return_absorbed, return_swallowed, static_labels)
 from vlmimic_pipeline.perception.segmentation import FrameObservation
 
 W, H, F = 80, 60, 100.0

@@ -224,7 +224,8 @@ def test_a_blade_between_its_handle_and_a_board_joins_the_handle(foot):
     # the blade's tip lies against a white board's side, its other end in the handle: it shares a
     # longer border with the board (16 px to 12), but continues the handle's line and would stand out
     # of the board's side at a right angle
-    board, blade, handle = (10, 10, 60, 24, 0.015, WHITE), (30, 24, 34, 44, 0.003, STEEL), (29, 44, 35, 56, 0.018, BLACK)
+    board, blade = (10, 10, 60, 24, 0.015, WHITE), (30, 24, 34, 44, 0.003, STEEL)
+    handle = (29, 44, 35, 56, 0.018, BLACK)
     masks = make_segmenter("pixels").masks(scene([board, blade, handle, *foot]))
     assert len(masks) == 2
     knife = next(mask for mask in masks.values() if mask[50, 32])

@@ -74,9 +74,9 @@ def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: 
     joined to it, `join_pieces_behind`; an object seen from some height up, the rest of it hidden behind
     nearer ones, reaching down to the support, `hidden_below`), their points, and, for the planner's
     collision model alone, the simulator instance under most of each one's pixels and every instance
-    under some of them (SHARED_PIXELS): the model is the simulator's geometry, and which bodies the fingers may touch, or
-    move with what they carry (a block perception saw as part of the drawer it lies in), has to be
-    said in its terms. The robot's own pixels are no object: the robot knows where its body is from
+    under some of them (SHARED_PIXELS): the model is the simulator's geometry, and which bodies the
+    fingers may touch, or move with what they carry (a block perception saw as part of the drawer it
+    lies in), has to be said in its terms. The robot's own pixels are no object: the robot knows where its body is from
     its joints, as grounding knows the recorded gripper. Returns (objects, under, within, points)."""
     robot = np.isin(frame.instances, [i for i, label in labels.items() if label in IGNORED_LABELS])
     observation = observe_frame(frame, make_segmenter(segmenter_name), labels, exclude=robot)
@@ -86,7 +86,8 @@ def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: 
     if frame.T_world_camera is not None:
         # the support is most of what no object covers
         background = (frame.depth_m > 0) & (observation.instances == 0) & ~robot
-        support_z = float(np.median(backproject_world(frame.depth_m, frame.K, frame.T_world_camera, background, 4)[:, 2]))
+        uncovered = backproject_world(frame.depth_m, frame.K, frame.T_world_camera, background, stride=4)
+        support_z = float(np.median(uncovered[:, 2]))
         for label in set(hidden_below(observation, support_z)) & set(objects):
             objects[label] = reach_down(objects[label], support_z)
     under, within = {}, {}
