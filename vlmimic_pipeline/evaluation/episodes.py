@@ -76,8 +76,9 @@ def observed_objects(frame: VideoFrame, labels: dict[int, str], segmenter_name: 
     collision model alone, the simulator instance under most of each one's pixels and every instance
     under some of them (SHARED_PIXELS): the model is the simulator's geometry, and which bodies the
     fingers may touch, or move with what they carry (a block perception saw as part of the drawer it
-    lies in), has to be said in its terms. The robot's own pixels are no object: the robot knows where its body is from
-    its joints, as grounding knows the recorded gripper. Returns (objects, under, within, points)."""
+    lies in), has to be said in its terms. The robot's own pixels are no object: the robot knows where
+    its body is from its joints, as grounding knows the recorded gripper. Returns (objects, under,
+    within, points)."""
     robot = np.isin(frame.instances, [i for i, label in labels.items() if label in IGNORED_LABELS])
     observation = observe_frame(frame, make_segmenter(segmenter_name), labels, exclude=robot)
     join_pieces_behind(observation)

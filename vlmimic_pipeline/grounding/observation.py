@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 from vlmimic_pipeline.perception import gripper_tracking  # noqa: F401
 from vlmimic_pipeline.geometry import invert, transform_points
 from vlmimic_pipeline.perception.hand import hand_model_points, make_hand_tracker
+from vlmimic_pipeline.perception.objects import MIN_POINTS
 from vlmimic_pipeline.perception.pixel_segmentation import PART_MAX_M, PART_RATIO, same_colour_class
 from vlmimic_pipeline.perception.pointcloud import project
 from vlmimic_pipeline.perception.segmentation import (
@@ -417,18 +418,21 @@ def hidden_below(frame: FrameObservation, support_z: float) -> list[str]:
     touches; a block in an open drawer, whose floor the front hides, stands in it; a handle on a
     drawer's front, a toy's head on its body show what is under them. Only frames with a camera pose
     know "down"."""
-    nearest = _nearest_depth(frame)
-    if frame.T_world_camera is None or nearest is None:
+    if frame.T_world_camera is None:
         return []
+    nearest = None       # made for the first object that floats (most looks have none)
     out = []
     for label, points in frame.points.items():
-        if len(points) < 12:
+        if len(points) < MIN_POINTS:
             continue
         bottom = float(np.percentile(points[:, 2], 1))
-        others = [p for other, p in frame.points.items() if other != label and len(p) >= 12]
-        if (bottom < support_z + FLOATING_M or any(_stands_in(points, other) for other in others)
+        others = [p for other, p in frame.points.items() if other != label and len(p) >= MIN_POINTS]
+        if (bottom < support_z + FLOATING_M or any(_stands_in(points, bottom, other) for other in others)
                 or (others and cKDTree(np.vstack(others)).query(points, k=1)[0].min() < RESTS_ON_M)):
             continue
+        nearest = _nearest_depth(frame) if nearest is None else nearest
+        if nearest is None:         # no instance image to say what is nearer
+            return []
         sample = points[::max(1, len(points) // 200)]
         levels = np.arange(support_z + COLUMN_STEP_M, bottom - COLUMN_STEP_M / 2, COLUMN_STEP_M)
         column = np.vstack([np.column_stack([sample[:, :2], np.full(len(sample), z)]) for z in levels])
@@ -440,13 +444,12 @@ def hidden_below(frame: FrameObservation, support_z: float) -> list[str]:
     return out
 
 
-def _stands_in(points: np.ndarray, other: np.ndarray) -> bool:
+def _stands_in(points: np.ndarray, bottom: float, other: np.ndarray) -> bool:
     """Whether ``other``'s footprint (1-99 percentile) holds the centre of ``points`` and ``other``
-    reaches down below them: they stand in it or on it."""
+    reaches down below their ``bottom``: they stand in it or on it."""
     centre = np.median(points[:, :2], axis=0)
     low, high = np.percentile(other[:, :2], [1, 99], axis=0)
-    return bool(np.all(centre >= low) and np.all(centre <= high)
-                and np.percentile(other[:, 2], 1) < np.percentile(points[:, 2], 1))
+    return bool(np.all(centre >= low) and np.all(centre <= high) and np.percentile(other[:, 2], 1) < bottom)
 
 
 def _bottom(points: np.ndarray) -> float:
