@@ -331,3 +331,27 @@ def test_a_raised_piece_across_a_depth_step_stays_with_what_it_is_seen_with():
     # over its front panel, not an object standing on the support
     frame = scene([(10, 10, 50, 30, 0.25, BLUE), (10, 30, 50, 50, 0.20, BLUE)])
     assert len(make_segmenter("pixels").masks(frame)) == 1
+
+
+def _with_gap(frame, rows, cols, rgb, near_depth, step_m):
+    """``frame`` with a window cut into an object at rows x cols: through it shows a surface of colour
+    ``rgb`` that begins at ``near_depth`` at the window's right edge and goes ``step_m`` deeper each pixel
+    leftwards (a cabinet's side seen past a drawer handle at a grazing angle: it meets the front in depth)."""
+    width = cols.stop - cols.start
+    frame.depth_m[rows, cols] = near_depth + step_m * np.arange(width)[::-1]
+    frame.color[rows, cols] = rgb
+    return frame
+
+
+@pytest.mark.parametrize("step_m, expected, why", [
+    (0.011, {"tan": 30 * 30 - 72}, "what shows through a gap, 7 cm behind the front on median, is neither "
+                                    "the front's part nor an object to track"),
+    (0.0, {"tan": 30 * 30}, "a brown bar level with the front it sits on is the front's part"),
+])
+def test_a_piece_seen_through_a_gap_is_no_part_of_the_object_around_it(step_m, expected, why):
+    # steps under depth_edges' jump: the piece is a part of its own, not all edge pixels
+    frame = scene([(30, 20, 60, 50, 0.2, TAN)])
+    frame = _with_gap(frame, slice(30, 36), slice(40, 52), BROWN, TABLE_Z - 0.2 + 0.005, step_m)
+    masks = make_segmenter("pixels").masks(frame)
+    assert {label.split("_")[0]: int(mask.sum()) for label, mask in masks.items()} == expected, why
+

@@ -478,6 +478,21 @@ def _touches_in_depth(points: np.ndarray, mask: np.ndarray, border: np.ndarray, 
     return float(distances.min()) < gap_m
 
 
+GAP_BEHIND_M = 0.05     # a part this much further from the camera than the object around it is seen through it
+
+
+def _seen_through(mask: np.ndarray, carrier: np.ndarray, points: np.ndarray) -> bool:
+    """Whether a part shows through a gap in ``carrier``: at least half its ring of neighbours is the
+    carrier, and its median depth lies GAP_BEHIND_M beyond theirs. A tab, a knob or a handle is level with
+    what carries it, or nearer; at a grazing angle the surface behind a handle's loop can still meet the
+    carrier's in depth."""
+    ring = cv2.dilate(mask.astype(np.uint8), _KERNEL, iterations=2).astype(bool) & ~mask
+    around = ring & carrier
+    if 2 * np.count_nonzero(around) < np.count_nonzero(ring):
+        return False
+    return float(np.median(points[mask][:, 2]) - np.median(points[around][:, 2])) > GAP_BEHIND_M
+
+
 SAMPLE_POINTS = 400
 
 
@@ -668,7 +683,12 @@ class PixelSegmenter:
         for part in sorted(found.parts, key=lambda p: -p.pixels):
             track = self._match(part, frame.index, before, taken_by_split.get(part.split, set()))
             if track is None:
-                carrier = self._carrier(part, placed, found.points, plane)
+                attached = self._attached(part, placed, found.points, plane)
+                carrier = None if attached is None else placed[attached][1]
+                if attached is not None and _seen_through(part.mask, placed[attached][0].mask, found.points):
+                    # what shows through a gap in an object (a drawer handle's loop) lies behind it: a
+                    # glimpse of another object, too little to track, and no part of this one
+                    continue
                 if carrier is not None:
                     # first seen attached to a bigger object (a seat's tab, a pan's handle): a part of it,
                     # for as long as the track lasts, so the contact is with one object, not two
@@ -694,14 +714,13 @@ class PixelSegmenter:
             track.sample = np.concatenate(parts)
         return out
 
-    def _carrier(self, part: Part, placed: list[tuple[Part, Track]], points: np.ndarray,
-                 plane: SupportPlane) -> Track | None:
-        """The bigger object of this frame a small new part is attached to: it shares a border with it,
-        continuous in depth (see PART_RATIO, PART_MAX_M); the one sharing the longest border."""
+    def _attached(self, part: Part, placed: list[tuple[Part, Track]], points: np.ndarray,
+                  plane: SupportPlane) -> int | None:
+        """Index in ``placed`` of the bigger object of this frame a small new part is attached to: it shares
+        a border with it, continuous in depth (see PART_RATIO, PART_MAX_M); the one sharing the longest."""
         if _spreads(points[part.mask], plane)[0] > PART_MAX_M:
             return None
-        best = _attached_to(part.mask, [other.mask for other, _ in placed], points, part.pixels / PART_RATIO)
-        return None if best is None else placed[best][1]
+        return _attached_to(part.mask, [other.mask for other, _ in placed], points, part.pixels / PART_RATIO)
 
     def _own_objects(self, parts: list[Part], index: int) -> list[bool]:
         """Which of a frame's neutral parts are objects tracked on their own (a knife put down on a
