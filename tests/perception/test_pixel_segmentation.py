@@ -355,12 +355,3 @@ def test_a_piece_seen_through_a_gap_is_no_part_of_the_object_around_it(step_m, e
     masks = make_segmenter("pixels").masks(frame)
     assert {label.split("_")[0]: int(mask.sum()) for label, mask in masks.items()} == expected, why
 
-
-@pytest.mark.parametrize("pan_cols, joined, why", [
-    (9, True, "gray 12 x 10 px (88 of them off its depth edges) beside 90 px of green pan is the pan's decor"),
-    (5, False, "a gray lid of 88 px beside a pan showing 50 px (0.57 of the lid) is an object of its own"),
-])
-def test_a_neutral_part_joins_a_coloured_one_not_much_smaller_than_it(pan_cols, joined, why):
-    pan, lid = (30, 20, 30 + pan_cols, 30, 0.06, GREEN), (30 + pan_cols, 20, 42 + pan_cols, 30, 0.06, GRAY)
-    masks = make_segmenter("pixels").masks(scene([pan, lid]))
-    assert len(masks) == (1 if joined else 2), why

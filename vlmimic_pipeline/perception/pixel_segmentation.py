@@ -133,8 +133,7 @@ class Part:
 
 
 _KERNEL = np.ones((3, 3), np.uint8)
-NEUTRAL_JOIN_RATIO = 0.6     # a neutral part joins a coloured one at least 0.6 of its size (a gray lid on a
-# green pan, the lid 1.9 times the pan's pixels, is no decor)
+NEUTRAL_JOIN_RATIO = 0.5     # a neutral part joins a coloured one at least half its size
 # ... and is broad in at most one direction beyond this (its second largest spread along the support or
 # up from it): a plate's white centre or a frame's dark edge strip is decor, a pale door in a brown
 # frame an object of its own
