@@ -355,3 +355,17 @@ def test_a_piece_seen_through_a_gap_is_no_part_of_the_object_around_it(step_m, e
     masks = make_segmenter("pixels").masks(frame)
     assert {label.split("_")[0]: int(mask.sum()) for label, mask in masks.items()} == expected, why
 
+
+
+@pytest.mark.parametrize("lid_height, joined, why", [
+    (0.07, True, "gray level with the green rim it borders is the pan's decor (a plate's white centre), "
+                 "though it has more pixels than the green"),
+    (0.08, False, "gray 1 cm over the rim is a lid resting on the pan: an object of its own"),
+])
+def test_a_bigger_neutral_part_joins_a_coloured_one_only_flush_with_it(lid_height, joined, why):
+    # a green pan's wall (5 cm) and rim (7 cm), and beside the rim a gray lid of more pixels than the pan
+    # shows, its edge meeting the rim in depth
+    pan, rim = (30, 20, 35, 30, 0.05, GREEN), (34, 20, 35, 30, 0.07, GREEN)
+    edge, lid = (35, 20, 36, 30, min(lid_height, 0.072), GRAY), (36, 20, 47, 30, lid_height, GRAY)
+    masks = make_segmenter("pixels").masks(scene([pan, rim, edge, lid]))
+    assert len(masks) == (1 if joined else 2), why

@@ -138,6 +138,10 @@ NEUTRAL_JOIN_RATIO = 0.5     # a neutral part joins a coloured one at least half
 # up from it): a plate's white centre or a frame's dark edge strip is decor, a pale door in a brown
 # frame an object of its own
 NEUTRAL_DECOR_MAX_M = 0.13
+# ... and, where it is the bigger of the two, lies flush with it: its median height at most this above
+# the coloured part's 90th percentile (a plate's white centre is level with its rim; a gray lid on a
+# green pan, twice the pan's seen pixels, rises over the pan's rim by its own thickness)
+NEUTRAL_FLUSH_M = 0.005
 
 
 def depth_edges(depth: np.ndarray, jump_m: float = 0.012) -> np.ndarray:
@@ -293,6 +297,8 @@ def frame_parts(color: np.ndarray, depth: np.ndarray, K: np.ndarray, plane: Supp
         # is smaller than what carries it: a coloured fringe never swallows a white body
         best = _attached_to(mask, [other for _, other in chromatic], points,
                             NEUTRAL_JOIN_RATIO * np.count_nonzero(mask))
+        if best is not None and _rises_over(mask, chromatic[best][1], height):
+            best = None
         if best is None:
             neutral_parts.append(mask)
         else:
@@ -448,6 +454,14 @@ def _spreads(points: np.ndarray, plane: SupportPlane) -> np.ndarray:
 
 def _neutral_shade(classes: np.ndarray, mask: np.ndarray) -> int:
     return int(np.argmax(np.bincount(classes[mask], minlength=len(COLOURS))[:len(NEUTRAL)]))
+
+
+def _rises_over(neutral: np.ndarray, coloured: np.ndarray, height: np.ndarray) -> bool:
+    """Whether a neutral part bigger than the coloured part it borders rises over it (NEUTRAL_FLUSH_M):
+    something resting on it, not its decor."""
+    if np.count_nonzero(neutral) <= np.count_nonzero(coloured):
+        return False
+    return float(np.median(height[neutral])) > float(np.percentile(height[coloured], 90)) + NEUTRAL_FLUSH_M
 
 
 def _attached_to(mask: np.ndarray, others: list[np.ndarray], points: np.ndarray, min_pixels: float) -> int | None:
