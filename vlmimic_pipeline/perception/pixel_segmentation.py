@@ -697,16 +697,16 @@ class PixelSegmenter:
         for part in sorted(found.parts, key=lambda p: -p.pixels):
             track = self._match(part, frame.index, before, taken_by_split.get(part.split, set()))
             if track is None:
-                attached = self._attached(part, placed, found.points, plane)
-                carrier = None if attached is None else placed[attached][1]
-                if attached is not None and _seen_through(part.mask, placed[attached][0].mask, found.points):
+                carrier = self._carrier(part, placed, found.points, plane)
+                if carrier is not None and _seen_through(part.mask, carrier[0].mask, found.points):
                     # what shows through a gap in an object (a drawer handle's loop) lies behind it: a
                     # glimpse of another object, too little to track, and no part of this one
                     continue
                 if carrier is not None:
                     # first seen attached to a bigger object (a seat's tab, a pan's handle): a part of it,
                     # for as long as the track lasts, so the contact is with one object, not two
-                    track = Track(carrier.label, part.colour, part.centroid, frame.index, part_of=carrier.label)
+                    label = carrier[1].label
+                    track = Track(label, part.colour, part.centroid, frame.index, part_of=label)
                     self.state.tracks.append(track)
                 elif part.pixels < self.min_new_pixels:
                     continue
@@ -728,13 +728,14 @@ class PixelSegmenter:
             track.sample = np.concatenate(parts)
         return out
 
-    def _attached(self, part: Part, placed: list[tuple[Part, Track]], points: np.ndarray,
-                  plane: SupportPlane) -> int | None:
-        """Index in ``placed`` of the bigger object of this frame a small new part is attached to: it shares
+    def _carrier(self, part: Part, placed: list[tuple[Part, Track]], points: np.ndarray,
+                 plane: SupportPlane) -> tuple[Part, Track] | None:
+        """The bigger object of this frame (its part and track) a small new part is attached to: it shares
         a border with it, continuous in depth (see PART_RATIO, PART_MAX_M); the one sharing the longest."""
         if _spreads(points[part.mask], plane)[0] > PART_MAX_M:
             return None
-        return _attached_to(part.mask, [other.mask for other, _ in placed], points, part.pixels / PART_RATIO)
+        best = _attached_to(part.mask, [other.mask for other, _ in placed], points, part.pixels / PART_RATIO)
+        return None if best is None else placed[best]
 
     def _own_objects(self, parts: list[Part], index: int) -> list[bool]:
         """Which of a frame's neutral parts are objects tracked on their own (a knife put down on a
