@@ -126,6 +126,11 @@ def test_fit_prismatic_direction_and_distance_ratio():
     assert params["distance_ratio"] == pytest.approx(0.5)          # 0.15 m of a 0.30 m deep cabinet
 
 
+def test_fit_prismatic_distance_ratio_is_the_mean_over_the_demos():
+    short = {**PULL_DEMO, "keypoints": straight([0.0, 0.0, 0.05], [-0.09, 0.0, 0.05])}
+    assert f.fit_family("prismatic", [PULL_DEMO, short])["distance_ratio"] == pytest.approx((0.5 + 0.3) / 2)
+
+
 def test_fit_keypoint_replay_offsets_are_relative_to_the_start():
     demo = {"keypoints": arc(0.1, 90.0, count=5), "slave_extents": BLOCK, "master_extents": PLATE}
     offsets = np.asarray(f.fit_family("keypoint_replay", [demo])["offsets"])

@@ -309,7 +309,7 @@ def fit_family(family: str, demos: list[dict]) -> dict:
             direction = chord / max(np.linalg.norm(chord), 1e-9)
             directions.append(direction)
             # a demo that did not move (chord 0) has no extent along its direction: ratio 0, not nan
-        ratios.append(np.linalg.norm(chord) / max(_extent_along(direction, demo["master_extents"]), 1e-9))
+            ratios.append(np.linalg.norm(chord) / max(_extent_along(direction, demo["master_extents"]), 1e-9))
         direction = np.mean(directions, axis=0)
         direction /= max(np.linalg.norm(direction), 1e-9)
         return {"direction": direction.round(4).tolist(), "distance_ratio": round(float(np.mean(ratios)), 4)}
