@@ -86,6 +86,46 @@ def test_a_block_out_of_sight_in_the_drawer_still_moves_with_it(segmenter):
     assert (scene.objects[second], None) not in remembering
 
 
+@pytest.mark.parametrize("remembered", [True, False])
+@pytest.mark.parametrize("segmenter", ["instances", "pixels"])
+def test_a_block_put_in_the_drawer_and_not_seen_again_moves_with_it(segmenter, remembered):
+    """Seen on the table, then set in the drawer where no look sees it: it lies where the robot let go of
+    it (`put_down`), so the push carries it; remembered where it was seen, it would stay an obstacle."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from vlmimic_pipeline.evaluation.episodes import _moving_with, put_down
+    from vlmimic_pipeline.geometry import pose_to_matrix
+
+    world, scene, _, camera = build_episode_world("tidy_blocks_into_drawer", "seen", 7)
+    with world:
+        objects, under, within, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+        where_last_seen = sightings(objects, under, within)
+        first, second = scene.params["blocks"]
+        cabinet, _ = scene.parts["drawer"]
+        world.set_joint_position(*scene.joints["drawer"], 0.15)
+        T_drawer = pose_to_matrix(world.link_pose(cabinet, "drawer"))
+        inside = T_drawer[:3, :3] @ np.array([-0.07, 0.0, 0.2]) + T_drawer[:3, 3]
+        world.set_body_pose(scene.objects[first], [*inside, 0, 0, 0, 1])
+        world.step(60)
+        if remembered:
+            block = {instance: name for name, instance in under.items()}[first]
+            released = np.eye(4)
+            released[:3, 3] = inside
+            put_down(where_last_seen, first, replace(objects[block], T_world_object=released))
+        objects, under, _, _ = observed_objects(observe_scene(world, camera), world.instance_labels(), segmenter)
+        names = {instance: name for name, instance in under.items()}
+        drawer, outer = names["drawer"], names["cabinet"]
+        # the next look does not see the block
+        now = {name: props for name, props in objects.items() if under[name] in {"cabinet", "drawer", second}}
+        hidden, hidden_instances = out_of_sight(where_last_seen, {"cabinet", "drawer", second})
+        moving = _moving_with(world, scene, "drawer", objects[drawer], {**hidden, **now},
+                              {**hidden_instances, **under}, exclude=(drawer, outer))
+    assert ((scene.objects[first], None) in moving) == remembered
+    assert (scene.objects[second], None) not in moving
+
+
 def test_the_arm_returns_to_the_view_pose_from_a_start_the_planner_refuses():
     import numpy as np
 

@@ -240,6 +240,15 @@ def out_of_sight(where_last_seen: dict[str, ObjectProperties], seen_now: Iterabl
             {f"{instance} (out of sight)": instance for instance in out_of_view})
 
 
+def put_down(where_last_seen: dict[str, ObjectProperties], instance: str, released: ObjectProperties) -> None:
+    """The robot let go of ``instance`` as ``released``: that is where it lies until a look sees it again
+    (`out_of_sight`). A block set in a drawer drawn out less far stays hidden behind the drawer's
+    front; remembered on the table, where it was seen last, it would be no cargo of the drawer but an
+    obstacle in it the fingers meet on the push."""
+    if instance:
+        where_last_seen[instance] = released
+
+
 def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, seen: dict[str, ObjectProperties],
                  instance_of: dict[str, str], exclude, seen_in_slave: set[str] = frozenset()
                  ) -> set[tuple[int, int | None]]:
@@ -428,6 +437,7 @@ def run_episode(task_id: str, env: str, seed: int, skill: AdaptedSkill, config: 
                 if report.ok and report.released_at is not None:
                     # put down where the fingers let go: the next look finds it there (`role_binding`)
                     last_seen[step.slave] = replace(seen[step.slave], T_world_object=report.released_at)
+                    put_down(where_last_seen, under.get(step.slave, ""), last_seen[step.slave])
                 if report.ok and config.outcome_tolerance_m is None:
                     reason = ""
                     break
