@@ -126,6 +126,34 @@ def test_a_block_put_in_the_drawer_and_not_seen_again_moves_with_it(segmenter, r
     assert (scene.objects[second], None) not in moving
 
 
+@pytest.mark.parametrize("segmenter", ["instances", "pixels"])
+def test_a_block_let_go_over_the_open_drawers_rim_and_not_seen_again_moves_with_it(segmenter):
+    """The fingers open 4 cm over the rim of the drawer seen open; the block falls in, behind the front,
+    where no look sees it: it lies on the drawer (`put_down` drops it), so the push carries it."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from vlmimic_pipeline.evaluation.episodes import _half_height, _moving_with, put_down
+
+    with first_block_in_the_open_drawer(segmenter) as (world, scene, _, first, second, objects, under, within):
+        where_last_seen = sightings(objects, under, within)
+        names = {instance: name for name, instance in under.items()}
+        drawer, outer = names["drawer"], names["cabinet"]
+        # over the middle of the drawer seen open (pixels see the block in it as a part of the drawer)
+        released = objects[drawer].T_world_object.copy()
+        released[2, 3] += _half_height(objects[drawer]) + 0.0225 + 0.04
+        block = replace(objects[drawer], label="block", T_world_object=released, extents=np.full(3, 0.045))
+        put_down(where_last_seen, first, block)
+        hidden, hidden_instances = out_of_sight(where_last_seen, {"cabinet", "drawer", second})
+        now = {name: props for name, props in objects.items() if under[name] in {"cabinet", "drawer", second}}
+        moving = _moving_with(world, scene, "drawer", objects[drawer], {**hidden, **now},
+                              {**hidden_instances, **under}, exclude=(drawer, outer))
+    assert where_last_seen[first].T_world_object[2, 3] < released[2, 3] - 0.03
+    assert (scene.objects[first], None) in moving
+    assert (scene.objects[second], None) not in moving
+
+
 def test_the_arm_returns_to_the_view_pose_from_a_start_the_planner_refuses():
     import numpy as np
 

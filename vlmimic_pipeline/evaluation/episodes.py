@@ -217,7 +217,7 @@ def _recover(controller, executor, ignore: set[int]) -> None:
     executor.retreat(ignore)
 
 
-MOVES_WITH_TOLERANCE_M = 0.02      # an object whose centre is this close inside a slave's box lies in/on it
+MOVES_WITH_TOLERANCE_M = 0.02      # an object whose centre or bottom is this close inside a box lies in/on it
 
 
 def sightings(objects: dict[str, ObjectProperties], under: dict[str, str], within: dict[str, set[str]]
@@ -241,12 +241,41 @@ def out_of_sight(where_last_seen: dict[str, ObjectProperties], seen_now: Iterabl
 
 
 def put_down(where_last_seen: dict[str, ObjectProperties], instance: str, released: ObjectProperties) -> None:
-    """The robot let go of ``instance`` as ``released``: that is where it lies until a look sees it again
-    (`out_of_sight`). A block set in a drawer drawn out less far stays hidden behind the drawer's
-    front; remembered on the table, where it was seen last, it would be no cargo of the drawer but an
-    obstacle in it the fingers meet on the push."""
+    """The robot let go of ``instance`` as ``released``: it falls onto the highest box seen under it
+    (`dropped`), and lies there until a look sees it again (`out_of_sight`). A block set in a drawer
+    drawn out less far stays hidden behind the drawer's front; remembered on the table, where it was
+    seen last, or in the air over the drawer, where the fingers opened, it would be no cargo of the
+    drawer but an obstacle in it the fingers meet on the push."""
     if instance:
-        where_last_seen[instance] = released
+        others = [props for name, props in where_last_seen.items() if name != instance]
+        where_last_seen[instance] = dropped(released, others)
+
+
+def _half_height(props: ObjectProperties) -> float:
+    """Half the object's box's extent along the world's z."""
+    return float(np.abs(props.T_world_object[2, :3]) @ props.extents / 2)
+
+
+def _inside(props: ObjectProperties, point: np.ndarray, tolerance_m: float = 0.0) -> bool:
+    """Whether ``point`` (world) lies in the object's box grown by ``tolerance_m``."""
+    local = (np.linalg.inv(props.T_world_object) @ np.append(point, 1.0))[:3]
+    return bool(np.all(np.abs(local) <= props.extents / 2 + tolerance_m))
+
+
+def dropped(released: ObjectProperties, supports: Iterable[ObjectProperties]) -> ObjectProperties:
+    """``released`` lowered onto the highest top of the ``supports`` under its centre that is not above its
+    bottom: let go above an open drawer's rim, a block falls in. Unchanged over none of them (the table
+    is no cargo of anything, so resting on it or above it is the same to the collision model)."""
+    centre = released.T_world_object[:3, 3]
+    bottom = centre[2] - _half_height(released)
+    tops = [props.T_world_object[2, 3] + _half_height(props) for props in supports
+            if _inside(props, np.array([centre[0], centre[1], props.T_world_object[2, 3]]))]
+    tops = [top for top in tops if top <= bottom + MOVES_WITH_TOLERANCE_M]
+    if not tops:
+        return released
+    T = released.T_world_object.copy()
+    T[2, 3] -= bottom - max(tops)
+    return replace(released, T_world_object=T)
 
 
 def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, seen: dict[str, ObjectProperties],
@@ -254,9 +283,10 @@ def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, see
                  ) -> set[tuple[int, int | None]]:
     """(body, link) pairs of the collision model that move with the slave while it is carried: its own
     link and the links hanging from it when it is a part of a fixed body (a drawer and its handle), and
-    the bodies perception sees lying in or on it (a block in the drawer), or sees as part of it
-    (``seen_in_slave``: the instances under the slave's pixels, but those of the ``exclude``d objects; a
-    colour segmenter takes a small block in a drawer for a part of the drawer). Link None: the whole body."""
+    the bodies perception sees lying in or on it (a block in the drawer, one on a carried tray), or sees
+    as part of it (``seen_in_slave``: the instances under the slave's pixels, but those of the
+    ``exclude``d objects; a colour segmenter takes a small block in a drawer for a part of the drawer).
+    Link None: the whole body."""
     import pybullet as p
 
     moving: set[tuple[int, int | None]] = set()
@@ -271,14 +301,14 @@ def _moving_with(world, scene, slave_instance: str, slave: ObjectProperties, see
                 k = parent[k]
             if k == root:
                 moving.add((body, j))
-    half = slave.extents / 2 + MOVES_WITH_TOLERANCE_M
-    T_slave_world = np.linalg.inv(slave.T_world_object)
     for name, props in seen.items():
         label = instance_of.get(name, "")
         if name in exclude or label not in scene.objects or label == slave_instance:
             continue
-        centre = (T_slave_world @ np.append(props.T_world_object[:3, 3], 1.0))[:3]
-        if np.all(np.abs(centre) <= half):
+        centre = props.T_world_object[:3, 3]
+        # in it (its centre in the slave's box) or on it (the middle of its bottom on the slave's top)
+        bottom = centre - np.array([0.0, 0.0, _half_height(props)])
+        if any(_inside(slave, point, MOVES_WITH_TOLERANCE_M) for point in (centre, bottom)):
             moving.add((scene.objects[label], None))
     # the slave's own body is no cargo (the cabinet a drawer slides in), nor what it moves against
     own_body = scene.parts[slave_instance][0] if slave_instance in scene.parts else scene.objects.get(slave_instance)
