@@ -174,6 +174,29 @@ def test_a_short_pull_extends_the_travel(reasoner):
     assert answer.parameters["direction"] == pytest.approx(parameters["direction"])
 
 
+CABINET, DRAWER = [0.3, 0.36, 0.3], [0.3, 0.32, 0.12]
+
+
+@pytest.mark.parametrize(("open_m", "travel_m"), [(0.15, 0.15), (0.111, 0.111), (0.0, 0.0)],
+                         ids=["open as demonstrated", "shoved part shut", "already shut"])
+def test_a_push_ends_where_its_demos_left_the_drawer_however_far_it_is_open(reasoner, open_m, travel_m):
+    """A closing motion keeps its end in the master, not its travel: the demos pushed a drawer 15 cm
+    open shut; one shoved 4 cm in before the push is pushed 11 cm, not 15 past shut."""
+    shut = 0.06                    # the drawer's centre in the cabinet's frame when it is shut (+x out)
+    demonstrated = straight_keypoints([shut + 0.15, 0.0, 0.0], [shut, 0.0, 0.0])
+    parameters = fit_family("prismatic", [{"keypoints": demonstrated, "slave_extents": DRAWER,
+                                           "master_extents": CABINET}])
+    adapted = straight_keypoints([shut + open_m, 0.0, 0.0], [shut + open_m - 0.15, 0.0, 0.0])
+    answer = reasoner.answer(q.ManipulationAdaptation(numbers={
+        "family": "prismatic", "parameters": parameters, "demonstrated": demonstrated, "adapted": adapted,
+        "master_extents": CABINET, "slave_extents": DRAWER, "demo_master_extents": CABINET,
+        "demo_slave_extents": DRAWER}, master="cabinet", slave="drawer"))
+    assert answer.discrepancy_m == pytest.approx(0.15 - travel_m, abs=1e-4)
+    assert answer.converged is (travel_m == 0.15)
+    updated = answer.parameters if not answer.converged else parameters
+    assert updated["distance_ratio"] * 0.3 == pytest.approx(travel_m, abs=1e-3)
+
+
 def test_a_replayed_path_that_drifts_is_corrected_point_by_point(reasoner):
     demonstrated = straight_keypoints([0.0, 0.0, 0.0], [0.1, 0.0, 0.05], 5)
     parameters = fit_family("keypoint_replay", [{"keypoints": demonstrated, "slave_extents": CUBE,

@@ -667,15 +667,35 @@ def _prismatic_measure(k: np.ndarray, master: np.ndarray) -> tuple[np.ndarray, f
     return direction, float(np.linalg.norm(chord) / max(np.abs(direction) @ master, 1e-9))
 
 
+def _closes(keypoints: np.ndarray, direction: np.ndarray) -> bool:
+    """Whether a straight motion along ``direction`` takes the slave toward its master's centre (a drawer
+    pushed in, a button pressed), not away from it (a drawer pulled out, a block lifted off)."""
+    start, end = float(keypoints[0, :3] @ direction), float(keypoints[-1, :3] @ direction)
+    return start < 0 and abs(end) < abs(start)
+
+
+def _trailing_face(point: np.ndarray, direction: np.ndarray, master: np.ndarray, slave: np.ndarray) -> float:
+    """Where the slave's face behind the motion (a drawer's front, a button's top) lies along
+    ``direction`` from the master's centre, as a share of the master's extent along it."""
+    return float(point @ direction - (np.abs(direction) @ slave) / 2) / max(float(np.abs(direction) @ master), 1e-9)
+
+
 def _adapt_prismatic(parameters, demonstrated, adapted, demo_sizes, sizes) -> tuple[float, dict]:
     demo_direction, demo_ratio = _prismatic_measure(demonstrated, demo_sizes[0])
     direction, ratio = _prismatic_measure(adapted, sizes[0])
-    expected = demo_direction * demo_ratio * float(np.abs(demo_direction) @ sizes[0])
+    extent = float(np.abs(demo_direction) @ sizes[0])
+    if _closes(demonstrated, demo_direction):
+        # a closing motion ends where its demos left the slave in the master: a drawer shoved part shut
+        # before its push travels less, instead of pushing the demonstrated share of the cabinet past shut
+        end = _trailing_face(demonstrated[-1, :3], demo_direction, *demo_sizes)
+        start = _trailing_face(adapted[0, :3], demo_direction, *sizes)
+        demo_ratio = max(0.0, end - start)
+    expected = demo_direction * demo_ratio * extent
     discrepancy = float(np.linalg.norm((adapted[-1, :3] - adapted[0, :3]) - expected))
     updated = np.asarray(parameters["direction"], float) + (demo_direction - direction)
     updated /= max(np.linalg.norm(updated), 1e-9)
-    return discrepancy, {"direction": updated.round(4).tolist(),
-                         "distance_ratio": round(float(parameters["distance_ratio"] + demo_ratio - ratio), 4)}
+    distance_ratio = max(0.0, float(parameters["distance_ratio"] + demo_ratio - ratio))
+    return discrepancy, {"direction": updated.round(4).tolist(), "distance_ratio": round(distance_ratio, 4)}
 
 
 def _resample(points: np.ndarray, count: int) -> np.ndarray:
