@@ -401,7 +401,7 @@ def carve_pair(pair: DemonstratedPair, whole: ObjectProperties, part_label: str,
     T_master, T_slave = placed(T_whole)
     if cloud is not None and len(cloud):
         turned = placed(T_whole @ yaw_matrix(np.pi))
-        if _points_in_box(cloud, turned[1], slave_extents) > _points_in_box(cloud, T_slave, slave_extents):
+        if points_in_box(cloud, turned[1], slave_extents) > points_in_box(cloud, T_slave, slave_extents):
             T_master, T_slave = turned
     master = replace(whole, T_world_object=T_master, extents=pair.master_extents * scale)
     slave = replace(whole, label=part_label, T_world_object=T_slave, extents=slave_extents)
@@ -448,12 +448,13 @@ def pair_sized_end(pair: DemonstratedPair, whole: ObjectProperties, cloud: np.nd
 
     def slave_points(box: ObjectProperties, points: np.ndarray) -> int:
         slave = carve_pair(pair, box, whole.label, points)[1]
-        return _points_in_box(cloud, slave.T_world_object, slave.extents)
+        return points_in_box(cloud, slave.T_world_object, slave.extents)
 
     return best if slave_points(best[0], best[1]) >= END_FILL_RATIO * slave_points(whole, cloud) else None
 
 
-def _points_in_box(points: np.ndarray, T_world_box: np.ndarray, extents: np.ndarray) -> int:
+def points_in_box(points: np.ndarray, T_world_box: np.ndarray, extents: np.ndarray) -> int:
+    """How many of ``points`` (world, (n, 3)) lie in the box at ``T_world_box`` of ``extents``."""
     local = (np.asarray(points, float) - T_world_box[:3, 3]) @ T_world_box[:3, :3]
     return int(np.count_nonzero(np.all(np.abs(local) <= np.asarray(extents) / 2, axis=1)))
 

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 from pydantic import BaseModel, Field
 
-from vlmimic_pipeline.adaptation.planning import AdaptedSkill
+from vlmimic_pipeline.adaptation.planning import AdaptedSkill, points_in_box
 from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExecutor
 from vlmimic_pipeline.grounding.observation import hidden_below, join_pieces_behind
 from vlmimic_pipeline.io.mcap_video import VideoFrame
@@ -258,8 +258,7 @@ def _half_height(props: ObjectProperties) -> float:
 
 def _inside(props: ObjectProperties, point: np.ndarray, tolerance_m: float = 0.0) -> bool:
     """Whether ``point`` (world) lies in the object's box grown by ``tolerance_m``."""
-    local = (np.linalg.inv(props.T_world_object) @ np.append(point, 1.0))[:3]
-    return bool(np.all(np.abs(local) <= props.extents / 2 + tolerance_m))
+    return points_in_box(point[None], props.T_world_object, props.extents + 2 * tolerance_m) > 0
 
 
 def dropped(released: ObjectProperties, supports: Iterable[ObjectProperties]) -> ObjectProperties:
