@@ -133,6 +133,32 @@ def _flip_about_approach(T: np.ndarray) -> np.ndarray:
     return T @ np.diag([-1.0, -1.0, 1.0, 1.0])
 
 
+FACE_ALIGNED_APPROACH_DEG = 15.0   # an approach this near a box axis is square to a face ...
+
+
+def _across_faces(T_object_tcp: np.ndarray) -> np.ndarray:
+    """The grasp turned about its approach until the fingers close along the box axis nearest its
+    closing axis, where the approach is square to a face of the box (else it is left as it is).
+
+    Parallel fingers hold a box across two faces; turned off them, they close on two edges and the
+    box pivots on the pads as they open. The demonstrated closing axis says which pair of faces, not
+    the angle: in the object frame it carries the frame's yaw error (a cube's perceived yaw is one
+    of four and tracks drift on it), and a region fitted over demos that took different pairs of a
+    cube's faces has its mean between them."""
+    R = np.asarray(T_object_tcp, float)[:3, :3]
+    approach, closing = R[:, 2], R[:, 1]
+    along = int(np.argmax(np.abs(approach)))
+    if abs(approach[along]) < np.cos(np.radians(FACE_ALIGNED_APPROACH_DEG)):
+        return T_object_tcp
+    axes = [np.eye(3)[i] for i in range(3) if i != along]
+    axis = max(axes, key=lambda a: abs(a @ closing))
+    axis = axis - approach * (axis @ approach)
+    axis *= np.sign(axis @ closing) / np.linalg.norm(axis)
+    out = np.array(T_object_tcp, float)
+    out[:3, :3] = np.stack([np.cross(axis, approach), axis, approach], axis=1)
+    return out
+
+
 class SkillExecutor:
     """Runs grasp + manipulation step pairs of an adapted skill with a Panda in a PyBullet world."""
 
@@ -147,7 +173,7 @@ class SkillExecutor:
         slave_in_master = slave_trajectory(code, slave, master)
         self.release_at_end = rests_at_end(slave_in_master[-1], slave.extents, master.extents, slave_in_master[0])
         for T_object_tcp in region.sample(slave.extents, self.rng, self.config.grasp_samples):
-            T_object_tcp = self._clear_of_floor(slave, T_object_tcp)
+            T_object_tcp = self._clear_of_floor(slave, _across_faces(T_object_tcp))
             for T in (T_object_tcp, _flip_about_approach(T_object_tcp)):
                 grasp = matrix_to_pose(slave.T_world_object @ T)
                 trajectory = _tcp_poses(slave_in_master, master, T)
