@@ -335,3 +335,66 @@ def test_select_runs_the_best_candidate_where_it_is_feasible_enough(fractions, e
     executor.score = lambda candidate, ignore, moving=frozenset(): None     # the fractions are given
     best, plan, reason = executor._select(candidates, set())
     assert (reason if best is None else str(best.fraction)) == expected
+
+
+def _turned_grasp(approach, closing_deg_about_approach: float) -> np.ndarray:
+    """A TCP in the object frame: ``approach`` its z, the closing axis turned about it from the box axis."""
+    from scipy.spatial.transform import Rotation
+
+    z = np.asarray(approach, float)
+    start = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    start -= z * (start @ z)
+    y = Rotation.from_rotvec(z * np.radians(closing_deg_about_approach)).apply(start / np.linalg.norm(start))
+    return make_matrix(np.column_stack([np.cross(y, z), y, z]), [0.003, -0.002, 0.01])
+
+
+@pytest.mark.parametrize("approach, turned_deg, closing", [
+    ([0.0, 0.0, -1.0], 29.0, [0.0, 1.0, 0.0]),       # from above, 29 deg off the y faces: across them
+    ([0.0, 0.0, -1.0], 61.0, [1.0, 0.0, 0.0]),       # ... 61 deg off: across the x faces, the side it leans to
+    ([0.0, 0.0, -1.0], -120.0, [-1.0, 0.0, 0.0]),
+    ([-1.0, 0.0, 0.0], 10.0, [0.0, 1.0, 0.0]),       # into a drawer's front: its closing is kept square too
+])
+def test_a_grasp_square_to_a_face_closes_across_the_faces_nearest_its_closing_axis(approach, turned_deg, closing):
+    from vlmimic_pipeline.execution.skill_executor import _across_faces
+
+    T = _turned_grasp(approach, turned_deg)
+    turned = _across_faces(T)
+    np.testing.assert_allclose(turned[:3, 1], closing, atol=1e-9)
+    np.testing.assert_allclose(turned[:3, 2], approach, atol=1e-9)      # the approach and the point are kept
+    np.testing.assert_allclose(turned[:3, 3], T[:3, 3])
+    np.testing.assert_allclose(turned[:3, :3] @ turned[:3, :3].T, np.eye(3), atol=1e-9)
+    assert np.linalg.det(turned[:3, :3]) > 0
+
+
+def test_a_grasp_tilted_off_every_face_is_left_as_demonstrated():
+    from vlmimic_pipeline.execution.skill_executor import _across_faces
+
+    tilted = np.array([0.0, np.sin(np.radians(30)), -np.cos(np.radians(30))])   # a cup's rim from above and aside
+    T = _turned_grasp(tilted, 20.0)
+    np.testing.assert_array_equal(_across_faces(T), T)
+
+
+DIAGONAL_TOP_GRASP = GraspRegion(position_low=[-0.05, -0.05, 0.0], position_high=[0.05, 0.05, 0.1],
+                                 approach=[0.0, 0.0, -1.0], cone_deg=4.0,
+                                 closing_axis=[-0.87542, -0.48335, 0.0],   # a cube's region fitted across two face pairs
+                                 width_low=0.04, width_high=0.04, support=2)
+LIFT_CODE = trajectory_code("keypoint_replay", {"offsets": [[0.0, 0.0, 0.01 * k] for k in range(10)]})
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7])
+def test_a_cube_is_lifted_between_two_faces_however_the_region_turns_the_fingers(client, yaw):
+    shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[CUBE_HALF_M] * 3, physicsClientId=client)
+    cube = p.createMultiBody(0.1, shape, basePosition=[0.5, 0.1, CUBE_HALF_M],
+                             baseOrientation=p.getQuaternionFromEuler([0, 0, yaw]), physicsClientId=client)
+    panda = Panda(client)
+    planner = JointSpacePlanner(client, panda, [cube], seed=1)
+    controller = Controller(client, panda)
+    executor = SkillExecutor(panda, planner, controller, ExecutionConfig(), np.random.default_rng(0))
+    executor.release_at_end = False
+    slave = ObjectProperties("cube", yaw_matrix(yaw, [0.5, 0.1, CUBE_HALF_M]), np.full(3, 2 * CUBE_HALF_M), 300)
+    support = ObjectProperties("table", yaw_matrix(0.0, [0.5, 0.1, 0.0]), np.array([0.3, 0.3, 0.001]), 256)
+    report = executor.run_pair("lift the cube", DIAGONAL_TOP_GRASP, LIFT_CODE, slave, support, ignore={cube})
+    assert report.ok, report.reason
+    # across two faces the fingers stand the cube's edge apart; across two edges, up to 1.4 times that
+    assert panda.gripper_width() < 2 * CUBE_HALF_M + 0.004
+    assert p.getBasePositionAndOrientation(cube, physicsClientId=client)[0][2] > CUBE_HALF_M + 0.05
