@@ -358,7 +358,7 @@ def test_a_grasp_square_to_a_face_closes_across_the_faces_nearest_its_closing_ax
     from vlmimic_pipeline.execution.skill_executor import _across_faces
 
     T = _turned_grasp(approach, turned_deg)
-    turned = _across_faces(T)
+    turned = _across_faces(T, [0.045, 0.045, 0.045], 0.046)
     np.testing.assert_allclose(turned[:3, 1], closing, atol=1e-9)
     np.testing.assert_allclose(turned[:3, 2], approach, atol=1e-9)      # the approach and the point are kept
     np.testing.assert_allclose(turned[:3, 3], T[:3, 3])
@@ -371,7 +371,15 @@ def test_a_grasp_tilted_off_every_face_is_left_as_demonstrated():
 
     tilted = np.array([0.0, np.sin(np.radians(30)), -np.cos(np.radians(30))])   # a cup's rim from above and aside
     T = _turned_grasp(tilted, 20.0)
-    np.testing.assert_array_equal(_across_faces(T), T)
+    np.testing.assert_array_equal(_across_faces(T, [0.045, 0.045, 0.045], 0.046), T)
+
+
+def test_a_grasp_on_a_part_narrower_than_the_box_keeps_its_turn():
+    """A lid's knob, 2.4 cm between the fingers on a lid of 17 cm: the knob has its own turn."""
+    from vlmimic_pipeline.execution.skill_executor import _across_faces
+
+    T = _turned_grasp([0.0, 0.0, -1.0], 24.0)
+    np.testing.assert_array_equal(_across_faces(T, [0.177, 0.173, 0.033], 0.024), T)
 
 
 DIAGONAL_TOP_GRASP = GraspRegion(position_low=[-0.05, -0.05, 0.0], position_high=[0.05, 0.05, 0.1],

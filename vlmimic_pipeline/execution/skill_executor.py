@@ -134,11 +134,14 @@ def _flip_about_approach(T: np.ndarray) -> np.ndarray:
 
 
 FACE_ALIGNED_APPROACH_DEG = 15.0   # an approach this near a box axis is square to a face ...
+SPANS_BOX_SHARE = 0.2              # ... and an opening within this share (+5 mm) of the box across it spans it
 
 
-def _across_faces(T_object_tcp: np.ndarray) -> np.ndarray:
+def _across_faces(T_object_tcp: np.ndarray, extents, width_m: float) -> np.ndarray:
     """The grasp turned about its approach until the fingers close along the box axis nearest its
-    closing axis, where the approach is square to a face of the box (else it is left as it is).
+    closing axis, where they hold the box itself across two faces: the approach is square to a face
+    and the demonstrated opening spans the box along that axis. Else (a knob, a handle, a rim: a part
+    with its own turn) it is left as it is.
 
     Parallel fingers hold a box across two faces; turned off them, they close on two edges and the
     box pivots on the pads as they open. The demonstrated closing axis says which pair of faces, not
@@ -150,9 +153,11 @@ def _across_faces(T_object_tcp: np.ndarray) -> np.ndarray:
     along = int(np.argmax(np.abs(approach)))
     if abs(approach[along]) < np.cos(np.radians(FACE_ALIGNED_APPROACH_DEG)):
         return T_object_tcp
-    axes = [np.eye(3)[i] for i in range(3) if i != along]
-    axis = max(axes, key=lambda a: abs(a @ closing))
-    axis = axis - approach * (axis @ approach)
+    across = max((i for i in range(3) if i != along), key=lambda i: abs(closing[i]))
+    extent = float(np.asarray(extents, float)[across])
+    if abs(width_m - extent) > SPANS_BOX_SHARE * extent + 0.005:
+        return T_object_tcp
+    axis = np.eye(3)[across] - approach * approach[across]
     axis *= np.sign(axis @ closing) / np.linalg.norm(axis)
     out = np.array(T_object_tcp, float)
     out[:3, :3] = np.stack([np.cross(axis, approach), axis, approach], axis=1)
@@ -172,8 +177,9 @@ class SkillExecutor:
         # the object-centric trajectory does not depend on the grasp: one sandbox run per step
         slave_in_master = slave_trajectory(code, slave, master)
         self.release_at_end = rests_at_end(slave_in_master[-1], slave.extents, master.extents, slave_in_master[0])
+        opening = (region.width_low + region.width_high) / 2
         for T_object_tcp in region.sample(slave.extents, self.rng, self.config.grasp_samples):
-            T_object_tcp = self._clear_of_floor(slave, _across_faces(T_object_tcp))
+            T_object_tcp = self._clear_of_floor(slave, _across_faces(T_object_tcp, slave.extents, opening))
             for T in (T_object_tcp, _flip_about_approach(T_object_tcp)):
                 grasp = matrix_to_pose(slave.T_world_object @ T)
                 trajectory = _tcp_poses(slave_in_master, master, T)
