@@ -9,7 +9,7 @@ import pytest
 
 from vlmimic_pipeline.execution.controller import Controller
 from vlmimic_pipeline.execution.planner import JointSpacePlanner
-from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExecutor
+from vlmimic_pipeline.execution.skill_executor import ExecutionConfig, SkillExecutor, _across_faces
 from vlmimic_pipeline.geometry import make_matrix, matrix_to_pose, yaw_matrix
 from vlmimic_pipeline.perception.objects import ObjectProperties
 from vlmimic_pipeline.sim.panda import Panda
@@ -355,8 +355,6 @@ def _turned_grasp(approach, closing_deg_about_approach: float) -> np.ndarray:
     ([-1.0, 0.0, 0.0], 10.0, [0.0, 1.0, 0.0]),       # into a drawer's front: its closing is kept square too
 ])
 def test_a_grasp_square_to_a_face_closes_across_the_faces_nearest_its_closing_axis(approach, turned_deg, closing):
-    from vlmimic_pipeline.execution.skill_executor import _across_faces
-
     T = _turned_grasp(approach, turned_deg)
     turned = _across_faces(T, [0.045, 0.045, 0.045], 0.046)
     np.testing.assert_allclose(turned[:3, 1], closing, atol=1e-9)
@@ -367,8 +365,6 @@ def test_a_grasp_square_to_a_face_closes_across_the_faces_nearest_its_closing_ax
 
 
 def test_a_grasp_tilted_off_every_face_is_left_as_demonstrated():
-    from vlmimic_pipeline.execution.skill_executor import _across_faces
-
     tilted = np.array([0.0, np.sin(np.radians(30)), -np.cos(np.radians(30))])   # a cup's rim from above and aside
     T = _turned_grasp(tilted, 20.0)
     np.testing.assert_array_equal(_across_faces(T, [0.045, 0.045, 0.045], 0.046), T)
@@ -376,8 +372,6 @@ def test_a_grasp_tilted_off_every_face_is_left_as_demonstrated():
 
 def test_a_grasp_on_a_part_narrower_than_the_box_keeps_its_turn():
     """A lid's knob, 2.4 cm between the fingers on a lid of 17 cm: the knob has its own turn."""
-    from vlmimic_pipeline.execution.skill_executor import _across_faces
-
     T = _turned_grasp([0.0, 0.0, -1.0], 24.0)
     np.testing.assert_array_equal(_across_faces(T, [0.177, 0.173, 0.033], 0.024), T)
 
