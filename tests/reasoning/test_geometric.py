@@ -149,7 +149,7 @@ def straight_keypoints(start, end, count: int = 10) -> list[list[float]]:
 
 def subtask_numbers(keypoints, end_distances: dict, moved_away: bool = True) -> dict:
     return {"hand": "gripper", "motion": motion_features(keypoints).as_dict(), "end_distances": end_distances,
-            "moved_away_from_master": moved_away}
+            "moved_away_from": {label: moved_away for label in end_distances}}
 
 
 @pytest.mark.parametrize("slave, keypoints, end_distances, moved_away, master, description", [
