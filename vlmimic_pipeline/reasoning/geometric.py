@@ -392,9 +392,9 @@ class GeometricReasoner:
                  "approach_retreat": f"bring the {slave} to the {master} and back"}
         if master == SUPPORT_LABEL and family == "prismatic" and moved_away:
             verbs["prismatic"] = f"lift the {slave} off the {master}"
-        if (master != SUPPORT_LABEL and moved_away
+        if (master != SUPPORT_LABEL and moved_away and master not in holding
                 and n["end_distances"][master] > ON_TOLERANCE_M / 2):
-            # carried away from the master and left apart from it: taken off it, not put on it
+            # carried away from the master and left apart from it, not on or in it: taken off it
             verbs["lift_carry_place"] = f"take the {slave} off the {master} and put it down beside it"
         verb = verbs.get(family, f"move the {slave} relative to the {master}")
         # a touch (the fingers never closed on the slave) is learned apart from a grasp of the same object
