@@ -149,7 +149,7 @@ def straight_keypoints(start, end, count: int = 10) -> list[list[float]]:
 
 def subtask_numbers(keypoints, end_distances: dict, moved_away: bool = True) -> dict:
     return {"hand": "gripper", "motion": motion_features(keypoints).as_dict(), "end_distances": end_distances,
-            "moved_away_from": {label: moved_away for label in end_distances}}
+            "moved_away_from_master": moved_away}
 
 
 @pytest.mark.parametrize("slave, keypoints, end_distances, moved_away, master, description", [
@@ -172,21 +172,6 @@ def test_subtask_recognition_picks_the_nearest_object_as_master(reasoner, slave,
         ("grasp", f"grasp the {slave}", slave, "gripper")
     assert (manipulation.phase, manipulation.description, manipulation.master, manipulation.slave) == \
         ("manipulation", description, master, slave)
-
-
-@pytest.mark.parametrize("end_holding, master, description", [
-    # set in the drawer, whose nearest seen points are its walls 4 cm off: put in it, not taken off it
-    (["drawer"], "drawer", "put the block on the drawer"),
-    # nothing holds it: the nearest, and left 4 cm beside it, so taken off it
-    ([], "other_block", "take the block off the other_block and put it down beside it"),
-])
-def test_subtask_recognition_prefers_what_holds_the_slave_as_master(reasoner, end_holding, master, description):
-    numbers = subtask_numbers(lift_carry_place_keypoints([0.15, 0.1, 0.015], [0.0, 0.0, 0.035], 0.135),
-                              {"drawer": 0.04, "other_block": 0.03})
-    query = q.SubtaskRecognition(numbers={**numbers, "end_holding": end_holding}, start_frame=3, end_frame=30,
-                                 slave="block")
-    _, manipulation = reasoner.answer(query).subtasks
-    assert (manipulation.master, manipulation.description) == (master, description)
 
 
 # ---- grasp grouping ----------------------------------------------------------------------------

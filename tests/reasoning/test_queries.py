@@ -44,7 +44,7 @@ TASK = q.TaskRecognition(numbers={"objects": [
 KEYPOINTS = carry_keypoints([0.15, 0.1, 0.015], [0.0, 0.0, 0.035], 0.135)
 SUBTASK = q.SubtaskRecognition(numbers={"hand": "gripper", "motion": motion_features(KEYPOINTS).as_dict(),
                                         "end_distances": {"plate": 0.001, "cabinet": 0.3},
-                                        "end_holding": ["plate"], "moved_away_from": {"plate": True, "cabinet": True}},
+                                        "moved_away_from_master": True},
                                start_frame=3, end_frame=30, slave="block")
 GROUPING = q.GraspGrouping(numbers={"features": [[0.0] * 12, [0.01] * 12, [1.0] * 12]}, object="block")
 DEMO = {"keypoints": KEYPOINTS, "slave_extents": [0.05] * 3, "master_extents": [0.3, 0.2, 0.02]}

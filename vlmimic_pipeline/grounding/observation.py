@@ -233,8 +233,8 @@ PIECE_BORDER_PIXELS = 10  # ... or share this long a border in the image
 PIECE_MIN_POINTS = 20     # sightings smaller than this say nothing about whether a track stood still
 
 
-def static_labels(frames: list[FrameObservation], share: float = STATIC_SHARE) -> set[str]:
-    """The object tracks that never moved: in every frame it is seen in, at least ``share`` of a
+def static_labels(frames: list[FrameObservation]) -> set[str]:
+    """The object tracks that never moved: in every frame it is seen in, at least STATIC_SHARE of a
     track's points are where it is in the frame it shows most of itself (or hidden there behind
     something nearer the camera)."""
     static = set()
@@ -244,7 +244,7 @@ def static_labels(frames: list[FrameObservation], share: float = STATIC_SHARE) -
             continue
         best = max(seen, key=lambda f: len(f.points[label]))
         where, nearest = _near_cells(best.points[label]), _nearest_depth(best)
-        if all(np.mean(_still_there(f.points[label], where, best, nearest)) >= share for f in seen):
+        if all(np.mean(_still_there(f.points[label], where, best, nearest)) >= STATIC_SHARE for f in seen):
             static.add(label)
     return static
 

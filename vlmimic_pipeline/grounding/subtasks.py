@@ -16,9 +16,6 @@ from vlmimic_pipeline.reasoning.queries import SubtaskRecognition
 from vlmimic_pipeline.skills.families import motion_features
 
 KEYPOINTS = 10
-CARRIED_SHARE = 0.5       # an object less than this share of whose points stayed put came along with the slave
-HOLDING_MARGIN_M = 0.01   # the slave's centre lies this close inside an object's outline in plan view ...
-HOLDING_GAP_M = 0.03      # ... and its bottom no higher than this above the object's top: on it or in it
 SUBTASK_COLUMNS = ["subtask", "segment", "description", "phase", "master", "slave", "start_frame", "end_frame",
                    "touch"]
 
@@ -28,25 +25,6 @@ def _centre(points: np.ndarray) -> np.ndarray | None:
         return None
     low, high = box_of(points)
     return (low + high) / 2
-
-
-def holding(slave_points: np.ndarray, others: dict[str, np.ndarray]) -> list[str]:
-    """The objects a slave was left on or in: its centre is over their outline and between their bottom
-    and just above their top (a block set in a drawer, beside another block; a cube on a tower)."""
-    if len(slave_points) < 12:
-        return []
-    low, high = box_of(slave_points)
-    centre = (low + high) / 2
-    held = []
-    for label, points in sorted(others.items()):
-        if len(points) < 12:
-            continue
-        other_low, other_high = box_of(points)
-        over = np.all(np.abs(centre[:2] - (other_low[:2] + other_high[:2]) / 2)
-                      <= (other_high[:2] - other_low[:2]) / 2 + HOLDING_MARGIN_M)
-        if over and other_low[2] <= centre[2] and low[2] <= other_high[2] + HOLDING_GAP_M:
-            held.append(label)
-    return held
 
 
 def segment_numbers(observation: VideoObservation, start: int, end: int, slave: str) -> dict:
@@ -68,14 +46,13 @@ def segment_numbers(observation: VideoObservation, start: int, end: int, slave: 
     others = [label for label in last.object_labels() if label != slave]
     end_distances = {label: cloud_distance(slave_points, last.points[label]) for label in others}
     end_distances = {k: v for k, v in end_distances.items() if np.isfinite(v)}
-    # the master stands still while the slave is manipulated: what moved along meanwhile came with the
-    # slave (a knife's blade first seen once lifted by its handle, a toy's other colours, a cup's beads).
-    # Most of a bumped object stays where it was (a drawer knocked 7 mm as a block is set in it)
+    # the master stands still while the slave is manipulated: what moved meanwhile came along with the
+    # slave (a knife's blade first seen once lifted by its handle, a toy's other colours, a cup's beads)
     during = observation.frames[start:end + 1]
-    carried = {label for f in during for label in f.object_labels()
-               if len(f.points[label]) >= PIECE_MIN_POINTS} - static_labels(during, CARRIED_SHARE) - {slave}
-    if set(end_distances) - carried:
-        end_distances = {k: v for k, v in end_distances.items() if k not in carried}
+    moved = {label for f in during for label in f.object_labels()
+             if len(f.points[label]) >= PIECE_MIN_POINTS} - static_labels(during) - {slave}
+    if set(end_distances) - moved:
+        end_distances = {k: v for k, v in end_distances.items() if k not in moved}
     hand = next((label for label in HAND_LABELS if label in observation.labels.values()), "hand")
     moved_away = {}
     for label in end_distances:
@@ -83,9 +60,9 @@ def segment_numbers(observation: VideoObservation, start: int, end: int, slave: 
         if first_master is not None and len(centres) >= 2:
             moved_away[label] = bool(np.linalg.norm(centres[-1] - first_master)
                                      > np.linalg.norm(centres[0] - first_master))
+    master_guess = min(end_distances, key=end_distances.get) if end_distances else ""
     return {"hand": hand, "motion": motion_features(keypoints).as_dict(), "end_distances": end_distances,
-            "end_holding": holding(slave_points, {label: last.points[label] for label in end_distances}),
-            "moved_away_from": moved_away}
+            "moved_away_from_master": moved_away.get(master_guess, True)}
 
 
 def add_support(observation: VideoObservation, slave: str, start: int, end: int) -> bool:

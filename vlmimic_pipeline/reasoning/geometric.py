@@ -374,27 +374,23 @@ class GeometricReasoner:
     def _subtaskrecognition(self, query: q.SubtaskRecognition) -> dict:
         n = query.numbers
         slave = query.slave
-        # what the slave was left on or in, else whatever it ended nearest (a block set in a drawer beside
-        # another block is put in the drawer; a lid set beside its pan was taken off the pan)
-        holding = [label for label in n.get("end_holding", []) if label in n["end_distances"]]
-        master = min(holding or n["end_distances"], key=n["end_distances"].get)
-        moved_away = n["moved_away_from"].get(master, True)
+        master = min(n["end_distances"], key=n["end_distances"].get)
         family = families.classify_motion(families.MotionFeatures(**{
             k: tuple(v) if k == "displacement" else v for k, v in n["motion"].items()}))
         verbs = {"lift_carry_place": f"put the {slave} on the {master}",
                  "prismatic": f"pull the {slave} out of the {master}"
-                 if moved_away else f"push the {slave} into the {master}",
+                 if n["moved_away_from_master"] else f"push the {slave} into the {master}",
                  "revolute": f"swing the {slave} open about its hinge on the {master}",
                  "screw": f"turn the {slave} about its axis on the {master}",
                  "tilt_pour": f"pour the {slave} into the {master}",
                  "tilt_pour_back": f"pour from the {slave} into the {master}",
                  "press": f"press the {master} with the {slave}",
                  "approach_retreat": f"bring the {slave} to the {master} and back"}
-        if master == SUPPORT_LABEL and family == "prismatic" and moved_away:
+        if master == SUPPORT_LABEL and family == "prismatic" and n["moved_away_from_master"]:
             verbs["prismatic"] = f"lift the {slave} off the {master}"
-        if (master != SUPPORT_LABEL and moved_away and master not in holding
+        if (master != SUPPORT_LABEL and n["moved_away_from_master"]
                 and n["end_distances"][master] > ON_TOLERANCE_M / 2):
-            # carried away from the master and left apart from it, not on or in it: taken off it
+            # carried away from the master and left apart from it: taken off it, not put on it
             verbs["lift_carry_place"] = f"take the {slave} off the {master} and put it down beside it"
         verb = verbs.get(family, f"move the {slave} relative to the {master}")
         # a touch (the fingers never closed on the slave) is learned apart from a grasp of the same object
