@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 import pytest
+from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.execution.controller import Controller
 from vlmimic_pipeline.execution.planner import JointSpacePlanner
@@ -339,8 +340,6 @@ def test_select_runs_the_best_candidate_where_it_is_feasible_enough(fractions, e
 
 def _turned_grasp(approach, closing_deg_about_approach: float) -> np.ndarray:
     """A TCP in the object frame: ``approach`` its z, the closing axis turned about it from the box axis."""
-    from scipy.spatial.transform import Rotation
-
     z = np.asarray(approach, float)
     start = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
     start -= z * (start @ z)
