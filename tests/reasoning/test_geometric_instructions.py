@@ -86,3 +86,44 @@ BASE = ([0.477, 0.103, 0.0], [0.614, 0.240, 0.033])
 ])
 def test_a_cap_whose_top_came_down_within_its_footprint_was_pressed(peak, expected):
     assert instruction([boxed("cap", CAP, CAP, peak), boxed("base", BASE)]) == expected
+
+
+OPEN_DRAWER = ([0.40, -0.10, 0.16], [0.70, 0.10, 0.29])
+CLOSED_DRAWER = ([0.53, -0.10, 0.16], [0.60, 0.10, 0.29])
+BLOCK_IN_DRAWER = ([0.45, -0.02, 0.18], [0.49, 0.02, 0.22])
+
+
+@pytest.mark.parametrize("seen_with, expected", [
+    # last seen in the drawer while it was open: put in it, though the drawer was pushed shut after
+    ({"drawer": {"min": OPEN_DRAWER[0], "max": OPEN_DRAWER[1]}}, "put the block in the drawer"),
+    # without the drawer's box of that moment only the closed drawer is known: the block ended up high
+    ({}, "pick up the block"),
+])
+def test_an_object_hidden_at_the_end_relates_to_the_others_as_they_were_when_last_seen(seen_with, expected):
+    block = {**boxed("block", BLOCK_START, BLOCK_IN_DRAWER), "others_at_last": seen_with}
+    drawer = boxed("drawer", CLOSED_DRAWER, CLOSED_DRAWER, OPEN_DRAWER)
+    assert instruction([block, drawer]) == expected
+
+
+TOWER_PLATE = ([0.42, -0.11, 0.0], [0.59, 0.05, 0.016])
+STARTS = {"red_block": ([0.32, 0.19, 0.0], [0.37, 0.23, 0.045]), "green_block": ([0.41, -0.25, 0.0], [0.46, -0.20, 0.045]),
+          "blue_block": ([0.51, 0.17, 0.0], [0.55, 0.22, 0.045])}
+# the tower seen from the camera: each lower block shows a sliver beside the one on it (its centre off that one's)
+TOWER = {"red_block": ([0.49, -0.057, 0.018], [0.53, -0.040, 0.062]),
+         "green_block": ([0.485, -0.061, 0.063], [0.522, -0.037, 0.107]),
+         "blue_block": ([0.489, -0.059, 0.109], [0.541, -0.006, 0.152])}
+
+
+@pytest.mark.parametrize("moved", [["red_block", "green_block", "blue_block"], ["red_block", "green_block"]])
+def test_moved_blocks_left_one_on_another_are_a_tower_stacked_on_what_the_bottom_one_stands_on(moved):
+    blocks = [boxed(label, STARTS[label], TOWER[label] if label in moved else STARTS[label]) for label in STARTS]
+    expected = {3: "stack the red_block, the green_block and the blue_block on the plate",
+                2: "stack the red_block and the green_block on the plate"}[len(moved)]
+    assert instruction([*blocks, boxed("plate", TOWER_PLATE)]) == expected
+
+
+def test_a_block_on_a_sliver_of_another_whose_footprint_it_mostly_covers_is_on_it():
+    """Stacking onto an unmoved block seen only in part (the one put on it hides the rest)."""
+    target = ([0.485, -0.061, 0.0], [0.522, -0.037, 0.06])
+    block = boxed("block", BLOCK_START, ([0.489, -0.059, 0.061], [0.541, -0.006, 0.105]))
+    assert instruction([block, boxed("target_block", target)]) == "stack the block on the target_block"

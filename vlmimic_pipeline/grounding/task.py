@@ -53,10 +53,14 @@ def detect_objects(video, keyframe_indices: list[int], perception: PerceptionCon
 def task_numbers(detections: pd.DataFrame) -> dict:
     """Per object: its box on the first and last keyframe it was seen in, how far it moved between them,
     and how far from its start it ever was (with the vertical part, and its box there): an object taken
-    somewhere and put back, or pushed a little, has a small net motion but a telling peak."""
+    somewhere and put back, or pushed a little, has a small net motion but a telling peak. With the last
+    box go the boxes of the others on that keyframe (``others_at_last``): an object last seen in an open
+    drawer that was closed after is in the drawer as it was then, not in the closed drawer's box."""
     objects = []
+    on_keyframe = {int(k): rows for k, rows in detections.groupby("keyframe")}
     for label, rows in detections.sort_values("keyframe").groupby("label", sort=False):
         first, last = rows.iloc[0], rows.iloc[-1]
+        others = on_keyframe[int(last.keyframe)]
         offsets = np.asarray(rows["centre_xyz"].tolist(), float) - np.asarray(first.centre_xyz, float)
         peak = int(np.argmax(np.linalg.norm(offsets, axis=1)))
         objects.append({"label": label,
@@ -66,7 +70,9 @@ def task_numbers(detections: pd.DataFrame) -> dict:
                         "peak_moved_m": float(np.linalg.norm(offsets[peak])),
                         "peak_dz_m": float(offsets[peak][2]),
                         "peak_centre": rows.iloc[peak].centre_xyz,
-                        "peak_min": rows.iloc[peak].min_xyz, "peak_max": rows.iloc[peak].max_xyz})
+                        "peak_min": rows.iloc[peak].min_xyz, "peak_max": rows.iloc[peak].max_xyz,
+                        "others_at_last": {o.label: {"min": o.min_xyz, "max": o.max_xyz}
+                                           for o in others.itertuples() if o.label != label}})
     return {"objects": objects}
 
 

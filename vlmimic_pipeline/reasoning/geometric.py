@@ -40,11 +40,21 @@ def _box(obj: dict, when: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(obj[f"{when}_min"], float), np.asarray(obj[f"{when}_max"], float)
 
 
+ON_OVERLAP_SHARE = 0.5       # footprints overlapping by this share of the smaller one's: one object over the other
+
+
 def _is_on(top: dict, bottom: dict, when: str) -> bool:
+    """``top``'s bottom at ``bottom``'s top, and its centre over ``bottom``'s footprint, or the two footprints
+    overlapping by ON_OVERLAP_SHARE of the smaller: a block in a tower shows only what the blocks on it
+    leave in view, so its box is a sliver of its top's footprint, off to one side."""
     tmin, tmax = _box(top, when)
     bmin, bmax = _box(bottom, when)
     centre = (tmin[:2] + tmax[:2]) / 2
     over = np.all(centre >= bmin[:2]) and np.all(centre <= bmax[:2])
+    if not over:
+        overlap = np.prod(np.maximum(np.minimum(tmax[:2], bmax[:2]) - np.maximum(tmin[:2], bmin[:2]), 0.0))
+        smaller = min(np.prod(np.maximum(tmax[:2] - tmin[:2], 1e-6)), np.prod(np.maximum(bmax[:2] - bmin[:2], 1e-6)))
+        over = overlap >= ON_OVERLAP_SHARE * smaller
     return bool(over and abs(tmin[2] - bmax[2]) <= ON_TOLERANCE_M and tmax[2] > bmax[2])
 
 
@@ -82,17 +92,48 @@ def _is_inside(inner: dict, outer: dict, when: str) -> bool:
     return bool(within and smaller and _box_gap(inner, outer, when) == 0.0)
 
 
+def _as_last_seen_by(a: dict, b: dict) -> dict:
+    """``b`` with its last box where it was when ``a`` was last seen (`task_numbers`' ``others_at_last``):
+    a block last seen in an open drawer is in the drawer as it was then, however it was pushed in after."""
+    then = a.get("others_at_last", {}).get(b["label"])
+    return b if then is None else {**b, "last_min": then["min"], "last_max": then["max"]}
+
+
 def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
+    """Each object's relations ("on X", "in X") on the first keyframe, or at its last sighting."""
     out = {o["label"]: [] for o in objects}
     for a in objects:
         for b in objects:
             if a is b:
                 continue
+            if when == "last":
+                b = _as_last_seen_by(a, b)
             if _is_on(a, b, when):
                 out[a["label"]].append(f"on {b['label']}")
             elif _is_inside(a, b, when):
                 out[a["label"]].append(f"in {b['label']}")
     return out
+
+
+def _tower(main: dict, objects: list[dict], last: dict[str, list[str]], moved) -> tuple[list[str], str | None]:
+    """The blocks that were ``moved`` and left one on another with ``main`` among them, bottom first, and
+    what the bottom one stands on (None: nothing seen; ``last``: `_relations` at the last sightings)."""
+    under = {label: next((r[3:] for r in relations if r.startswith("on ")), None) for label, relations in last.items()}
+    movers = {o["label"] for o in objects if moved(o) and _is_block(o, "last")}
+    if main["label"] not in movers:
+        return [main["label"]], under.get(main["label"])
+    tower = [main["label"]]
+    while under.get(tower[0]) in movers and under[tower[0]] not in tower:
+        tower.insert(0, under[tower[0]])
+    while above := sorted(label for label in movers if under.get(label) == tower[-1] and label not in tower):
+        tower.append(above[0])
+    return tower, under.get(tower[0])
+
+
+def _listing(labels: list[str]) -> str:
+    """"the a", "the a and the b", "the a, the b and the c"."""
+    named = [f"the {label}" for label in labels]
+    return named[0] if len(named) == 1 else f"{', '.join(named[:-1])} and {named[-1]}"
 
 
 def _pressed_in_place(o: dict) -> bool:
@@ -339,9 +380,13 @@ class GeometricReasoner:
         on_first, on_last = targets(first[label], "on"), targets(last[label], "on")
         in_first, in_last = targets(first[label], "in"), targets(last[label], "in")
         by_label = {o["label"]: o for o in objects}
-        if on_last and on_last[0] not in on_first:
+        tower, base = _tower(main, objects, last, lambda o: peak(o) >= MOVED_M)
+        if len(tower) > 1:
+            # moved blocks left one on another: a tower, built on what its bottom block stands on
+            instruction = f"stack {_listing(tower)} on the {base}" if base else f"stack {_listing(tower[1:])} on the {tower[0]}"
+        elif on_last and on_last[0] not in on_first:
             # onto a thing that is itself a block (not a plate or a board) is stacking
-            stacked = _is_block(main, "last") and _is_block(by_label[on_last[0]], "last")
+            stacked = _is_block(main, "last") and _is_block(_as_last_seen_by(main, by_label[on_last[0]]), "last")
             instruction = f"{'stack' if stacked else 'put'} the {label} on the {on_last[0]}"
         elif in_last and in_last[0] not in in_first:
             instruction = f"put the {label} in the {in_last[0]}"
