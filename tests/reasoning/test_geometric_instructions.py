@@ -127,3 +127,17 @@ def test_a_block_on_a_sliver_of_another_whose_footprint_it_mostly_covers_is_on_i
     target = ([0.485, -0.061, 0.0], [0.522, -0.037, 0.06])
     block = boxed("block", BLOCK_START, ([0.489, -0.059, 0.061], [0.541, -0.006, 0.105]))
     assert instruction([block, boxed("target_block", target)]) == "stack the block on the target_block"
+
+
+@pytest.mark.parametrize("cap_last, expected", [
+    # its top 10 mm down at the end, within its footprint: pressed, though the base's box shifted further
+    (([0.528, 0.156, 0.030], [0.590, 0.226, 0.035]), "press the cap"),
+    # back up at the end: the base's shift is all there is to tell
+    (CAP, "nudge the base"),
+])
+def test_a_pressed_cap_is_what_was_done_when_the_base_beside_it_shifts_further_under_the_hand(cap_last, expected):
+    # at the cap's peak keyframe the fingers hide a side of it: its box leaves its footprint sideways
+    cap = boxed("cap", CAP, cap_last, ([0.537, 0.160, 0.030], [0.599, 0.226, 0.036]))
+    # the hand hides the base's near half: its box's centre shifts 17 mm, its first and last boxes alike
+    base = boxed("base", BASE, BASE, ([0.477, 0.137, 0.0], [0.614, 0.240, 0.033]))
+    assert instruction([cap, base]) == expected

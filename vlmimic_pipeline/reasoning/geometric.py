@@ -140,12 +140,15 @@ def _pressed_in_place(o: dict) -> bool:
     """Whether an object's top came down while its footprint stayed within where it stood (PRESSED_M):
     a button under the fingers that press it. Pixels see only the part the fingers leave in view, so
     its box's centre shifts sideways with them; an object pushed aside leaves its first footprint."""
-    if "peak_max" not in o:
-        return False
     first_min, first_max = np.asarray(o["first_min"], float), np.asarray(o["first_max"], float)
-    peak_min, peak_max = np.asarray(o["peak_min"], float), np.asarray(o["peak_max"], float)
-    inside = np.all(peak_min[:2] >= first_min[:2] - PRESSED_M) and np.all(peak_max[:2] <= first_max[:2] + PRESSED_M)
-    return bool(inside and first_max[2] - peak_max[2] >= PRESSED_M)
+
+    def pressed(when: str) -> bool:
+        low, high = np.asarray(o[f"{when}_min"], float), np.asarray(o[f"{when}_max"], float)
+        inside = np.all(low[:2] >= first_min[:2] - PRESSED_M) and np.all(high[:2] <= first_max[:2] + PRESSED_M)
+        return bool(inside and first_max[2] - high[2] >= PRESSED_M)
+
+    # at its peak, or at the end (the peak keyframe may be one where the fingers hid a side of it)
+    return any(pressed(when) for when in ("peak", "last") if f"{when}_max" in o)
 
 
 PLAN_OBJECT_WEIGHT = 1.0      # how much a candidate task's objects being in view counts against text similarity
@@ -368,6 +371,10 @@ class GeometricReasoner:
         if not moved or peak(moved[0]) < PRESSED_M:
             return {"instruction": "no object was moved", "objects": answer_objects}
         main = moved[0]
+        if peak(main) < MOVED_M:
+            # short strokes only: one whose top came down in place (a button) is what was done; a box beside
+            # it shifts as far when the hand hides a part of it (the base the button stands on)
+            main = next((o for o in moved if peak(o) >= PRESSED_M and _pressed_in_place(o)), main)
         label = main["label"]
         if peak(main) < MOVED_M:
             # a short stroke, mostly downwards, is a press (a button); anything else a nudge
