@@ -53,3 +53,17 @@ def test_an_objects_last_box_comes_with_the_others_boxes_on_that_keyframe():
     assert objects["block"]["others_at_last"] == {"drawer": {"min": open_drawer[0], "max": open_drawer[1]}}
     assert objects["drawer"]["last_min"] == closed_drawer[0]
     assert objects["drawer"]["others_at_last"] == {}
+
+
+@pytest.mark.parametrize("hand, expected", [([0.45, 0.0, 0.30], 0.08), ([0.45, 0.0, 0.21], 0.0), (None, None)])
+def test_detections_say_how_near_the_hand_came_to_each_box(hand, expected):
+    cloud = np.array([[x, y, z] for x in (0.43, 0.47) for y in (-0.02, 0.02) for z in (0.18, 0.22)] * 3)
+    frames = [FrameObservation(0, {"block": cloud}, {"block": len(cloud)})]
+    observation = VideoObservation(frames, [None if hand is None else np.array([*hand, 0, 0, 0, 1.0])], [None],
+                                   np.zeros(1, dtype=np.int64), {}, privileged=False)
+    detections, _ = task.detect_objects(None, [0], PerceptionConfig(segmenter="pixels"), observation)
+    numbers = task.task_numbers(detections)["objects"][0]
+    if expected is None:
+        assert "hand_nearest_m" not in numbers
+    else:
+        assert numbers["hand_nearest_m"] == pytest.approx(expected, abs=0.002)

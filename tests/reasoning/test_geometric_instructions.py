@@ -141,3 +141,21 @@ def test_a_pressed_cap_is_what_was_done_when_the_base_beside_it_shifts_further_u
     # the hand hides the base's near half: its box's centre shifts 17 mm, its first and last boxes alike
     base = boxed("base", BASE, BASE, ([0.477, 0.137, 0.0], [0.614, 0.240, 0.033]))
     assert instruction([cap, base]) == expected
+
+
+TARGET = ([0.52, 0.17, 0.0], [0.57, 0.22, 0.15])
+
+
+@pytest.mark.parametrize("hand_nearest_m, shifted, expected", [
+    (0.0, False, "reach the target"),             # nothing moved; the hand ended at the target
+    (0.026, True, "reach the target"),            # it shifted 5 mm under the hand, which came 26 mm near
+    (0.10, False, "no object was moved"),         # the hand stayed 10 cm away
+    (0.10, True, "nudge the target"),
+    (None, True, "nudge the target"),             # no hand known
+])
+def test_the_hand_coming_to_an_object_that_barely_moves_reaches_it(hand_nearest_m, shifted, expected):
+    peak = ([0.525, 0.17, 0.0], [0.575, 0.22, 0.15]) if shifted else TARGET
+    target = boxed("target", TARGET, TARGET, peak)
+    if hand_nearest_m is not None:
+        target["hand_nearest_m"] = hand_nearest_m
+    assert instruction([target]) == expected

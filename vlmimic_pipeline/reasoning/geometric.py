@@ -30,6 +30,7 @@ from vlmimic_pipeline.skills.grasp import dbscan, direction_words
 
 ON_TOLERANCE_M = 0.025       # a supported object's bottom lies this close to its support's top
 MOVED_M = 0.03
+REACHED_M = 0.03             # the hand's tool point this near an object's box (at a keyframe it is seen on) reached it
 PRESSED_M = 0.003            # below this, an object's motion is perception noise
 REGION_CONVERGED = 1e-3      # normalised units (and metres for widths): the region stopped changing
 ADAPTATION_TOLERANCE_M = 0.01
@@ -368,8 +369,12 @@ class GeometricReasoner:
             return float(o.get("peak_moved_m", o["moved_m"]))
 
         moved = sorted(objects, key=lambda o: -peak(o))
+        reached = min((o for o in objects if o.get("hand_nearest_m", np.inf) <= REACHED_M),
+                      key=lambda o: o["hand_nearest_m"], default=None)
         if not moved or peak(moved[0]) < PRESSED_M:
-            return {"instruction": "no object was moved", "objects": answer_objects}
+            # nothing moved: where the hand went is what was done
+            instruction = f"reach the {reached['label']}" if reached else "no object was moved"
+            return {"instruction": instruction, "objects": answer_objects}
         main = moved[0]
         if peak(main) < MOVED_M:
             # short strokes only: one whose top came down in place (a button) is what was done; a box beside
@@ -379,7 +384,11 @@ class GeometricReasoner:
         if peak(main) < MOVED_M:
             # a short stroke, mostly downwards, is a press (a button); anything else a nudge
             down = -float(main.get("peak_dz_m", 0.0)) >= 0.5 * peak(main) or _pressed_in_place(main)
-            return {"instruction": f"{'press' if down else 'nudge'} the {label}", "objects": answer_objects}
+            # anything else barely moved where the hand came to an object: reaching it (the stroke's
+            # object where the hand is not known)
+            instruction = (f"press the {label}" if down else f"reach the {reached['label']}" if reached
+                           else f"nudge the {label}")
+            return {"instruction": instruction, "objects": answer_objects}
 
         def targets(relations: list[str], kind: str) -> list[str]:
             return [r.split(" ", 1)[1] for r in relations if r.startswith(kind + " ")]
