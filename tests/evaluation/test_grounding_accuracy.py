@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vlmimic_pipeline.evaluation.grounding_accuracy import (
-    pose_errors, grounding_accuracy, instruction_matches, summary)
+    grounding_accuracy, instruction_matches, pose_errors, segment_scores, summary)
 from vlmimic_pipeline.grounding.observation import PerceptionConfig
 
 MAPPING = {"red_box": "block", "blue_disc": "plate", "tan_panel": "drawer", "gripper": "gripper"}
@@ -86,3 +86,26 @@ def test_pixel_segmenter_on_a_tiny_demo_names_objects_by_pixels(tiny_demos):
 def test_instruction_may_name_objects_the_truths_segments_involve(instruction, involved, ok):
     mapping = {"tan_panel": "drawer", "brown_box": "cabinet"}
     assert instruction_matches(instruction, "open the drawer", mapping, involved) is ok
+
+
+def _subtasks(rows) -> pd.DataFrame:
+    return pd.DataFrame([{"subtask": i, "start_frame": a, "end_frame": b, "phase": phase, "master": master,
+                          "slave": slave} for i, (a, b, phase, master, slave) in enumerate(rows)],
+                        columns=["subtask", "start_frame", "end_frame", "phase", "master", "slave"])
+
+
+LIFT = [{"start_frame": 0, "end_frame": 27, "phase": "grasp", "master": "cup", "slave": "gripper"},
+        {"start_frame": 27, "end_frame": 54, "phase": "manipulation", "master": None, "slave": "cup"}]
+
+
+@pytest.mark.parametrize("rows, expected, scores", [
+    # a cup lifted off the support: the truth names no master there
+    ([(0, 26, "grasp", "cup", "gripper"), (26, 54, "manipulation", "table", "cup")], LIFT, (1.0, 1.0, 1.0)),
+    ([(0, 26, "grasp", "cup", "gripper"), (26, 60, "manipulation", "plate", "cup")], LIFT, (0.5, 1.0, 0.5)),
+    ([(0, 26, "grasp", "cup", "gripper")], LIFT, (0.5, 0.5, 0.5)),                 # a segment missed
+    ([], [], (1.0, 1.0, 1.0)),                          # a reach: no segment in the truth, none found
+    ([(3, 9, "grasp", "cup", "gripper")], [], (0.0, 0.0, 0.0)),     # ... one found where there is none
+])
+def test_segment_scores(rows, expected, scores):
+    mapping = {"cup": "cup", "plate": "plate", "gripper": "gripper", "table": None}
+    assert segment_scores(_subtasks(rows), expected, mapping) == pytest.approx(scores)

@@ -28,6 +28,7 @@ import pandas as pd
 from vlmimic_pipeline.geometry import invert, pose_to_matrix, rotation_angle
 from vlmimic_pipeline.grounding.observation import PerceptionConfig
 from vlmimic_pipeline.grounding.pipeline import ground
+from vlmimic_pipeline.grounding.support import SUPPORT_LABEL
 
 BOUNDARY_FRAMES = 2
 HAND_LABELS = ("gripper", "hand")
@@ -60,7 +61,7 @@ class GroundingAccuracy:
         return row
 
 
-def label_map(video, observation) -> dict[str, str]:
+def label_map(video, observation) -> dict[str, str | None]:
     """Grounded label -> ground-truth instance name with the largest pixel overlap over the video.
 
     Uses the recorded /camera/instances channel: evaluation only.
@@ -84,6 +85,8 @@ def label_map(video, observation) -> dict[str, str]:
     out = {label: max(c, key=c.get) for label, c in counts.items()}
     for label in HAND_LABELS:           # the hand's label is the tracker's choice, the truth calls it the gripper
         out.setdefault(label, "gripper")
+    # the support is no instance: a cup lifted off it has no master in the truth
+    out.setdefault(SUPPORT_LABEL, None)
     return out
 
 
@@ -96,7 +99,7 @@ def instruction_matches(instruction: str, expected: str, mapping: dict[str, str]
     expected_words = expected.lower().split()
     if not words or not expected_words or words[0] != expected_words[0]:
         return False
-    objects = [mapping[w] for w in words if w in mapping]
+    objects = [mapping[w] for w in words if mapping.get(w)]
     return bool(objects) and all(o in expected_words or o in involved for o in objects)
 
 
@@ -150,6 +153,26 @@ def _median(values) -> float:
     return float(np.median(values)) if len(values) else float("nan")
 
 
+def segment_scores(subtasks: pd.DataFrame, expected_segments: list[dict], mapping: dict[str, str | None]
+                   ) -> tuple[float, float, float]:
+    """Shares of the truth's segments that the grounded subtasks, in order, match: (boundaries within
+    BOUNDARY_FRAMES, phase, master and slave). A truth with no segment (a reach touches no object) is
+    matched exactly when grounding found none either."""
+    subtasks = subtasks.sort_values(["start_frame", "subtask"]).reset_index(drop=True)
+    if not expected_segments:
+        right = float(subtasks.empty)
+        return right, right, right
+    boundary = phase = roles = 0
+    for row, gt in zip(subtasks.itertuples(), expected_segments):
+        boundary += (abs(int(row.start_frame) - gt["start_frame"]) <= BOUNDARY_FRAMES
+                     and abs(int(row.end_frame) - gt["end_frame"]) <= BOUNDARY_FRAMES)
+        phase += row.phase == gt["phase"]
+        roles += (mapping.get(row.master, row.master) == gt["master"]
+                  and mapping.get(row.slave, row.slave) == gt["slave"])
+    n = len(expected_segments)
+    return boundary / n, phase / n, roles / n
+
+
 def grounding_accuracy(path, perception: PerceptionConfig, reasoner=None) -> GroundingAccuracy:
     """Ground one video with ``perception`` and measure it against the video's ground truth."""
     from vlmimic_pipeline.io.mcap_video import DemoVideo, read_ground_truth
@@ -170,23 +193,12 @@ def grounding_accuracy(path, perception: PerceptionConfig, reasoner=None) -> Gro
                                  float("nan"), float("nan"), error=f"{type(error).__name__}: {error}")
     observation = grounded.observation
     mapping = label_map(video, observation)
-    subtasks = grounded.subtasks.sort_values(["start_frame", "subtask"]).reset_index(drop=True)
-    boundary = phase = roles = 0
-    for i, gt in enumerate(expected_segments):
-        if i >= len(subtasks):
-            break
-        row = subtasks.iloc[i]
-        boundary += (abs(int(row.start_frame) - gt["start_frame"]) <= BOUNDARY_FRAMES
-                     and abs(int(row.end_frame) - gt["end_frame"]) <= BOUNDARY_FRAMES)
-        phase += row.phase == gt["phase"]
-        roles += (mapping.get(row.master, row.master) == gt["master"]
-                  and mapping.get(row.slave, row.slave) == gt["slave"])
-    n = max(len(expected_segments), 1)
+    boundary, phase, roles = segment_scores(grounded.subtasks, expected_segments, mapping)
     instruction = grounded.task.answer.instruction
     translation, rotation = pose_errors(grounded.interactions.pose_tracks, truth, mapping)
     hand_t, hand_r, missing = _gripper_errors(video, observation)
     return GroundingAccuracy(
-        str(path), observation.perception, len(expected_segments), boundary / n, phase / n, roles / n,
+        str(path), observation.perception, len(expected_segments), boundary, phase, roles,
         instruction_matches(instruction, truth.get("instruction", ""), mapping, _involved(truth)), instruction,
         truth.get("instruction", ""), _median(translation), _median(rotation), _median(hand_t), _median(hand_r),
         missing, mapping, dict(grounded.timings_s))
