@@ -159,3 +159,22 @@ def test_the_hand_coming_to_an_object_that_barely_moves_reaches_it(hand_nearest_
     if hand_nearest_m is not None:
         target["hand_nearest_m"] = hand_nearest_m
     assert instruction([target]) == expected
+
+
+@pytest.mark.parametrize("last, expected", [
+    # box and lid of one colour are one object: its top rose 19 cm, its bottom stayed: the lid swung up
+    (([0.369, -0.179, 0.010], [0.658, 0.098, 0.305]), "open the blue_box"),
+    # all of it 19 cm up: picked up
+    (([0.350, -0.183, 0.206], [0.579, 0.082, 0.302]), "pick up the blue_box"),
+])
+def test_an_object_that_rose_with_its_bottom_where_it_stood_was_opened_not_picked_up(last, expected):
+    assert instruction([boxed("blue_box", ([0.350, -0.183, 0.016], [0.579, 0.082, 0.112]), last)]) == expected
+
+
+MICROWAVE = ([0.561, -0.197, 0.029], [0.838, 0.140, 0.235])
+DOOR = ([0.517, -0.096, 0.027], [0.560, 0.131, 0.230])          # 1 mm in front of the body: boxes of what was seen
+
+
+def test_a_door_a_millimetre_off_the_body_it_closes_is_in_it_and_swung_away_opened():
+    door = boxed("door", DOOR, ([0.341, -0.017, 0.026], [0.528, 0.128, 0.230]))
+    assert instruction([boxed("microwave", MICROWAVE), door]) == "open the door"

@@ -30,6 +30,7 @@ from vlmimic_pipeline.skills.grasp import dbscan, direction_words
 
 ON_TOLERANCE_M = 0.025       # a supported object's bottom lies this close to its support's top
 MOVED_M = 0.03
+STOOD_M = 0.01               # a bottom that rose less than this stayed on what it stood on
 REACHED_M = 0.03             # the hand's tool point this near an object's box (at a keyframe it is seen on) reached it
 PRESSED_M = 0.003            # below this, an object's motion is perception noise
 REGION_CONVERGED = 1e-3      # normalised units (and metres for widths): the region stopped changing
@@ -84,13 +85,14 @@ def _is_over(obj: dict, below: dict) -> bool:
 
 
 def _is_inside(inner: dict, outer: dict, when: str) -> bool:
-    """Inner's box touches outer's and its centre lies within outer's box grown by the tolerance."""
+    """Inner's box touches outer's (PRESSED_M apart at most: seen boxes leave millimetres between a door and
+    the body it closes) and its centre lies within outer's box grown by the tolerance."""
     imin, imax = _box(inner, when)
     omin, omax = _box(outer, when)
     centre = (imin + imax) / 2
     within = np.all(centre >= omin - ON_TOLERANCE_M) and np.all(centre <= omax + ON_TOLERANCE_M)
     smaller = np.prod(np.maximum(imax - imin, 1e-6)) < np.prod(np.maximum(omax - omin, 1e-6))
-    return bool(within and smaller and _box_gap(inner, outer, when) == 0.0)
+    return bool(within and smaller and _box_gap(inner, outer, when) <= PRESSED_M)
 
 
 def _as_last_seen_by(a: dict, b: dict) -> dict:
@@ -426,7 +428,10 @@ class GeometricReasoner:
             instruction = (f"pour from the {label} into the {nearest['label']}" if poured
                            else f"bring the {label} to the {nearest['label']} and back")
         elif main["last_centre"][2] - main["first_centre"][2] >= MOVED_M:
-            instruction = f"pick up the {label}"
+            # up with its bottom where it stood: a part of it swung up (a lid of its colour, seen as one
+            # object with its box), not the whole picked up
+            stayed = abs(float(main["last_min"][2]) - float(main["first_min"][2])) <= STOOD_M
+            instruction = f"{'open' if stayed else 'pick up'} the {label}"
         else:
             instruction = f"move the {label}"
         return {"instruction": instruction, "objects": answer_objects}
