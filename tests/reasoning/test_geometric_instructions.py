@@ -178,3 +178,10 @@ DOOR = ([0.517, -0.096, 0.027], [0.560, 0.131, 0.230])          # 1 mm in front 
 def test_a_door_a_millimetre_off_the_body_it_closes_is_in_it_and_swung_away_opened():
     door = boxed("door", DOOR, ([0.341, -0.017, 0.026], [0.528, 0.128, 0.230]))
     assert instruction([boxed("microwave", MICROWAVE), door]) == "open the door"
+
+
+def test_a_block_in_a_drawer_in_a_cabinet_is_put_in_the_drawer():
+    cabinet = boxed("cabinet", ([0.58, -0.16, 0.01], [0.87, 0.20, 0.32]))
+    drawer = boxed("drawer", OPEN_DRAWER)
+    block = boxed("block", BLOCK_START, ([0.59, -0.02, 0.18], [0.63, 0.02, 0.22]))     # in both boxes
+    assert instruction([cabinet, drawer, block]) == "put the block in the drawer"

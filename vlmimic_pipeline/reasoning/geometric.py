@@ -115,7 +115,16 @@ def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
                 out[a["label"]].append(f"on {b['label']}")
             elif _is_inside(a, b, when):
                 out[a["label"]].append(f"in {b['label']}")
+    # what holds it most closely first: a block in a drawer is in the cabinet's box too
+    volume = {o["label"]: _volume(o, when) for o in objects}
+    for label, relations in out.items():
+        relations.sort(key=lambda r: volume.get(r.split(" ", 1)[1], 0.0) if r.startswith("in ") else -1.0)
     return out
+
+
+def _volume(obj: dict, when: str) -> float:
+    low, high = _box(obj, when)
+    return float(np.prod(np.maximum(high - low, 0.0)))
 
 
 def _tower(main: dict, objects: list[dict], last: dict[str, list[str]], moved) -> tuple[list[str], str | None]:
