@@ -185,3 +185,19 @@ def test_a_block_in_a_drawer_in_a_cabinet_is_put_in_the_drawer():
     drawer = boxed("drawer", OPEN_DRAWER)
     block = boxed("block", BLOCK_START, ([0.59, -0.02, 0.18], [0.63, 0.02, 0.22]))     # in both boxes
     assert instruction([cabinet, drawer, block]) == "put the block in the drawer"
+
+
+def test_a_block_set_beside_another_in_a_drawer_is_in_the_drawer_not_in_the_other_block():
+    drawer = boxed("drawer", OPEN_DRAWER)
+    red = boxed("red_block", ([0.45, -0.06, 0.175], [0.49, -0.02, 0.22]))
+    green = boxed("green_block", BLOCK_START, ([0.45, -0.018, 0.175], [0.488, 0.02, 0.215]))    # 2 mm beside it
+    assert instruction([drawer, red, green]) == "put the green_block in the drawer"
+
+
+def test_a_block_whose_last_view_is_a_sliver_beside_another_block_is_not_in_that_block():
+    """The drawer's front hides all but a sliver of the green block set beside the red one (tidy seed 4)."""
+    drawer = boxed("drawer", OPEN_DRAWER)
+    red = boxed("red_block", ([0.32, 0.21, 0.0], [0.375, 0.263, 0.045]), ([0.528, 0.013, 0.176], [0.582, 0.063, 0.217]))
+    green = boxed("green_block", ([0.288, -0.299, 0.0], [0.338, -0.251, 0.045]),
+                  ([0.513, 0.002, 0.211], [0.525, 0.038, 0.217]), ([0.40, 0.0, 0.25], [0.45, 0.05, 0.30]))
+    assert instruction([drawer, red, green]) == "put the green_block in the drawer"

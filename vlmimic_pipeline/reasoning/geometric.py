@@ -84,14 +84,19 @@ def _is_over(obj: dict, below: dict) -> bool:
     return bool(overlap and omin[2] >= bmax[2] - ON_TOLERANCE_M)
 
 
+INSIDE_VOLUME_SHARE = 0.5    # what is in a thing takes under this share of its box (as first seen): a block is in no block
+
+
 def _is_inside(inner: dict, outer: dict, when: str) -> bool:
     """Inner's box touches outer's (PRESSED_M apart at most: seen boxes leave millimetres between a door and
-    the body it closes) and its centre lies within outer's box grown by the tolerance."""
+    the body it closes), its centre lies within outer's box grown by the tolerance, and it is much the
+    smaller (INSIDE_VOLUME_SHARE)."""
     imin, imax = _box(inner, when)
     omin, omax = _box(outer, when)
     centre = (imin + imax) / 2
     within = np.all(centre >= omin - ON_TOLERANCE_M) and np.all(centre <= omax + ON_TOLERANCE_M)
-    smaller = np.prod(np.maximum(imax - imin, 1e-6)) < np.prod(np.maximum(omax - omin, 1e-6))
+    # sizes as first seen, before any of it went out of view behind the other (or in it)
+    smaller = _volume(inner, "first") < INSIDE_VOLUME_SHARE * _volume(outer, "first")
     return bool(within and smaller and _box_gap(inner, outer, when) <= PRESSED_M)
 
 
