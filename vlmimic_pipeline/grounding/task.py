@@ -19,7 +19,7 @@ def box_of(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class TaskResult:
-    detections: pd.DataFrame       # keyframe, label, pixels, min_xyz, max_xyz, centre_xyz
+    detections: pd.DataFrame       # keyframe, label, pixels, min_xyz, max_xyz, centre_xyz, hand_m
     answer: TaskRecognitionAnswer
     numbers: dict
     perception: str
@@ -37,7 +37,7 @@ def detect_objects(video, keyframe_indices: list[int], perception: PerceptionCon
         observation = observe_video(video, perception, indices=list(frames))
     wanted = set(keys)
     rows = []
-    for frame in (f for f in observation.frames if f.index in wanted):
+    for frame, hand in ((f, h) for f, h in zip(observation.frames, observation.hand_poses) if f.index in wanted):
         for label in frame.object_labels():
             points = frame.points[label]
             if len(points) < 12:
@@ -45,18 +45,31 @@ def detect_objects(video, keyframe_indices: list[int], perception: PerceptionCon
             low, high = box_of(points)
             rows.append({"keyframe": frame.index, "label": label, "pixels": frame.pixels[label],
                          "min_xyz": low.tolist(), "max_xyz": high.tolist(),
-                         "centre_xyz": ((low + high) / 2).tolist()})
-    return pd.DataFrame(rows, columns=["keyframe", "label", "pixels", "min_xyz", "max_xyz", "centre_xyz"]), \
+                         "centre_xyz": ((low + high) / 2).tolist(), "hand_m": _hand_gap(hand, low, high)})
+    return pd.DataFrame(rows, columns=["keyframe", "label", "pixels", "min_xyz", "max_xyz", "centre_xyz", "hand_m"]), \
         observation.perception
+
+
+def _hand_gap(hand_pose, low: np.ndarray, high: np.ndarray) -> float:
+    """How far the hand's position (its tool point) is from a box (0 inside it; nan where the hand is unknown)."""
+    if hand_pose is None:
+        return float("nan")
+    pose = np.asarray(hand_pose, float)
+    position = pose[:3, 3] if pose.shape == (4, 4) else pose.reshape(-1)[:3]
+    return float(np.linalg.norm(np.maximum(0.0, np.maximum(low - position, position - high))))
 
 
 def task_numbers(detections: pd.DataFrame) -> dict:
     """Per object: its box on the first and last keyframe it was seen in, how far it moved between them,
     and how far from its start it ever was (with the vertical part, and its box there): an object taken
-    somewhere and put back, or pushed a little, has a small net motion but a telling peak."""
+    somewhere and put back, or pushed a little, has a small net motion but a telling peak. With the last
+    box go the boxes of the others on that keyframe (``others_at_last``): an object last seen in an open
+    drawer that was closed after is in the drawer as it was then, not in the closed drawer's box."""
     objects = []
+    on_keyframe = {int(k): rows for k, rows in detections.groupby("keyframe")}
     for label, rows in detections.sort_values("keyframe").groupby("label", sort=False):
         first, last = rows.iloc[0], rows.iloc[-1]
+        others = on_keyframe[int(last.keyframe)]
         offsets = np.asarray(rows["centre_xyz"].tolist(), float) - np.asarray(first.centre_xyz, float)
         peak = int(np.argmax(np.linalg.norm(offsets, axis=1)))
         objects.append({"label": label,
@@ -66,8 +79,18 @@ def task_numbers(detections: pd.DataFrame) -> dict:
                         "peak_moved_m": float(np.linalg.norm(offsets[peak])),
                         "peak_dz_m": float(offsets[peak][2]),
                         "peak_centre": rows.iloc[peak].centre_xyz,
-                        "peak_min": rows.iloc[peak].min_xyz, "peak_max": rows.iloc[peak].max_xyz})
+                        "peak_min": rows.iloc[peak].min_xyz, "peak_max": rows.iloc[peak].max_xyz,
+                        "others_at_last": {o.label: {"min": o.min_xyz, "max": o.max_xyz}
+                                           for o in others.itertuples() if o.label != label},
+                        **_nearest_hand(rows)})
     return {"objects": objects}
+
+
+def _nearest_hand(rows: pd.DataFrame) -> dict:
+    """{"hand_nearest_m": the hand's closest approach to the object over its keyframes}, or {} (no hand known)."""
+    gaps = rows["hand_m"].to_numpy(float) if "hand_m" in rows else np.array([])
+    gaps = gaps[np.isfinite(gaps)]
+    return {"hand_nearest_m": float(gaps.min())} if len(gaps) else {}
 
 
 def recognize_task(video, keyframes: pd.DataFrame, perception: PerceptionConfig, reasoner,

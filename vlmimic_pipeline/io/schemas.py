@@ -15,7 +15,7 @@ POSES = pa.list_(pa.list_(pa.float64(), 7))
 KEYFRAMES = pa.schema([("frame", pa.int64()), ("stamp_ns", pa.int64()), ("score", pa.float64()),
                        ("reason", pa.string()), ("jpeg", pa.binary())])
 DETECTIONS = pa.schema([("keyframe", pa.int64()), ("label", pa.string()), ("pixels", pa.int64()),
-                        ("min_xyz", XYZ), ("max_xyz", XYZ), ("centre_xyz", XYZ)])
+                        ("min_xyz", XYZ), ("max_xyz", XYZ), ("centre_xyz", XYZ), ("hand_m", pa.float64())])
 DISTANCES = pa.schema([("frame", pa.int64()), ("stamp_ns", pa.int64()), ("object", pa.string()),
                        ("distance_m", pa.float64())])
 SEGMENTS = pa.schema([("segment", pa.int64()), ("object", pa.string()), ("start_frame", pa.int64()),
