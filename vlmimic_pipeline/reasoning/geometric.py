@@ -30,6 +30,8 @@ from vlmimic_pipeline.skills.grasp import dbscan, direction_words
 
 ON_TOLERANCE_M = 0.025       # a supported object's bottom lies this close to its support's top
 MOVED_M = 0.03
+STOOD_M = 0.01               # a bottom that rose less than this stayed on what it stood on
+REACHED_M = 0.03             # the hand's tool point this near an object's box (at a keyframe it is seen on) reached it
 PRESSED_M = 0.003            # below this, an object's motion is perception noise
 REGION_CONVERGED = 1e-3      # normalised units (and metres for widths): the region stopped changing
 ADAPTATION_TOLERANCE_M = 0.01
@@ -40,11 +42,21 @@ def _box(obj: dict, when: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(obj[f"{when}_min"], float), np.asarray(obj[f"{when}_max"], float)
 
 
+ON_OVERLAP_SHARE = 0.5       # footprints overlapping by this share of the smaller one's: one object over the other
+
+
 def _is_on(top: dict, bottom: dict, when: str) -> bool:
+    """``top``'s bottom at ``bottom``'s top, and its centre over ``bottom``'s footprint, or the two footprints
+    overlapping by ON_OVERLAP_SHARE of the smaller: a block in a tower shows only what the blocks on it
+    leave in view, so its box is a sliver of its top's footprint, off to one side."""
     tmin, tmax = _box(top, when)
     bmin, bmax = _box(bottom, when)
     centre = (tmin[:2] + tmax[:2]) / 2
     over = np.all(centre >= bmin[:2]) and np.all(centre <= bmax[:2])
+    if not over:
+        overlap = np.prod(np.maximum(np.minimum(tmax[:2], bmax[:2]) - np.maximum(tmin[:2], bmin[:2]), 0.0))
+        smaller = min(np.prod(np.maximum(tmax[:2] - tmin[:2], 1e-6)), np.prod(np.maximum(bmax[:2] - bmin[:2], 1e-6)))
+        over = overlap >= ON_OVERLAP_SHARE * smaller
     return bool(over and abs(tmin[2] - bmax[2]) <= ON_TOLERANCE_M and tmax[2] > bmax[2])
 
 
@@ -72,39 +84,101 @@ def _is_over(obj: dict, below: dict) -> bool:
     return bool(overlap and omin[2] >= bmax[2] - ON_TOLERANCE_M)
 
 
+INSIDE_VOLUME_SHARE = 0.5    # what is in a thing takes under this share of its box (as first seen): a block is in no block
+
+
 def _is_inside(inner: dict, outer: dict, when: str) -> bool:
-    """Inner's box touches outer's and its centre lies within outer's box grown by the tolerance."""
+    """Inner's box touches outer's (PRESSED_M apart at most: seen boxes leave millimetres between a door and
+    the body it closes), its centre lies within outer's box grown by the tolerance, and it is much the
+    smaller (INSIDE_VOLUME_SHARE)."""
     imin, imax = _box(inner, when)
     omin, omax = _box(outer, when)
     centre = (imin + imax) / 2
     within = np.all(centre >= omin - ON_TOLERANCE_M) and np.all(centre <= omax + ON_TOLERANCE_M)
-    smaller = np.prod(np.maximum(imax - imin, 1e-6)) < np.prod(np.maximum(omax - omin, 1e-6))
-    return bool(within and smaller and _box_gap(inner, outer, when) == 0.0)
+    # sizes as first seen, before any of it went out of view behind the other (or in it)
+    smaller = _volume(inner, "first") < INSIDE_VOLUME_SHARE * _volume(outer, "first")
+    return bool(within and smaller and _box_gap(inner, outer, when) <= PRESSED_M)
+
+
+def _as_last_seen_by(a: dict, b: dict) -> dict:
+    """``b`` with its last box where it was when ``a`` was last seen (`task_numbers`' ``others_at_last``):
+    a block last seen in an open drawer is in the drawer as it was then, however it was pushed in after."""
+    then = a.get("others_at_last", {}).get(b["label"])
+    return b if then is None else {**b, "last_min": then["min"], "last_max": then["max"]}
+
+
+CARRIER_MOTION_SHARE = 0.5  # a container that travelled this share of what it holds moved along with it
+
+
+def _moved_along(inner: dict, outer: dict) -> bool:
+    """Whether ``outer`` travelled (first to last centre) at least CARRIER_MOTION_SHARE as far as ``inner``:
+    pixels see a toy's coloured parts as objects, and one part's box ends up holding another's; what a
+    thing is put in stays where it was (a drawer opened and shut, a microwave's body under its door)."""
+    def travel(obj: dict) -> float:
+        return float(np.linalg.norm(np.subtract(obj["last_centre"], obj["first_centre"])))
+
+    return travel(outer) >= CARRIER_MOTION_SHARE * max(travel(inner), PRESSED_M)
 
 
 def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
+    """Each object's relations ("on X", "in X") on the first keyframe, or at its last sighting."""
     out = {o["label"]: [] for o in objects}
     for a in objects:
         for b in objects:
             if a is b:
                 continue
+            if when == "last":
+                b = _as_last_seen_by(a, b)
             if _is_on(a, b, when):
                 out[a["label"]].append(f"on {b['label']}")
-            elif _is_inside(a, b, when):
+            elif _is_inside(a, b, when) and not (when == "last" and _moved_along(a, b)):
                 out[a["label"]].append(f"in {b['label']}")
+    # what holds it most closely first: a block in a drawer is in the cabinet's box too
+    volume = {o["label"]: _volume(o, when) for o in objects}
+    for label, relations in out.items():
+        relations.sort(key=lambda r: volume.get(r.split(" ", 1)[1], 0.0) if r.startswith("in ") else -1.0)
     return out
+
+
+def _volume(obj: dict, when: str) -> float:
+    low, high = _box(obj, when)
+    return float(np.prod(np.maximum(high - low, 0.0)))
+
+
+def _tower(main: dict, objects: list[dict], last: dict[str, list[str]], moved) -> tuple[list[str], str | None]:
+    """The blocks that were ``moved`` and left one on another with ``main`` among them, bottom first, and
+    what the bottom one stands on (None: nothing seen; ``last``: `_relations` at the last sightings)."""
+    under = {label: next((r[3:] for r in relations if r.startswith("on ")), None) for label, relations in last.items()}
+    movers = {o["label"] for o in objects if moved(o) and _is_block(o, "last")}
+    if main["label"] not in movers:
+        return [main["label"]], under.get(main["label"])
+    tower = [main["label"]]
+    while under.get(tower[0]) in movers and under[tower[0]] not in tower:
+        tower.insert(0, under[tower[0]])
+    while above := sorted(label for label in movers if under.get(label) == tower[-1] and label not in tower):
+        tower.append(above[0])
+    return tower, under.get(tower[0])
+
+
+def _listing(labels: list[str]) -> str:
+    """"the a", "the a and the b", "the a, the b and the c"."""
+    named = [f"the {label}" for label in labels]
+    return named[0] if len(named) == 1 else f"{', '.join(named[:-1])} and {named[-1]}"
 
 
 def _pressed_in_place(o: dict) -> bool:
     """Whether an object's top came down while its footprint stayed within where it stood (PRESSED_M):
     a button under the fingers that press it. Pixels see only the part the fingers leave in view, so
     its box's centre shifts sideways with them; an object pushed aside leaves its first footprint."""
-    if "peak_max" not in o:
-        return False
     first_min, first_max = np.asarray(o["first_min"], float), np.asarray(o["first_max"], float)
-    peak_min, peak_max = np.asarray(o["peak_min"], float), np.asarray(o["peak_max"], float)
-    inside = np.all(peak_min[:2] >= first_min[:2] - PRESSED_M) and np.all(peak_max[:2] <= first_max[:2] + PRESSED_M)
-    return bool(inside and first_max[2] - peak_max[2] >= PRESSED_M)
+
+    def pressed(when: str) -> bool:
+        low, high = np.asarray(o[f"{when}_min"], float), np.asarray(o[f"{when}_max"], float)
+        inside = np.all(low[:2] >= first_min[:2] - PRESSED_M) and np.all(high[:2] <= first_max[:2] + PRESSED_M)
+        return bool(inside and first_max[2] - high[2] >= PRESSED_M)
+
+    # at its peak, or at the end (the peak keyframe may be one where the fingers hid a side of it)
+    return any(pressed(when) for when in ("peak", "last") if f"{when}_max" in o)
 
 
 PLAN_OBJECT_WEIGHT = 1.0      # how much a candidate task's objects being in view counts against text similarity
@@ -324,14 +398,26 @@ class GeometricReasoner:
             return float(o.get("peak_moved_m", o["moved_m"]))
 
         moved = sorted(objects, key=lambda o: -peak(o))
+        reached = min((o for o in objects if o.get("hand_nearest_m", np.inf) <= REACHED_M),
+                      key=lambda o: o["hand_nearest_m"], default=None)
         if not moved or peak(moved[0]) < PRESSED_M:
-            return {"instruction": "no object was moved", "objects": answer_objects}
+            # nothing moved: where the hand went is what was done
+            instruction = f"reach the {reached['label']}" if reached else "no object was moved"
+            return {"instruction": instruction, "objects": answer_objects}
         main = moved[0]
+        if peak(main) < MOVED_M:
+            # short strokes only: one whose top came down in place (a button) is what was done; a box beside
+            # it shifts as far when the hand hides a part of it (the base the button stands on)
+            main = next((o for o in moved if peak(o) >= PRESSED_M and _pressed_in_place(o)), main)
         label = main["label"]
         if peak(main) < MOVED_M:
             # a short stroke, mostly downwards, is a press (a button); anything else a nudge
             down = -float(main.get("peak_dz_m", 0.0)) >= 0.5 * peak(main) or _pressed_in_place(main)
-            return {"instruction": f"{'press' if down else 'nudge'} the {label}", "objects": answer_objects}
+            # anything else barely moved where the hand came to an object: reaching it (the stroke's
+            # object where the hand is not known)
+            instruction = (f"press the {label}" if down else f"reach the {reached['label']}" if reached
+                           else f"nudge the {label}")
+            return {"instruction": instruction, "objects": answer_objects}
 
         def targets(relations: list[str], kind: str) -> list[str]:
             return [r.split(" ", 1)[1] for r in relations if r.startswith(kind + " ")]
@@ -339,9 +425,13 @@ class GeometricReasoner:
         on_first, on_last = targets(first[label], "on"), targets(last[label], "on")
         in_first, in_last = targets(first[label], "in"), targets(last[label], "in")
         by_label = {o["label"]: o for o in objects}
-        if on_last and on_last[0] not in on_first:
+        tower, base = _tower(main, objects, last, lambda o: peak(o) >= MOVED_M)
+        if len(tower) > 1:
+            # moved blocks left one on another: a tower, built on what its bottom block stands on
+            instruction = f"stack {_listing(tower)} on the {base}" if base else f"stack {_listing(tower[1:])} on the {tower[0]}"
+        elif on_last and on_last[0] not in on_first:
             # onto a thing that is itself a block (not a plate or a board) is stacking
-            stacked = _is_block(main, "last") and _is_block(by_label[on_last[0]], "last")
+            stacked = _is_block(main, "last") and _is_block(_as_last_seen_by(main, by_label[on_last[0]]), "last")
             instruction = f"{'stack' if stacked else 'put'} the {label} on the {on_last[0]}"
         elif in_last and in_last[0] not in in_first:
             instruction = f"put the {label} in the {in_last[0]}"
@@ -365,7 +455,10 @@ class GeometricReasoner:
             instruction = (f"pour from the {label} into the {nearest['label']}" if poured
                            else f"bring the {label} to the {nearest['label']} and back")
         elif main["last_centre"][2] - main["first_centre"][2] >= MOVED_M:
-            instruction = f"pick up the {label}"
+            # up with its bottom where it stood: a part of it swung up (a lid of its colour, seen as one
+            # object with its box), not the whole picked up
+            stayed = abs(float(main["last_min"][2]) - float(main["first_min"][2])) <= STOOD_M
+            instruction = f"{'open' if stayed else 'pick up'} the {label}"
         else:
             instruction = f"move the {label}"
         return {"instruction": instruction, "objects": answer_objects}
