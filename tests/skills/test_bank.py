@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from vlmimic_pipeline.reasoning.protocol import make_reasoner
-from vlmimic_pipeline.skills.bank import VideoKnowledge, build_knowledge_bank, unify_object_names
+from vlmimic_pipeline.skills.bank import VideoKnowledge, build_knowledge_bank, consensus_steps, unify_object_names
 
 STEPS = [{"description": "grasp the block", "phase": "grasp", "master": "block", "slave": "gripper"},
          {"description": "put the block on the plate", "phase": "manipulation", "master": "plate", "slave": "block"}]
@@ -149,3 +149,23 @@ def test_an_open_and_a_close_of_one_drawer_stay_two_tasks():
     bank = build_knowledge_bank(videos, make_reasoner("geometric"))
     assert sorted((e["task"], e["videos"]) for e in bank.high_level) == [
         ("close the tan_panel", ["c"]), ("open the tan_panel", ["a", "b"])]
+
+
+OPEN, CLOSE = ("pull the drawer out", "cabinet", "drawer"), ("push the drawer in", "cabinet", "drawer")
+RED_IN, GREEN_IN = ("put the red_block on the drawer", "drawer", "red_block"), ("put the green_block on the drawer", "drawer", "green_block")
+RED_OFF = ("take the red_block off the cabinet", "cabinet", "red_block")
+GREEN_OFF_RED = ("take the green_block off the red_block", "red_block", "green_block")
+GREEN_OFF = ("take the green_block off the cabinet", "cabinet", "green_block")
+
+
+@pytest.mark.parametrize("sequences, expected", [
+    # tidy's five demos: four misread one block's master, two of them alike; the one read right agrees most
+    ([(OPEN, RED_IN, GREEN_IN, CLOSE), (OPEN, RED_OFF, GREEN_IN, CLOSE), (OPEN, RED_OFF, GREEN_IN, CLOSE),
+      (OPEN, RED_IN, GREEN_OFF_RED, CLOSE), (OPEN, RED_IN, GREEN_OFF, CLOSE)], (OPEN, RED_IN, GREEN_IN, CLOSE)),
+    # two alike and one odd: the common one
+    ([(OPEN, RED_OFF), (OPEN, RED_IN), (OPEN, RED_IN)], (OPEN, RED_IN)),
+    # all different and as alike: the first
+    ([(OPEN, RED_OFF), (OPEN, RED_IN)], (OPEN, RED_OFF)),
+])
+def test_consensus_steps_agree_most_with_the_others_step_by_step(sequences, expected):
+    assert consensus_steps(sequences) == expected

@@ -138,9 +138,9 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: Learnin
     bank = KnowledgeBank()
     videos = distinct_grasps(unify_object_names(videos))
     for instruction, group in task_groups(videos):
-        sequences = Counter(tuple((s["description"], s["phase"], s["master"], s["slave"]) for s in v.steps)
-                            for v in group)
-        steps, support = sequences.most_common(1)[0]
+        sequences = Counter(_steps(v) for v in group)
+        steps = consensus_steps(list(sequences.elements()))
+        support = sequences[steps]
         objects = sorted({name for step in steps for name in step[2:]})
         bank.high_level.append({
             "task": instruction,
@@ -160,6 +160,18 @@ def build_knowledge_bank(videos: list[VideoKnowledge], reasoner, config: Learnin
     bank.build_index(encoder)
     bank.object_descriptors = mean_descriptors(videos)
     return bank
+
+
+def consensus_steps(sequences: list[tuple]) -> tuple:
+    """The step sequence (of one task's videos) that agrees with the others at the most steps, each step
+    compared with the one at its place in every sequence: where a step was misread in some videos (the
+    master taken for a neighbour), no two videos need agree throughout, and the sequence most like the
+    rest is the one misread least. Ties go to the most common, then the first."""
+    def agreement(candidate: tuple) -> int:
+        return sum(a == b for other in sequences for a, b in zip(candidate, other))
+
+    counts = Counter(sequences)
+    return max(dict.fromkeys(sequences), key=lambda candidate: (agreement(candidate), counts[candidate]))
 
 
 def _roles(video: VideoKnowledge) -> list[str]:
