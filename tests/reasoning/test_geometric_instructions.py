@@ -211,3 +211,13 @@ def test_a_part_of_a_toy_carried_with_it_is_not_what_the_toy_was_put_in():
     top = boxed("toy_top", ([0.32, -0.28, 0.06], [0.34, -0.26, 0.08]), ([0.59, -0.01, 0.19], [0.61, 0.01, 0.21]),
                 ([0.60, 0.00, 0.40], [0.62, 0.02, 0.42]))    # lifted high over the drawer
     assert instruction([drawer, base, top]) == "put the toy_top in the drawer"
+
+
+def test_where_every_container_moved_along_the_largest_is_named():
+    """A track that began on a toy part and ended on the drawer travelled as far as the toy (put_toy seed 2
+    with pixels): still "in" it, after containers that stayed, and the largest carrier before a part."""
+    part = boxed("toy_part", ([0.30, -0.30, 0.0], [0.36, -0.24, 0.06]), ([0.57, -0.03, 0.17], [0.63, 0.03, 0.23]))
+    swapped = boxed("swapped_drawer", ([0.30, -0.24, 0.0], [0.33, -0.20, 0.03]), OPEN_DRAWER)
+    top = boxed("toy_top", ([0.32, -0.28, 0.06], [0.34, -0.26, 0.08]), ([0.59, -0.01, 0.19], [0.61, 0.01, 0.21]),
+                ([0.60, 0.00, 0.40], [0.62, 0.02, 0.42]))
+    assert instruction([part, swapped, top]) == "put the toy_top in the swapped_drawer"

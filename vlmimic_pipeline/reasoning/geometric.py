@@ -121,8 +121,11 @@ def _moved_along(inner: dict, outer: dict) -> bool:
 
 
 def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
-    """Each object's relations ("on X", "in X") on the first keyframe, or at its last sighting."""
+    """Each object's relations ("on X", "in X") on the first keyframe, or at its last sighting; "in"s by
+    what holds it most closely (a block in a drawer is in the cabinet's box too), and at the last sighting
+    the containers that moved along with it (`_moved_along`) after the rest, the largest of them first."""
     out = {o["label"]: [] for o in objects}
+    carried: set[tuple[str, str]] = set()
     for a in objects:
         for b in objects:
             if a is b:
@@ -131,12 +134,20 @@ def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
                 b = _as_last_seen_by(a, b)
             if _is_on(a, b, when):
                 out[a["label"]].append(f"on {b['label']}")
-            elif _is_inside(a, b, when) and not (when == "last" and _moved_along(a, b)):
+            elif _is_inside(a, b, when):
                 out[a["label"]].append(f"in {b['label']}")
-    # what holds it most closely first: a block in a drawer is in the cabinet's box too
+                if when == "last" and _moved_along(a, b):
+                    carried.add((a["label"], b["label"]))
     volume = {o["label"]: _volume(o, when) for o in objects}
+
+    def order(label: str, relation: str) -> tuple[int, float]:
+        kind, other = relation.split(" ", 1)
+        if kind != "in":
+            return -1, 0.0
+        return ((1, -volume.get(other, 0.0)) if (label, other) in carried else (0, volume.get(other, 0.0)))
+
     for label, relations in out.items():
-        relations.sort(key=lambda r: volume.get(r.split(" ", 1)[1], 0.0) if r.startswith("in ") else -1.0)
+        relations.sort(key=lambda r: order(label, r))
     return out
 
 
