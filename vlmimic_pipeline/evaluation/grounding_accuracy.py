@@ -90,7 +90,7 @@ def label_map(video, observation) -> dict[str, str | None]:
     return out
 
 
-def instruction_matches(instruction: str, expected: str, mapping: dict[str, str],
+def instruction_matches(instruction: str, expected: str, mapping: dict[str, str | None],
                         involved: set[str] | frozenset[str] = frozenset()) -> bool:
     """Same verb, and every object named (mapped to ground-truth names) is a word of the expected one
     or an object the ground truth's segments involve (``involved``: their masters and slaves; a task
