@@ -106,7 +106,8 @@ def test_an_object_hidden_at_the_end_relates_to_the_others_as_they_were_when_las
 
 
 TOWER_PLATE = ([0.42, -0.11, 0.0], [0.59, 0.05, 0.016])
-STARTS = {"red_block": ([0.32, 0.19, 0.0], [0.37, 0.23, 0.045]), "green_block": ([0.41, -0.25, 0.0], [0.46, -0.20, 0.045]),
+STARTS = {"red_block": ([0.32, 0.19, 0.0], [0.37, 0.23, 0.045]),
+          "green_block": ([0.41, -0.25, 0.0], [0.46, -0.20, 0.045]),
           "blue_block": ([0.51, 0.17, 0.0], [0.55, 0.22, 0.045])}
 # the tower seen from the camera: each lower block shows a sliver beside the one on it (its centre off that one's)
 TOWER = {"red_block": ([0.49, -0.057, 0.018], [0.53, -0.040, 0.062]),

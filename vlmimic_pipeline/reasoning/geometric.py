@@ -84,7 +84,8 @@ def _is_over(obj: dict, below: dict) -> bool:
     return bool(overlap and omin[2] >= bmax[2] - ON_TOLERANCE_M)
 
 
-INSIDE_VOLUME_SHARE = 0.5    # what is in a thing takes under this share of its box (as first seen): a block is in no block
+# what is in a thing takes under this share of its box (as first seen): a block is in no block
+INSIDE_VOLUME_SHARE = 0.5
 
 
 def _is_inside(inner: dict, outer: dict, when: str) -> bool:
@@ -439,7 +440,8 @@ class GeometricReasoner:
         tower, base = _tower(main, objects, last, lambda o: peak(o) >= MOVED_M)
         if len(tower) > 1:
             # moved blocks left one on another: a tower, built on what its bottom block stands on
-            instruction = f"stack {_listing(tower)} on the {base}" if base else f"stack {_listing(tower[1:])} on the {tower[0]}"
+            instruction = (f"stack {_listing(tower)} on the {base}" if base
+                           else f"stack {_listing(tower[1:])} on the {tower[0]}")
         elif on_last and on_last[0] not in on_first:
             # onto a thing that is itself a block (not a plate or a board) is stacking
             stacked = _is_block(main, "last") and _is_block(_as_last_seen_by(main, by_label[on_last[0]]), "last")
