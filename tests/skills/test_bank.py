@@ -152,7 +152,8 @@ def test_an_open_and_a_close_of_one_drawer_stay_two_tasks():
 
 
 OPEN, CLOSE = ("pull the drawer out", "cabinet", "drawer"), ("push the drawer in", "cabinet", "drawer")
-RED_IN, GREEN_IN = ("put the red_block on the drawer", "drawer", "red_block"), ("put the green_block on the drawer", "drawer", "green_block")
+RED_IN = ("put the red_block on the drawer", "drawer", "red_block")
+GREEN_IN = ("put the green_block on the drawer", "drawer", "green_block")
 RED_OFF = ("take the red_block off the cabinet", "cabinet", "red_block")
 GREEN_OFF_RED = ("take the green_block off the red_block", "red_block", "green_block")
 GREEN_OFF = ("take the green_block off the cabinet", "cabinet", "green_block")
@@ -169,3 +170,40 @@ GREEN_OFF = ("take the green_block off the cabinet", "cabinet", "green_block")
 ])
 def test_consensus_steps_agree_most_with_the_others_step_by_step(sequences, expected):
     assert consensus_steps(sequences) == expected
+
+
+def _tidy_video(key: str, instruction: str, red: str = "red_panel", misread: tuple[int, ...] = ()) -> VideoKnowledge:
+    """A drawer opened, two blocks put in it and the drawer shut, pixel-named; each place in ``misread``
+    (0: the red block's, 1: the green one's) read as taken off the cabinet."""
+    steps = [{"description": "grasp the tan_panel", "phase": "grasp", "master": "tan_panel", "slave": "gripper"},
+             {"description": "pull the tan_panel out of the brown_box", "phase": "manipulation",
+              "master": "brown_box", "slave": "tan_panel"}]
+    for place, block in enumerate((red, "green_box")):
+        steps.append({"description": f"grasp the {block}", "phase": "grasp", "master": block, "slave": "gripper"})
+        steps.append({"description": f"take the {block} off the brown_box and put it down beside it", "phase":
+                      "manipulation", "master": "brown_box", "slave": block} if place in misread else
+                     {"description": f"put the {block} on the tan_panel", "phase": "manipulation",
+                      "master": "tan_panel", "slave": block})
+    steps += [{"description": "grasp the tan_panel", "phase": "grasp", "master": "tan_panel", "slave": "gripper"},
+              {"description": "push the tan_panel into the brown_box", "phase": "manipulation",
+               "master": "brown_box", "slave": "tan_panel"}]
+    return VideoKnowledge(key, instruction, steps, [], [])
+
+
+def test_long_task_videos_one_misread_step_apart_are_one_task_planned_as_the_one_read_right():
+    """Pixel tidy: the names drift between videos and each misread video's instruction is its own."""
+    videos = [_tidy_video("1", "put the red_panel in the tan_panel"),
+              _tidy_video("3", "put the green_box in the tan_panel", red="red_box", misread=(0,)),
+              _tidy_video("5", "put the red_panel in the tan_panel", misread=(1,))]
+    bank = build_knowledge_bank(videos, make_reasoner("geometric"))
+    def manipulations(steps):
+        return [s["description"] for s in steps if s["phase"] == "manipulation"]
+
+    assert [(e["videos"], manipulations(e["steps"])) for e in bank.high_level] == [
+        (["1", "3", "5"], manipulations(videos[0].steps))]
+
+
+def test_long_task_videos_two_steps_apart_stay_two_tasks():
+    videos = [_tidy_video("1", "put the red_panel in the tan_panel"),
+              _tidy_video("2", "put the green_box in the tan_panel", misread=(0, 1))]
+    assert len(build_knowledge_bank(videos, make_reasoner("geometric")).high_level) == 2

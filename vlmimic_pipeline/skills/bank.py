@@ -294,9 +294,31 @@ def _steps(video: VideoKnowledge) -> tuple:
 def _same_task(a: VideoKnowledge, b: VideoKnowledge) -> bool:
     """Two videos of one task: recognised with one instruction about the same objects, or showing the
     same steps on the same objects whatever their instructions (recognition names the object that moved
-    most, and between similar motions noise decides which; see `_one_task`)."""
+    most, and between similar motions noise decides which; see `_one_task`), or a long task's steps with
+    one of them misread (`_one_step_apart`)."""
     return ((a.instruction == b.instruction and _step_objects(a) == _step_objects(b))
-            or _steps(a) == _steps(b))
+            or _steps(a) == _steps(b) or _one_step_apart(a, b))
+
+
+MISREAD_MIN_MANIPULATIONS = 3   # a task this long may have one step misread and still be the same task
+
+
+def _one_step_apart(a: VideoKnowledge, b: VideoKnowledge) -> bool:
+    """Whether two videos of at least MISREAD_MIN_MANIPULATIONS manipulations act on objects of the same
+    looks in the same order (`_same_look`) and their steps (phases, roles and what the manipulations do,
+    each object by its place) differ at one step at most: a block set in a drawer read as taken off the cabinet
+    beside it. Pixel names differ between such videos ("red_panel", "red_box"), so neither their
+    instructions nor their steps agree as written, and the misread video would make a task of its own,
+    retrieved alone."""
+    roles_a, roles_b = _roles(a), _roles(b)
+    if len(roles_a) != len(roles_b) or not all(_same_look(x, y) for x, y in zip(roles_a, roles_b)):
+        return False
+    (pattern_a, _, done_a), (pattern_b, _, done_b) = _templates(a, roles_a), _templates(b, roles_b)
+    manipulations = sum(phase == "manipulation" for phase, _, _ in pattern_a)
+    # a grasp's words name the master that follows where another video's differs (`distinct_grasps`)
+    differing = sum(roles_of_a != roles_of_b or (roles_of_a[0] == "manipulation" and text_a != text_b)
+                    for roles_of_a, roles_of_b, text_a, text_b in zip(pattern_a, pattern_b, done_a, done_b))
+    return len(pattern_a) == len(pattern_b) and manipulations >= MISREAD_MIN_MANIPULATIONS and differing <= 1
 
 
 def task_groups(videos: list[VideoKnowledge]) -> list[tuple[str, list[VideoKnowledge]]]:
