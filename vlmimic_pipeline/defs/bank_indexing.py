@@ -36,7 +36,7 @@ def bank_entries(bank: KnowledgeBank) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["level", "key", "kind", "semantic", "demos"])
 
 
-@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-8",
+@dg.asset(group_name="bank_indexing", kinds={"json", "parquet"}, code_version="knowledge-bank-9",
           ins={name: dg.AssetIn(partition_mapping=ALL_VIDEOS)
                for name in ("keyframes", "task_recognition", "video_segments", "subtasks", "grasp_constraints",
                             "manipulation_constraints")})

@@ -13,7 +13,7 @@ from vlmimic_pipeline.reasoning.queries import TaskRecognition
 
 
 @dg.asset(partitions_def=videos, group_name="task_recognition", kinds={"parquet"},
-          code_version=f"task-recognition-4+{TaskRecognition.template_version()}")
+          code_version=f"task-recognition-5+{TaskRecognition.template_version()}")
 def task_recognition(raw_video, keyframes, perception: PerceptionResource, reasoner: ReasonerResource) -> dg.Output:
     """Instruction T_t and task objects T_o with their first-frame relations."""
     backend = reasoner.get()
