@@ -112,13 +112,11 @@ CARRIER_MOTION_SHARE = 0.5  # a container that travelled this share of what it h
 
 
 def _moved_along(inner: dict, outer: dict) -> bool:
-    """Whether ``outer`` travelled (first to last centre) at least CARRIER_MOTION_SHARE as far as ``inner``:
-    pixels see a toy's coloured parts as objects, and one part's box ends up holding another's; what a
-    thing is put in stays where it was (a drawer opened and shut, a microwave's body under its door)."""
-    def travel(obj: dict) -> float:
-        return float(np.linalg.norm(np.subtract(obj["last_centre"], obj["first_centre"])))
-
-    return travel(outer) >= CARRIER_MOTION_SHARE * max(travel(inner), PRESSED_M)
+    """Whether ``outer`` travelled (first to last centre, ``moved_m``) at least CARRIER_MOTION_SHARE as far
+    as ``inner``: pixels see a toy's coloured parts as objects, and one part's box ends up holding
+    another's; what a thing is put in stays where it was (a drawer opened and shut, a microwave's body
+    under its door)."""
+    return float(outer["moved_m"]) >= CARRIER_MOTION_SHARE * max(float(inner["moved_m"]), PRESSED_M)
 
 
 def _relations(objects: list[dict], when: str) -> dict[str, list[str]]:
